@@ -1,0 +1,47 @@
+# Preset (b) of the paper's Table 3: CartPole-v1, one fully connected clustering layer of 100
+# neurons feeding the actor-critic.  ROS parameter-file form: the nodes read it with
+# `--ros-args --params-file`, `feast-rl train --preset cart_pole` reads the same file.
+# Settings the paper leaves open are marked "reading" (see README, "Readings").
+env_bridge:
+  ros__parameters:
+    env_id: CartPole-v1
+    seed: 0
+    max_episode_steps: 0            # the env's own limit (500)
+    replace_terminal_reward: false  # reading: keep gymnasium's reward on the failing step
+    terminal_reward: 0.0
+clustering:
+  ros__parameters:
+    seed: 0
+    n_neurons: [100]                # Table 3 (b)
+    per_dimension: false            # configuration (a) of Fig. 5: one fully connected WTA group
+    obs_low: [-2.4, -3.0, -0.2095, -3.5]   # reading: CartPole's velocities are unbounded
+    obs_high: [2.4, 3.0, 0.2095, 3.5]
+    clip_obs: true
+    eta: 1.0e-3                     # Table 3 (b)
+    eta_th: -1.0                    # reading: not in Table 3; -1 = same as eta
+    eta_decay_factor: 1.0e-3        # Table 3 (b)
+    eta_decay_episodes: 100.0       # Table 3 (b)
+    theta_open: 1.0e-3              # Table 3 (b)
+    theta_open_decay_factor: 1.0e-3 # Table 3 (b)
+    theta_open_decay_episodes: 100.0  # Table 3 (b)
+    decay_mode: linear              # reading
+    eta_td: 0.1                     # Table 3 (b)
+    tau_i: 10.0                     # reading: not in Table 3
+    trace_on: winner                # reading
+    td_input: stored                # reading
+    td_clip: true                   # reading
+    theta_init: 0.0                 # reading
+    w_init: uniform                 # reading
+    learn: true
+actor_critic:
+  ros__parameters:
+    seed: 0
+    gamma: 0.95                     # Table 3 (b)
+    actor_lr: 0.1                   # Table 3 (b)
+    critic_lr: 0.1                  # Table 3 (b)
+    tau_a: 50.0                     # Table 3 (b)
+    tau_c: 10.0                     # Table 3 (b)
+    trace_gamma: false              # reading
+    epsilon_min: 0.01               # Table 3 (b)
+    epsilon_decay_episodes: 500.0   # Table 3 (b)
+    epsilon_decay_mode: linear      # reading

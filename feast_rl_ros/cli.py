@@ -1,0 +1,124 @@
+"""The ``feast-rl`` command: train, and (as they land) run the ROS pipeline and experiments."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .config import PresetError, load_preset, preset_names
+from .core.checkpoint import CheckpointError
+
+
+def _progress(total: int, initial: int = 0, desc: str = "episodes"):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, desc=desc, unit="ep", dynamic_ncols=True,
+                file=sys.stderr, mininterval=0.5)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from .experiments.plots import learning_curves
+    from .experiments.runner import save_run, train
+
+    overrides = {"env_bridge": {"seed": args.seed}, "clustering": {"seed": args.seed},
+                 "actor_critic": {"seed": args.seed}}
+    if args.env_id:
+        overrides["env_bridge"]["env_id"] = args.env_id
+    for item in args.set or []:
+        sec, _, rest = item.partition(".")
+        key, _, raw = rest.partition("=")
+        import yaml
+
+        overrides.setdefault(sec, {})[key] = yaml.safe_load(raw)
+    preset = load_preset(args.preset, overrides)
+    out = Path(args.out)
+    resume = out / "checkpoint.npz" if args.resume else None
+    if resume is not None and not resume.exists():
+        raise CheckpointError(f"--resume: {resume} does not exist")
+    recent: list[int] = []
+    bar = _progress(args.episodes * args.seeds)
+
+    def on_episode(b: int, episode: int, length: int, ret: float) -> None:
+        recent.append(length)
+        del recent[:-100]
+        bar.update(1)
+        bar.set_postfix_str(f"mean length (last 100 episodes, all seeds) {sum(recent) / len(recent):.1f}",
+                            refresh=False)
+
+    native = None if args.env_batch == "auto" else args.env_batch == "native"
+    result, agent, env = train(preset, args.episodes, args.seeds, native=native,
+                               on_episode=on_episode, resume=resume)
+    bar.close()
+    save_run(out, preset, result, agent, env)
+    m = result.matrix()
+    higher = float(result.matrix("return").mean()) > 0
+    learning_curves({"proposed": m}, out / "learning_curve.png",
+                    f"{preset.env.env_id}, preset {Path(str(preset.path)).stem}",
+                    higher_is_better=higher)
+    per_seed = result.per_seed_last_mean(500)
+    print(f"{preset.env.env_id}: {len(result.seeds)} seed(s) x {m.shape[1]} episodes in"
+          f" {result.seconds:.1f} s ({result.steps / max(result.seconds, 1e-9):,.0f} steps/s);"
+          f" mean length last 100: {result.last_mean(100):.1f}, last 500: {result.last_mean(500):.1f}"
+          f" (per seed last 500: min {per_seed.min():.1f}, max {per_seed.max():.1f});"
+          f" wrote {out}/episodes.csv, learning_curve.png, checkpoint.npz")
+    return 0
+
+
+def cmd_presets(args: argparse.Namespace) -> int:
+    for name in preset_names():
+        print(name)
+    return 0
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    from .config import to_yaml
+
+    p = load_preset(args.preset)
+    print(to_yaml(p, f"# resolved from {p.path}"), end="")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="feast-rl", description=__doc__)
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    t = sub.add_parser("train", help="train the proposed agent on a gymnasium env")
+    t.add_argument("--preset", default="cart_pole", help="preset name in config/ or a YAML path")
+    t.add_argument("--episodes", type=int, default=1000)
+    t.add_argument("--seeds", type=int, default=1, help="independent runs, batched in one process")
+    t.add_argument("--seed", type=int, default=0, help="first seed; runs use seed .. seed+seeds-1")
+    t.add_argument("--env-id", default=None, help="override the preset's environment")
+    t.add_argument("--env-batch", choices=("auto", "native", "list"), default="auto",
+                   help="native: gymnasium's vectorized env where one exists (fast; episodes depend"
+                        " on the batch); list: one env per seed (seed s = a single run with seed s);"
+                        " auto: native when --seeds > 1")
+    t.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="override a preset value, e.g. clustering.eta_td=0.05")
+    t.add_argument("--out", default="runs/train", help="output directory")
+    t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz;"
+                   " --episodes is the total")
+    t.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("presets", help="list the preset names")
+    p.set_defaults(func=cmd_presets)
+    s = sub.add_parser("show", help="print a preset with every default filled in")
+    s.add_argument("preset")
+    s.set_defaults(func=cmd_show)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (PresetError, CheckpointError, ValueError) as exc:
+        print(f"feast-rl: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("feast-rl: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,19 @@
+"""The paper's learner in plain numpy (no ROS): one module per idea.
+
+=====================  ==================================================================
+module                 paper
+=====================  ==================================================================
+``clustering``         section 2.1, eqs. 1-6: distances, eligibility, WTA, threshold opening
+``modulation``         eqs. 13-14: TD-error modulation through neuron traces
+``actor_critic``       section 2.2, eqs. 7-12: action selection, traces, TD error, updates
+``schedules``          Table 3: eta, theta_open and epsilon decay
+``agent``              Fig. 6: layers + actor-critic, batched over independent agents
+``checkpoint``         versioned, atomic ``.npz`` state files (no pickle)
+=====================  ==================================================================
+"""
+
+from .actor_critic import ActorCriticConfig
+from .agent import ActorCriticStage, Agent, ClusteringStage
+from .clustering import ClusteringConfig
+
+__all__ = ["ActorCriticConfig", "ActorCriticStage", "Agent", "ClusteringConfig", "ClusteringStage"]

@@ -1,0 +1,167 @@
+"""Versioned, atomic, pickle-free state files (``.npz``).
+
+A checkpoint is a numpy ``.npz`` archive of named arrays plus one JSON document (``__meta__``,
+stored as a unicode scalar array) holding the format version, the settings, RNG states and a
+SHA-256 checksum of every array.  It is written to a temporary file in the same directory,
+flushed with ``fsync`` and renamed over the target, so a crash leaves either the old or the new
+file, never half of one; the previous file is kept as ``<name>.prev.npz``.  Loading never
+unpickles (``allow_pickle=False``) and checks the version and the checksum.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .actor_critic import ActorCriticConfig
+from .agent import ActorCriticStage, Agent, ClusteringStage
+from .clustering import ClusteringConfig
+
+FORMAT = "feast_rl_ros.checkpoint"
+VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, truncated, corrupted, of another version or another shape."""
+
+
+def _digest(arrays: dict[str, np.ndarray]) -> str:
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(name.encode())
+        h.update(str(a.dtype).encode())
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def save_arrays(path: str | os.PathLike, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> Path:
+    """Atomically write ``arrays`` and the JSON-able ``meta`` to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    doc = {"format": FORMAT, "version": VERSION, "sha256": _digest(arrays), **meta}
+    payload = {k: np.asarray(v) for k, v in arrays.items()}
+    payload["__meta__"] = np.array(json.dumps(doc))
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **payload)
+            fh.flush()
+            os.fsync(fh.fileno())
+        if path.exists():
+            os.replace(path, path.with_name(path.stem + ".prev.npz"))
+        os.replace(tmp, path)
+        dfd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_arrays(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Read and verify a checkpoint; raises :class:`CheckpointError` with the reason."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no checkpoint there")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except Exception as exc:  # zipfile / numpy raise many types for damaged files
+        raise CheckpointError(f"{path}: unreadable or truncated checkpoint ({exc})") from None
+    if "__meta__" not in arrays:
+        raise CheckpointError(f"{path}: not a feast_rl_ros checkpoint (no metadata)")
+    try:
+        meta = json.loads(str(arrays.pop("__meta__")))
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(f"{path}: corrupted metadata ({exc})") from None
+    if meta.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a feast_rl_ros checkpoint")
+    if meta.get("version") != VERSION:
+        raise CheckpointError(f"{path}: format version {meta.get('version')}, this code reads"
+                              f" {VERSION}")
+    if meta.get("sha256") != _digest(arrays):
+        raise CheckpointError(f"{path}: checksum mismatch, the file is corrupted")
+    return arrays, meta
+
+
+def load_with_fallback(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any], Path]:
+    """:func:`load_arrays` of ``path``, or of the previous good file if ``path`` is damaged."""
+    path = Path(path)
+    try:
+        return (*load_arrays(path), path)
+    except CheckpointError as first:
+        prev = path.with_name(path.stem + ".prev.npz")
+        if prev.is_file():
+            try:
+                return (*load_arrays(prev), prev)
+            except CheckpointError:
+                pass
+        raise first from None
+
+
+# -- whole-agent and per-stage state ------------------------------------------------------------
+
+def clustering_state(stage: ClusteringStage) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    return stage.state_arrays(), {"clustering": dataclasses.asdict(stage.cfg),
+                                  "obs_dim": stage.obs_dim, "batch": stage.batch}
+
+
+def actor_critic_state(stage: ActorCriticStage) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    return stage.state_arrays(), {"actor_critic": dataclasses.asdict(stage.cfg),
+                                  "n_actions": stage.n_actions.tolist(),
+                                  "rng": stage.rng_states(), "batch": stage.batch}
+
+
+def save_agent(path: str | os.PathLike, agent: Agent, extra: dict[str, Any] | None = None) -> Path:
+    """Write the whole agent: weights, thresholds, traces, schedules and RNG state."""
+    ca, cm = clustering_state(agent.clustering)
+    aa, am = actor_critic_state(agent.actor_critic)
+    return save_arrays(path, {**ca, **aa}, {**cm, **am, "kind": "agent", **(extra or {})})
+
+
+def restore_clustering(stage: ClusteringStage, arrays: dict[str, np.ndarray], meta: dict[str, Any]
+                       ) -> None:
+    """Load a clustering state into ``stage``; on any mismatch raise and leave ``stage`` as it was."""
+    try:
+        stage.load_state_arrays(arrays)
+    except (KeyError, ValueError) as exc:
+        raise CheckpointError(f"checkpoint does not fit this clustering stage: {exc}") from None
+
+
+def restore_actor_critic(stage: ActorCriticStage, arrays: dict[str, np.ndarray],
+                         meta: dict[str, Any]) -> None:
+    """Load an actor-critic state into ``stage``; on mismatch raise and leave ``stage`` untouched."""
+    try:
+        stage.load_state_arrays(arrays, meta["rng"])
+    except (KeyError, ValueError) as exc:
+        raise CheckpointError(f"checkpoint does not fit this actor-critic: {exc}") from None
+
+
+def load_agent(path: str | os.PathLike) -> tuple[Agent, dict[str, Any]]:
+    """An :class:`Agent` rebuilt from a checkpoint written by :func:`save_agent`."""
+    arrays, meta, _ = load_with_fallback(path)
+    if meta.get("kind") != "agent":
+        raise CheckpointError(f"{path}: not a whole-agent checkpoint")
+    agent = Agent(ClusteringConfig(**meta["clustering"]), ActorCriticConfig(**meta["actor_critic"]),
+                  meta["obs_dim"], meta["n_actions"], meta["batch"])
+    restore_into(agent, arrays, meta)
+    return agent, meta
+
+
+def restore_into(agent: Agent, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+    """Load a whole-agent checkpoint into an existing agent of the same shape."""
+    restore_clustering(agent.clustering, arrays, meta)
+    restore_actor_critic(agent.actor_critic, arrays, meta)

@@ -1,0 +1,222 @@
+"""Clustering layers with adaptive selection thresholds (paper section 2.1, eqs. 1-6).
+
+Equation numbers here and in every docstring of this package count the displayed equations of
+the paper's LaTeX source in order: (1) v_i, (2) WTA, (3)-(6) threshold and weight adaptation,
+(7) action selection, (8)-(9) actor and critic trace decay, (10) TD error, (11)-(12) critic and
+actor updates, (13)-(14) TD modulation.
+
+A *layer* is ``G`` winner-take-all groups of ``n`` neurons.  Every group sees a ``d``-dimensional
+input: the whole observation (configuration (a), one group, ``d = D``), one scalar of it
+(configuration (b), ``G = D`` groups, ``d = 1``), or the multi-hot output of the previous layer (a
+hidden layer, one group, ``d = G_prev * n_prev``).  All arrays carry a leading batch axis ``B``
+over independent agents, so one call steps ten seeds at once.
+
+For every group, at every step (eqs. 1-6):
+
+* ``v_i = ||w_i - x||`` (eq. 1); neuron ``i`` is *eligible* when ``v_i < theta_i``;
+* the eligible neuron of least ``v`` wins (eq. 2) and adapts:
+  ``theta_i += eta_th * (v_i - theta_i)`` (eqs. 3, 5), ``w_i += eta * (x - w_i)`` (eqs. 4, 6);
+* if no neuron is eligible, the overall nearest neuron spikes without adapting, and every
+  threshold of the group grows by ``theta_open``.
+
+The neuron traces used by the TD modulation (eqs. 13-14, :mod:`feast_rl_ros.core.modulation`)
+are decayed and set here, because "eligible" is decided here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from ._jit import kernel
+from .params import ParamError, param
+
+
+@dataclass
+class ClusteringConfig:
+    """Hyperparameters of the clustering layers (Table 3 and the readings of the open points).
+
+    Names follow the paper: ``eta`` (eq. 4), ``eta_th`` (eq. 3), ``theta_open``, ``eta_td``
+    (eqs. 13-14), ``tau_i`` (the neuron trace time constant of eqs. 13-14).
+    """
+
+    n_neurons: list = param([100], "neurons per WTA group, one entry per layer (Table 3: first and"
+                            " second clustering layer)", low=1, high=100000, live=False)
+    per_dimension: bool = param(False, "first layer: one WTA group per input dimension (configuration"
+                                " (b) of Fig. 5) instead of one fully connected group (a)", live=False)
+    obs_low: list = param([], "lower bound of each observation dimension, mapped to 0 (empty: inputs"
+                          " are already scaled)", live=False)
+    obs_high: list = param([], "upper bound of each observation dimension, mapped to 1", live=False)
+    clip_obs: bool = param(True, "clip scaled observations to [0, 1]")
+    eta: float = param(1e-3, "weight learning rate eta (eq. 4)", low=0.0, high=1.0)
+    eta_th: float = param(-1.0, "threshold learning rate eta_th (eq. 3); negative: equal to eta"
+                          " (not given in Table 3)", low=-1.0, high=1.0)
+    eta_decay_factor: float = param(1.0, "eta (and eta_th) reach eta * factor after eta_decay_episodes"
+                                    " (Table 3)", low=0.0, high=1.0)
+    eta_decay_episodes: float = param(100.0, "eta decay time in episodes (Table 3)", low=0.0, high=1e9)
+    theta_open: float = param(1e-2, "threshold increase when no neuron of a group is eligible",
+                              low=0.0, high=100.0)
+    theta_open_decay_factor: float = param(1.0, "theta_open decay factor (Table 3)", low=0.0, high=1.0)
+    theta_open_decay_episodes: float = param(100.0, "theta_open decay time in episodes (Table 3)",
+                                             low=0.0, high=1e9)
+    decay_mode: str = param("linear", "how eta and theta_open move between their start and decayed"
+                            " values", choices=("linear", "exponential"))
+    eta_td: float = param(1e-2, "TD-modulation rate eta_td (eqs. 13-14); 0 disables TD modulation",
+                          low=0.0, high=100.0)
+    tau_i: float = param(10.0, "neuron trace time constant tau_i (eqs. 13-14; not given in Table 3)",
+                         low=1.0, high=1e9)
+    trace_on: str = param("winner", "which neurons get their trace set to 1: the eligible winner only,"
+                          " or every eligible neuron", choices=("winner", "eligible"))
+    td_input: str = param("stored", "input x used by the TD terms of eqs. 13-14: 'stored' is the input"
+                          " that set the neuron's trace, 'current' the latest input",
+                          choices=("stored", "current"))
+    td_clip: bool = param(True, "clip eta_td * |delta| * c_i at 1 so a large TD error cannot"
+                          " overshoot the target")
+    theta_init: float = param(0.0, "initial thresholds are drawn uniformly from [0, theta_init]",
+                              low=0.0, high=1e6, live=False)
+    w_init: str = param("uniform", "initial weights: uniform in [0, 1] of the scaled input, or all at"
+                        " its centre 0.5", choices=("uniform", "center"), live=False)
+    hidden_w_init: float = param(-1.0, "hidden-layer initial weights are uniform in [0, hidden_w_init];"
+                                 " negative: 1 / neurons-per-group of the previous layer", low=-1.0,
+                                 high=1.0, live=False)
+    learn: bool = param(True, "false freezes weights and thresholds (the 'static clusters' ablation)")
+    seed: int = param(0, "seed of the initial weights and thresholds", low=0, high=2**31 - 1,
+                      live=False)
+
+    def validate(self) -> None:
+        if not self.n_neurons:
+            raise ParamError("'n_neurons' needs at least one layer")
+        if self.per_dimension and len(self.n_neurons) < 2:
+            raise ParamError("'per_dimension' gives one winner per input dimension; it needs a hidden"
+                             " layer after it ('n_neurons' with two entries, e.g. [20, 20])")
+        if len(self.obs_low) != len(self.obs_high):
+            raise ParamError(f"'obs_low' has {len(self.obs_low)} values but 'obs_high' has"
+                             f" {len(self.obs_high)}")
+        for i, (lo, hi) in enumerate(zip(self.obs_low, self.obs_high, strict=True)):
+            if not hi > lo:
+                raise ParamError(f"'obs_high'[{i}] = {hi} must be greater than 'obs_low'[{i}] = {lo}")
+
+    def eta_th_value(self) -> float:
+        """``eta_th``, which the paper does not list: equal to ``eta`` unless set."""
+        return self.eta if self.eta_th < 0 else self.eta_th
+
+
+class LayerState(NamedTuple):
+    """State of one clustering layer, batch axis first.
+
+    ``w``: (B, G, n, d) weights; ``theta``: (B, G, n) thresholds; ``trace``: (B, G, n) neuron
+    traces c_i; ``x_trace``: (B, G, n, d) the input present when each trace was last set (the
+    "stored" reading of eqs. 13-14); ``wins``: (B, G, n) spike counts; ``winner``: (B, G) the
+    latest winner of each group; ``eligible``: (B, G) whether it was eligible.
+    """
+
+    w: np.ndarray
+    theta: np.ndarray
+    trace: np.ndarray
+    x_trace: np.ndarray
+    wins: np.ndarray
+    winner: np.ndarray
+    eligible: np.ndarray
+
+
+def init_layer(rng: np.random.Generator, batch: int, groups: int, neurons: int, dim: int,
+               w_high: float, theta_init: float, center: bool = False) -> LayerState:
+    """A layer with weights uniform in [0, w_high] (or all at ``w_high / 2``) and thresholds
+    uniform in [0, theta_init] (the paper: "initialized with random weights and thresholds")."""
+    if center:
+        w = np.full((batch, groups, neurons, dim), 0.5 * w_high)
+    else:
+        w = rng.uniform(0.0, w_high, size=(batch, groups, neurons, dim))
+    theta = rng.uniform(0.0, theta_init, size=(batch, groups, neurons)) if theta_init > 0 else \
+        np.zeros((batch, groups, neurons))
+    return LayerState(
+        w=w, theta=theta, trace=np.zeros((batch, groups, neurons)), x_trace=w.copy(),
+        wins=np.zeros((batch, groups, neurons), dtype=np.int64),
+        winner=np.zeros((batch, groups), dtype=np.int64),
+        eligible=np.zeros((batch, groups), dtype=np.bool_),
+    )
+
+
+@kernel
+def layer_step(w: np.ndarray, theta: np.ndarray, trace: np.ndarray, x_trace: np.ndarray,
+               wins: np.ndarray, winner: np.ndarray, eligible: np.ndarray, x: np.ndarray,
+               eta: np.ndarray, eta_th: np.ndarray, theta_open: np.ndarray, trace_decay: float,
+               trace_all_eligible: bool, learn: bool, active: np.ndarray) -> None:
+    """One step of a clustering layer for every agent ``b`` with ``active[b]`` (eqs. 1-6), in place.
+
+    ``x``: (B, G, d) the input of every group; ``eta``, ``eta_th``, ``theta_open``: (B,) the
+    scheduled rates of each agent; ``trace_decay = 1 / tau_i``.  Writes ``winner`` and
+    ``eligible``; decays every neuron trace by ``c -= c / tau_i`` and sets the trace of the
+    eligible winner (or of every eligible neuron) to 1, remembering its input in ``x_trace``.
+    """
+    n_batch, n_groups, n_neurons, dim = w.shape
+    keep = 1.0 - trace_decay
+    for b in range(n_batch):
+        if not active[b]:
+            continue
+        for g in range(n_groups):
+            best_all = 0
+            v_all = np.inf
+            best_el = -1
+            v_el = np.inf
+            for i in range(n_neurons):
+                trace[b, g, i] *= keep
+                acc = 0.0
+                for k in range(dim):
+                    diff = w[b, g, i, k] - x[b, g, k]
+                    acc += diff * diff
+                v = np.sqrt(acc)  # eq. (1)
+                if v < v_all:
+                    v_all = v
+                    best_all = i
+                if v < theta[b, g, i]:  # eligible (eq. 2)
+                    if trace_all_eligible:
+                        trace[b, g, i] = 1.0
+                        for k in range(dim):
+                            x_trace[b, g, i, k] = x[b, g, k]
+                    if v < v_el:
+                        v_el = v
+                        best_el = i
+            if best_el >= 0:  # eq. (2): least v among the eligible
+                i = best_el
+                winner[b, g] = i
+                eligible[b, g] = True
+                if not trace_all_eligible:
+                    trace[b, g, i] = 1.0
+                    for k in range(dim):
+                        x_trace[b, g, i, k] = x[b, g, k]
+                if learn:
+                    theta[b, g, i] += eta_th[b] * (v_el - theta[b, g, i])  # eqs. (3), (5)
+                    for k in range(dim):
+                        w[b, g, i, k] += eta[b] * (x[b, g, k] - w[b, g, i, k])  # eqs. (4), (6)
+            else:  # nobody eligible: nearest spikes unadapted, thresholds open
+                winner[b, g] = best_all
+                eligible[b, g] = False
+                if learn:
+                    for i in range(n_neurons):
+                        theta[b, g, i] += theta_open[b]
+            wins[b, g, winner[b, g]] += 1
+
+
+@kernel
+def multi_hot(winner: np.ndarray, n_neurons: int, out: np.ndarray) -> None:
+    """The multi-hot binary vector of a layer's winners, (B, G) -> out (B, 1, G * n), in place
+    (the input of the hidden clustering layer, section 2.1)."""
+    n_batch, n_groups = winner.shape
+    for b in range(n_batch):
+        for j in range(out.shape[2]):
+            out[b, 0, j] = 0.0
+        for g in range(n_groups):
+            out[b, 0, g * n_neurons + winner[b, g]] = 1.0
+
+
+def scale_observation(x: np.ndarray, low: np.ndarray | None, high: np.ndarray | None,
+                      clip: bool) -> np.ndarray:
+    """Map each observation dimension from [low, high] to [0, 1] (the paper's "normalized"
+    inputs); ``low is None`` passes ``x`` through."""
+    if low is None:
+        return x
+    z = (x - low) / (high - low)
+    return np.clip(z, 0.0, 1.0) if clip else z

@@ -1,0 +1,168 @@
+"""Gymnasium environments for the learner: settings, action mapping and a batch of envs.
+
+Any env with a ``Box`` observation space and a ``Discrete`` or ``MultiDiscrete`` action space
+works.  A batch steps ``B`` envs with gymnasium's *next-step* autoreset convention: the step after
+an episode ended resets that env and returns its first observation with reward 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from .core.params import ParamError, param
+
+
+@dataclass
+class EnvConfig:
+    """The environment side of a preset (the ``env_bridge`` section)."""
+
+    env_id: str = param("CartPole-v1", "gymnasium environment id", live=False)
+    seed: int = param(0, "seed of the first reset; later resets continue the env's own RNG",
+                      low=0, high=2**31 - 1, live=False)
+    max_episode_steps: int = param(0, "time limit per episode (0: the env's registered limit)",
+                                   low=0, high=10**9, live=False)
+    terminal_reward: float = param(0.0, "reward given on a terminated (not truncated) step when"
+                                   " replace_terminal_reward is true", low=-1e6, high=1e6)
+    replace_terminal_reward: bool = param(False, "replace the env's reward on terminated steps by"
+                                          " terminal_reward (the paper describes a final reward of 0;"
+                                          " gymnasium's CartPole gives +1)")
+
+
+def make_env(cfg: EnvConfig) -> gym.Env:
+    """A single gymnasium env for ``cfg`` (with its time limit)."""
+    kwargs = {"max_episode_steps": cfg.max_episode_steps} if cfg.max_episode_steps else {}
+    try:
+        return gym.make(cfg.env_id, **kwargs)
+    except gym.error.Error as exc:
+        raise ParamError(f"'env_id': cannot make {cfg.env_id!r}: {exc}") from None
+
+
+def action_sizes(space: gym.Space) -> list[int]:
+    """Actions per action group: ``[n]`` for Discrete(n), ``nvec`` for MultiDiscrete."""
+    if isinstance(space, gym.spaces.Discrete):
+        return [int(space.n)]
+    if isinstance(space, gym.spaces.MultiDiscrete):
+        return [int(n) for n in np.asarray(space.nvec).reshape(-1)]
+    raise ParamError(f"action space {space} is not Discrete or MultiDiscrete")
+
+
+def observation_dim(space: gym.Space) -> int:
+    if not isinstance(space, gym.spaces.Box):
+        raise ParamError(f"observation space {space} is not a Box")
+    return int(np.prod(space.shape))
+
+
+def finite_bounds(space: gym.spaces.Box) -> tuple[list[float], list[float]] | None:
+    """The Box bounds if all are finite, else ``None``."""
+    low, high = np.asarray(space.low, float).ravel(), np.asarray(space.high, float).ravel()
+    if np.all(np.isfinite(low)) and np.all(np.isfinite(high)):
+        return low.tolist(), high.tolist()
+    return None
+
+
+def to_env_action(space: gym.Space, actions: np.ndarray) -> np.ndarray | int:
+    """Agent actions (K,) for one env to what ``env.step`` takes."""
+    if isinstance(space, gym.spaces.Discrete):
+        return int(actions[0]) + int(space.start)
+    return np.asarray(actions, dtype=np.int64) + np.asarray(space.start)
+
+
+class EnvBatch:
+    """``B`` environments stepped together, with next-step autoreset.
+
+    ``native=True`` uses the env's own vectorized implementation when gymnasium has one
+    (CartPole): much faster, but its episodes depend on the batch size, so seed ``s`` of a native
+    batch differs from a single run with seed ``s``.  Otherwise env ``b`` is its own gymnasium env
+    seeded ``seed + b`` at its first reset, exactly as a single run with that seed.
+    """
+
+    def __init__(self, cfg: EnvConfig, batch: int, native: bool = False) -> None:
+        self.cfg = cfg
+        self.batch = batch
+        self.native = False
+        spec = gym.spec(cfg.env_id)
+        if native and spec.vector_entry_point is not None:
+            kwargs = {"max_episode_steps": cfg.max_episode_steps} if cfg.max_episode_steps else {}
+            self.venv = gym.make_vec(cfg.env_id, num_envs=batch, vectorization_mode="vector_entry_point",
+                                     **kwargs)
+            self.native = True
+            self.observation_space = self.venv.single_observation_space
+            self.action_space = self.venv.single_action_space
+        else:
+            self.envs = [make_env(cfg) for _ in range(batch)]
+            self.observation_space = self.envs[0].observation_space
+            self.action_space = self.envs[0].action_space
+        self.obs_dim = observation_dim(self.observation_space)
+        self.n_actions = action_sizes(self.action_space)
+        self._obs = np.zeros((batch, self.obs_dim))
+        self._reward = np.zeros(batch)
+        self._term = np.zeros(batch, dtype=np.bool_)
+        self._trunc = np.zeros(batch, dtype=np.bool_)
+
+    def reset(self, resumed: bool = False) -> np.ndarray:
+        """First observations (B, D): seeded, or (``resumed``) drawn from the restored RNGs."""
+        if self.native:
+            obs, _ = self.venv.reset(seed=None if resumed else self.cfg.seed)
+            self._obs[:] = np.asarray(obs, dtype=np.float64).reshape(self.batch, -1)
+        else:
+            for b, env in enumerate(self.envs):
+                obs, _ = env.reset(seed=None if resumed else self.cfg.seed + b)
+                self._obs[b] = np.asarray(obs, dtype=np.float64).ravel()
+        return self._obs
+
+    def _generators(self) -> list:
+        if self.native:
+            return [self.venv.unwrapped]
+        return [env.unwrapped for env in self.envs]
+
+    def rng_state(self) -> list[dict]:
+        """JSON-able states of the envs' RNGs (for resuming a run)."""
+        return [e.np_random.bit_generator.state for e in self._generators()]
+
+    def restore_rng(self, states: list[dict] | None) -> None:
+        if not states:
+            return
+        for e, st in zip(self._generators(), states, strict=True):
+            rng = np.random.Generator(np.random.PCG64())
+            rng.bit_generator.state = st
+            e.np_random = rng
+
+    def step(self, actions: np.ndarray, ended: np.ndarray, active: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step every env with ``actions`` (B, K); envs whose episode ``ended`` are reset instead
+        (reward 0); inactive envs are left alone (list mode).  Returns views that the next call
+        overwrites: (obs, reward, terminated, truncated)."""
+        cfg = self.cfg
+        if self.native:
+            acts = actions[:, 0] if len(self.n_actions) == 1 else actions
+            acts = np.where(acts < 0, 0, acts)
+            obs, rew, term, trunc, _ = self.venv.step(acts)
+            self._obs[:] = np.asarray(obs, dtype=np.float64).reshape(self.batch, -1)
+            self._reward[:] = np.where(ended, 0.0, rew)
+            self._term[:] = term & ~ended
+            self._trunc[:] = trunc & ~ended
+        else:
+            for b, env in enumerate(self.envs):
+                if not active[b]:
+                    continue
+                if ended[b]:
+                    obs, _ = env.reset()
+                    r, te, tr = 0.0, False, False
+                else:
+                    obs, r, te, tr, _ = env.step(to_env_action(self.action_space, actions[b]))
+                self._obs[b] = np.asarray(obs, dtype=np.float64).ravel()
+                self._reward[b], self._term[b], self._trunc[b] = r, te, tr
+        if cfg.replace_terminal_reward:
+            self._reward[self._term] = cfg.terminal_reward
+        return self._obs, self._reward, self._term, self._trunc
+
+    def close(self) -> None:
+        if self.native:
+            self.venv.close()
+        else:
+            for env in self.envs:
+                env.close()
+

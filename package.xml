@@ -1,0 +1,33 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>feast_rl_ros</name>
+  <version>0.1.0</version>
+  <description>
+    Online reinforcement learning with the neuromorphic actor-critic of Chevtchenko, Bethi,
+    Ludermir and Afshar (FEAST clustering with TD-error modulation): a numpy learner and three
+    ROS 2 nodes (environment bridge, clustering, actor-critic) with a broadcast TD error.
+  </description>
+  <maintainer email="feast-rl-ros@users.noreply.invalid">feast_rl_ros developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-gymnasium-pip</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

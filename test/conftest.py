@@ -1,0 +1,5 @@
+"""Shared test settings: headless matplotlib, a per-process ROS domain for ROS tests."""
+
+import os
+
+os.environ.setdefault("MPLBACKEND", "Agg")

@@ -1,0 +1,81 @@
+"""The composed agent: reproducible, batch = single runs, fused kernel = stage-by-stage path."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from feast_rl_ros.config import load_preset
+from feast_rl_ros.core.agent import Agent
+from feast_rl_ros.experiments.runner import train
+
+
+def drive(agent, steps, seed=0):
+    """Feed a fixed random stream (with episode ends) and record actions, TD errors, winners."""
+    rng = np.random.default_rng(seed)
+    B = agent.batch
+    log = []
+    term = np.zeros(B, dtype=bool)
+    for t in range(steps):
+        obs = rng.normal(size=(B, agent.clustering.obs_dim))
+        reward = rng.normal(size=B) if t else np.zeros(B)
+        end = rng.random(B) < 0.05
+        a, d, w = agent.step(obs, reward, end & term, end & ~term)
+        term = rng.random(B) < 0.5
+        log.append((a.copy(), d.copy(), w.copy()))
+    return log
+
+
+def agent_for(preset, batch=1):
+    p = load_preset(preset)
+    dim = len(p.clustering.obs_low) or 2
+    return Agent(p.clustering, p.actor_critic, dim, [3], batch)
+
+
+@pytest.mark.parametrize("preset", ["cart_pole", "acrobot"])
+def test_fused_kernel_matches_stage_by_stage(preset):
+    fast, slow = agent_for(preset), agent_for(preset)
+    slow._fused = False
+    for (a1, d1, w1), (a2, d2, w2) in zip(drive(fast, 400), drive(slow, 400), strict=True):
+        np.testing.assert_array_equal(a1, a2)
+        np.testing.assert_array_equal(d1, d2)
+        np.testing.assert_array_equal(w1, w2)
+    for l1, l2 in zip(fast.clustering.layers, slow.clustering.layers, strict=True):
+        np.testing.assert_array_equal(l1.w, l2.w)
+        np.testing.assert_array_equal(l1.theta, l2.theta)
+
+
+def test_batched_agent_equals_single_agents():
+    p = load_preset("cart_pole")
+    res_batch, _, _ = train(p, episodes=15, seeds=3, native=False)
+    for b in range(3):
+        single, _, _ = train(p.with_seed(b), episodes=15, seeds=1)
+        assert single.lengths[0] == res_batch.lengths[b]
+
+
+def test_seeded_run_is_reproducible_and_seeds_differ():
+    p = load_preset("cart_pole")
+    r1, _, _ = train(p, episodes=30, seeds=1)
+    r2, _, _ = train(p, episodes=30, seeds=1)
+    r3, _, _ = train(p.with_seed(1), episodes=30, seeds=1)
+    assert r1.lengths == r2.lengths
+    assert r1.lengths != r3.lengths
+
+
+def test_wrong_observation_shape_is_a_clear_error():
+    agent = agent_for("cart_pole")
+    f = np.zeros(1, dtype=bool)
+    with pytest.raises(ValueError, match="shape"):
+        agent.step(np.zeros((1, 3)), np.zeros(1), f, f)
+    before = agent.clustering.layers[0].w.copy()
+    with pytest.raises(ValueError, match="NaN"):
+        agent.step(np.array([[0.0, np.nan, 0.0, 0.0]]), np.zeros(1), f, f)
+    np.testing.assert_array_equal(agent.clustering.layers[0].w, before)
+
+
+def test_static_clusters_keep_their_initial_weights():
+    p = load_preset("cart_pole")
+    p = dataclasses.replace(p, clustering=dataclasses.replace(p.clustering, learn=False))
+    _, agent, _ = train(p, episodes=5, seeds=1)
+    fresh = Agent(p.clustering, p.actor_critic, 4, [2])
+    np.testing.assert_array_equal(agent.clustering.layers[0].w, fresh.clustering.layers[0].w)
