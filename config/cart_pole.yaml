@@ -14,8 +14,8 @@ clustering:
     seed: 0
     n_neurons: [100]                # Table 3 (b)
     per_dimension: false            # configuration (a) of Fig. 5: one fully connected WTA group
-    obs_low: [-2.4, -3.0, -0.2095, -3.5]   # reading: CartPole's velocities are unbounded
-    obs_high: [2.4, 3.0, 0.2095, 3.5]
+    obs_low: [-2.4, -0.75, -0.2095, -0.75]  # reading: velocities are unbounded; chosen by measurement
+    obs_high: [2.4, 0.75, 0.2095, 0.75]     # (README, "Readings")
     clip_obs: true
     eta: 1.0e-3                     # Table 3 (b)
     eta_th: -1.0                    # reading: not in Table 3; -1 = same as eta

@@ -19,7 +19,7 @@ def _progress(total: int, initial: int = 0, desc: str = "episodes"):
 
 def cmd_train(args: argparse.Namespace) -> int:
     from .experiments.plots import learning_curves
-    from .experiments.runner import save_run, train
+    from .experiments.runner import default_workers, save_run, seed_checkpoint, train
 
     overrides = {"env_bridge": {"seed": args.seed}, "clustering": {"seed": args.seed},
                  "actor_critic": {"seed": args.seed}}
@@ -33,9 +33,12 @@ def cmd_train(args: argparse.Namespace) -> int:
         overrides.setdefault(sec, {})[key] = yaml.safe_load(raw)
     preset = load_preset(args.preset, overrides)
     out = Path(args.out)
-    resume = out / "checkpoint.npz" if args.resume else None
-    if resume is not None and not resume.exists():
-        raise CheckpointError(f"--resume: {resume} does not exist")
+    resume = out if args.resume else None
+    if resume is not None:
+        missing = [str(seed_checkpoint(out, args.seed + i)) for i in range(args.seeds)
+                   if not seed_checkpoint(out, args.seed + i).exists()]
+        if missing:
+            raise CheckpointError(f"--resume: no checkpoint {missing[0]}")
     recent: list[int] = []
     bar = _progress(args.episodes * args.seeds)
 
@@ -46,11 +49,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         bar.set_postfix_str(f"mean length (last 100 episodes, all seeds) {sum(recent) / len(recent):.1f}",
                             refresh=False)
 
-    native = None if args.env_batch == "auto" else args.env_batch == "native"
-    result, agent, env = train(preset, args.episodes, args.seeds, native=native,
-                               on_episode=on_episode, resume=resume)
+    workers = default_workers(args.seeds) if args.workers == 0 else args.workers
+    result = train(preset, args.episodes, args.seeds, native=args.env_batch == "native",
+                   on_episode=on_episode, resume=resume, workers=workers)
     bar.close()
-    save_run(out, preset, result, agent, env)
+    save_run(out, preset, result)
     m = result.matrix()
     higher = float(result.matrix("return").mean()) > 0
     learning_curves({"proposed": m}, out / "learning_curve.png",
@@ -61,7 +64,7 @@ def cmd_train(args: argparse.Namespace) -> int:
           f" {result.seconds:.1f} s ({result.steps / max(result.seconds, 1e-9):,.0f} steps/s);"
           f" mean length last 100: {result.last_mean(100):.1f}, last 500: {result.last_mean(500):.1f}"
           f" (per seed last 500: min {per_seed.min():.1f}, max {per_seed.max():.1f});"
-          f" wrote {out}/episodes.csv, learning_curve.png, checkpoint.npz")
+          f" wrote {out}/episodes.csv, learning_curve.png, checkpoints/")
     return 0
 
 
@@ -89,15 +92,17 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seeds", type=int, default=1, help="independent runs, batched in one process")
     t.add_argument("--seed", type=int, default=0, help="first seed; runs use seed .. seed+seeds-1")
     t.add_argument("--env-id", default=None, help="override the preset's environment")
-    t.add_argument("--env-batch", choices=("auto", "native", "list"), default="auto",
-                   help="native: gymnasium's vectorized env where one exists (fast; episodes depend"
-                        " on the batch); list: one env per seed (seed s = a single run with seed s);"
-                        " auto: native when --seeds > 1")
+    t.add_argument("--env-batch", choices=("list", "native"), default="list",
+                   help="list (default): one env per seed, so seed s gives the episodes of a single"
+                        " run with seed s; native: gymnasium's own vectorized env where one exists"
+                        " (its episodes depend on the batch size)")
+    t.add_argument("--workers", type=int, default=0,
+                   help="processes sharing the seeds (0: one per core, at most one per seed)")
     t.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="override a preset value, e.g. clustering.eta_td=0.05")
     t.add_argument("--out", default="runs/train", help="output directory")
-    t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz;"
-                   " --episodes is the total")
+    t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoints/;"
+                   " --episodes is the total per seed")
     t.set_defaults(func=cmd_train)
 
     p = sub.add_parser("presets", help="list the preset names")

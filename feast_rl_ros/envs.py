@@ -101,9 +101,24 @@ class EnvBatch:
         self._reward = np.zeros(batch)
         self._term = np.zeros(batch, dtype=np.bool_)
         self._trunc = np.zeros(batch, dtype=np.bool_)
+        self._prev_end = [False] * batch
+        self.ep_len = [0] * batch
+        self.ep_ret = [0.0] * batch
+        self.steps = 0
+        self.finished: list[tuple[int, int, float]] = []
+        space = self.action_space
+        self._start = int(space.start) if isinstance(space, gym.spaces.Discrete) else \
+            np.asarray(space.start)
 
     def reset(self, resumed: bool = False) -> np.ndarray:
         """First observations (B, D): seeded, or (``resumed``) drawn from the restored RNGs."""
+        self._prev_end = [False] * self.batch
+        self.ep_len = [0] * self.batch
+        self.ep_ret = [0.0] * self.batch
+        self.finished = []
+        self._reward[:] = 0.0
+        self._term[:] = False
+        self._trunc[:] = False
         if self.native:
             obs, _ = self.venv.reset(seed=None if resumed else self.cfg.seed)
             self._obs[:] = np.asarray(obs, dtype=np.float64).reshape(self.batch, -1)
@@ -119,45 +134,75 @@ class EnvBatch:
         return [env.unwrapped for env in self.envs]
 
     def rng_state(self) -> list[dict]:
-        """JSON-able states of the envs' RNGs (for resuming a run)."""
+        """JSON-able states of the envs' RNGs (for resuming a run; one per env, or one for a
+        native vector env)."""
         return [e.np_random.bit_generator.state for e in self._generators()]
 
-    def restore_rng(self, states: list[dict] | None) -> None:
-        if not states:
-            return
-        for e, st in zip(self._generators(), states, strict=True):
+    def restore_rng(self, states: list[dict | None]) -> None:
+        for e, st in zip(self._generators(), states, strict=False):
+            if st is None:
+                continue
             rng = np.random.Generator(np.random.PCG64())
             rng.bit_generator.state = st
             e.np_random = rng
 
-    def step(self, actions: np.ndarray, ended: np.ndarray, active: np.ndarray
+    def step(self, actions: np.ndarray, active: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Step every env with ``actions`` (B, K); envs whose episode ``ended`` are reset instead
-        (reward 0); inactive envs are left alone (list mode).  Returns views that the next call
-        overwrites: (obs, reward, terminated, truncated)."""
+        """Step every active env with its action row of ``actions`` (B, K); an env whose episode
+        ended at the previous step is reset instead (reward 0, next-step autoreset).  Returns
+        views that the next call overwrites: (obs, reward, terminated, truncated).  Afterwards
+        :attr:`finished` lists ``(env, length, return)`` of the episodes that just ended (the
+        env's own rewards, before any terminal-reward replacement)."""
         cfg = self.cfg
+        obs_out, rew_out, term_out, trunc_out = self._obs, self._reward, self._term, self._trunc
+        prev_end, ep_len, ep_ret = self._prev_end, self.ep_len, self.ep_ret
+        finished: list[tuple[int, int, float]] = []
         if self.native:
             acts = actions[:, 0] if len(self.n_actions) == 1 else actions
-            acts = np.where(acts < 0, 0, acts)
-            obs, rew, term, trunc, _ = self.venv.step(acts)
-            self._obs[:] = np.asarray(obs, dtype=np.float64).reshape(self.batch, -1)
-            self._reward[:] = np.where(ended, 0.0, rew)
-            self._term[:] = term & ~ended
-            self._trunc[:] = trunc & ~ended
+            obs, rew, term, trunc, _ = self.venv.step(np.where(acts < 0, 0, acts))
+            obs_out[:] = np.asarray(obs, dtype=np.float64).reshape(self.batch, -1)
+            rew_out[:] = rew
+            term_out[:] = term
+            trunc_out[:] = trunc
+            for b in range(self.batch):
+                if prev_end[b]:
+                    rew_out[b], term_out[b], trunc_out[b] = 0.0, False, False
+                    prev_end[b] = False
+                    ep_len[b], ep_ret[b] = 0, 0.0
+                    continue
+                if active[b]:
+                    ep_len[b] += 1
+                    ep_ret[b] += float(rew_out[b])
+                    self.steps += 1
+                if term_out[b] or trunc_out[b]:
+                    prev_end[b] = True
+                    if active[b]:
+                        finished.append((b, ep_len[b], ep_ret[b]))
         else:
+            discrete = len(self.n_actions) == 1
             for b, env in enumerate(self.envs):
                 if not active[b]:
                     continue
-                if ended[b]:
+                if prev_end[b]:
                     obs, _ = env.reset()
                     r, te, tr = 0.0, False, False
+                    prev_end[b] = False
+                    ep_len[b], ep_ret[b] = 0, 0.0
                 else:
-                    obs, r, te, tr, _ = env.step(to_env_action(self.action_space, actions[b]))
-                self._obs[b] = np.asarray(obs, dtype=np.float64).ravel()
-                self._reward[b], self._term[b], self._trunc[b] = r, te, tr
+                    a = int(actions[b, 0]) + self._start if discrete else actions[b] + self._start
+                    obs, r, te, tr, _ = env.step(a)
+                    ep_len[b] += 1
+                    ep_ret[b] += float(r)
+                    self.steps += 1
+                    if te or tr:
+                        prev_end[b] = True
+                        finished.append((b, ep_len[b], ep_ret[b]))
+                obs_out[b] = obs
+                rew_out[b], term_out[b], trunc_out[b] = r, te, tr
         if cfg.replace_terminal_reward:
-            self._reward[self._term] = cfg.terminal_reward
-        return self._obs, self._reward, self._term, self._trunc
+            rew_out[term_out] = cfg.terminal_reward
+        self.finished = finished
+        return obs_out, rew_out, term_out, trunc_out
 
     def close(self) -> None:
         if self.native:

@@ -42,6 +42,15 @@ def _structural_change(old: Any, new: Any) -> list[str]:
             if not info.live and getattr(old, n) != getattr(new, n)]
 
 
+def _check_shapes(targets: dict[str, np.ndarray], arrays: dict[str, np.ndarray]) -> None:
+    for key, arr in targets.items():
+        if key not in arrays:
+            raise ValueError(f"checkpoint has no '{key}'")
+        if arrays[key].shape != arr.shape:
+            raise ValueError(f"checkpoint '{key}' has shape {arrays[key].shape}, this state needs"
+                             f" {arr.shape} (another preset or batch size?)")
+
+
 class ClusteringStage:
     """Clustering layers of one or many agents (paper section 2.1 and eqs. 13-14).
 
@@ -71,7 +80,8 @@ class ClusteringStage:
         ]
         self.episode = np.zeros(batch, dtype=np.int64)
         self.inputs = [np.zeros((batch, g, d)) for g, _, d in self.shapes]
-        self._rates: tuple[np.ndarray, np.ndarray, np.ndarray] = self._schedule()
+        self.rates = np.zeros((3, batch))  # eta, eta_th, theta_open of each agent (in place)
+        self._update_rates()
 
     def _init_agent(self, seed: int) -> list[LayerState]:
         rng = _rng(seed, CLUSTERING_STREAM)
@@ -91,15 +101,15 @@ class ClusteringStage:
         """Neurons of the last layer: the actor-critic layer's hidden states."""
         return self.shapes[-1][1]
 
-    def _schedule(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _update_rates(self) -> None:
+        """Scheduled eta, eta_th and theta_open of every agent for its episode count (Table 3)."""
         c = self.cfg
-        eta = schedules.decayed(c.eta, c.eta_decay_factor, c.eta_decay_episodes, self.episode,
-                                c.decay_mode)
-        eta_th = schedules.decayed(c.eta_th_value(), c.eta_decay_factor, c.eta_decay_episodes,
-                                   self.episode, c.decay_mode)
-        theta_open = schedules.decayed(c.theta_open, c.theta_open_decay_factor,
-                                       c.theta_open_decay_episodes, self.episode, c.decay_mode)
-        return eta, eta_th, theta_open
+        self.rates[0] = schedules.decayed(c.eta, c.eta_decay_factor, c.eta_decay_episodes,
+                                          self.episode, c.decay_mode)
+        self.rates[1] = schedules.decayed(c.eta_th_value(), c.eta_decay_factor,
+                                          c.eta_decay_episodes, self.episode, c.decay_mode)
+        self.rates[2] = schedules.decayed(c.theta_open, c.theta_open_decay_factor,
+                                          c.theta_open_decay_episodes, self.episode, c.decay_mode)
 
     def scale(self, obs: np.ndarray) -> np.ndarray:
         """Observations (B, D) to the layer's [0, 1] input space."""
@@ -117,7 +127,7 @@ class ClusteringStage:
             raise ValueError("observation contains NaN or infinity")
         if active is None:
             active = np.ones(self.batch, dtype=np.bool_)
-        eta, eta_th, theta_open = self._rates
+        eta, eta_th, theta_open = self.rates
         decay = 1.0 / self.cfg.tau_i
         all_eligible = self.cfg.trace_on == "eligible"
         x = self.scale(obs)
@@ -157,7 +167,7 @@ class ClusteringStage:
         for layer in self.layers:
             layer.trace[ended] = 0.0
         self.episode[ended] += 1
-        self._rates = self._schedule()
+        self._update_rates()
 
     def reconfigure(self, cfg: ClusteringConfig) -> None:
         """Take new live hyperparameters (effective at the next step); structural ones must not
@@ -168,7 +178,7 @@ class ClusteringStage:
             raise ParamError(f"{changed} cannot change while running (they fix the layer shapes);"
                              " restart the node with the new value")
         self.cfg = cfg
-        self._rates = self._schedule()
+        self._update_rates()
 
     # -- checkpointing -------------------------------------------------------------------------
     def state_arrays(self) -> dict[str, np.ndarray]:
@@ -179,23 +189,12 @@ class ClusteringStage:
         return out
 
     def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
-        new_layers = []
-        for i, layer in enumerate(self.layers):
-            fields = {}
-            for name, arr in layer._asdict().items():
-                key = f"layer{i}.{name}"
-                if key not in arrays:
-                    raise ValueError(f"checkpoint has no '{key}'")
-                if arrays[key].shape != arr.shape:
-                    raise ValueError(f"checkpoint '{key}' has shape {arrays[key].shape}, this"
-                                     f" layer needs {arr.shape}")
-                fields[name] = np.array(arrays[key], dtype=arr.dtype)
-            new_layers.append(LayerState(**fields))
-        if arrays["episode"].shape != self.episode.shape:
-            raise ValueError(f"checkpoint is for {arrays['episode'].shape[0]} agents, not {self.batch}")
-        self.layers = new_layers
-        self.episode = np.array(arrays["episode"], dtype=np.int64)
-        self._rates = self._schedule()
+        """Copy a checkpoint's arrays into the state (in place); checks every shape first."""
+        targets = dict(self.state_arrays())
+        _check_shapes(targets, arrays)
+        for key, arr in targets.items():
+            arr[...] = arrays[key]
+        self._update_rates()
 
 
 class ActorCriticStage:
@@ -217,28 +216,43 @@ class ActorCriticStage:
         self.episode = np.zeros(batch, dtype=np.int64)
         self._rngs = [_rng(cfg.seed + b, ACTOR_CRITIC_STREAM) for b in range(batch)]
         self._noise = np.zeros((batch, NOISE_BLOCK, self.n_actions.size, 2))
-        self._noise_pos = NOISE_BLOCK
-        self._eps = self._epsilon()
+        self._noise_pos = np.full(batch, NOISE_BLOCK, dtype=np.int64)  # next unused draw per agent
+        self._aligned = True  # all agents at the same position (always, unless loaded otherwise)
+        self.eps = np.zeros(batch)  # epsilon of each agent (in place)
+        self._update_epsilon()
         self._delta = np.zeros(batch)
         self._action = np.zeros((batch, self.n_actions.size), dtype=np.int64)
 
-    def _epsilon(self) -> np.ndarray:
+    def _update_epsilon(self) -> None:
+        """Exploration probability of every agent for its episode count (eq. 7)."""
         c = self.cfg
-        return schedules.epsilon(c.epsilon_min, c.epsilon_decay_episodes, self.episode,
-                                 c.epsilon_decay_mode)
+        self.eps[:] = schedules.epsilon(c.epsilon_min, c.epsilon_decay_episodes, self.episode,
+                                        c.epsilon_decay_mode)
 
-    @property
-    def epsilon(self) -> np.ndarray:
-        """Current exploration probability of each agent."""
-        return self._eps
-
-    def _draw(self) -> np.ndarray:
-        if self._noise_pos >= NOISE_BLOCK:
-            for b, rng in enumerate(self._rngs):
-                self._noise[b] = rng.random((NOISE_BLOCK, self.n_actions.size, 2))
-            self._noise_pos = 0
-        u = self._noise[:, self._noise_pos]
-        self._noise_pos += 1
+    def _draw(self, active: np.ndarray | None = None) -> np.ndarray:
+        """(B, K, 2) uniform draws: agent ``b`` reads its own generator's stream in blocks, one
+        draw per step in which it is active (so pausing an agent does not shift its stream)."""
+        pos = self._noise_pos
+        if active is not None:
+            self._aligned = False
+        if self._aligned:
+            p = int(pos[0])
+            if p >= NOISE_BLOCK:
+                for b, rng in enumerate(self._rngs):
+                    self._noise[b] = rng.random((NOISE_BLOCK, self.n_actions.size, 2))
+                p = 0
+            pos[:] = p + 1
+            return self._noise[:, p]
+        for b in np.flatnonzero(pos >= NOISE_BLOCK):
+            self._noise[b] = self._rngs[b].random((NOISE_BLOCK, self.n_actions.size, 2))
+            pos[b] = 0
+        u = self._noise[np.arange(self.batch), pos]
+        if active is None:
+            pos += 1
+        else:
+            pos[active] += 1
+        if pos.min() == pos.max():
+            self._aligned = True
         return u
 
     def step(self, winner: np.ndarray, reward: np.ndarray, terminated: np.ndarray,
@@ -262,14 +276,14 @@ class ActorCriticStage:
         if active is None:
             active = np.ones(self.batch, dtype=np.bool_)
         c, s = self.cfg, self.state
-        u = self._draw()
+        u = self._draw(None if active.all() else active)
         ac_step(s.w_v, s.c_c, s.w_a, s.c_a, s.prev_j, s.prev_a, s.has_prev, winner, reward,
                 terminated, ended, c.gamma, c.critic_lr, c.actor_lr, 1.0 / c.tau_c, 1.0 / c.tau_a,
-                c.trace_gamma, self._eps, self.n_actions, u, active, self._delta, self._action)
+                c.trace_gamma, self.eps, self.n_actions, u, active, self._delta, self._action)
         done = ended & active
         if done.any():
             self.episode[done] += 1
-            self._eps = self._epsilon()
+            self._update_epsilon()
         return self._delta.copy(), self._action.copy()
 
     def reconfigure(self, cfg: ActorCriticConfig) -> None:
@@ -278,60 +292,118 @@ class ActorCriticStage:
         if changed:
             raise ParamError(f"{changed} cannot change while running; restart with the new value")
         self.cfg = cfg
-        self._eps = self._epsilon()
+        self._update_epsilon()
 
     # -- checkpointing -------------------------------------------------------------------------
     def state_arrays(self) -> dict[str, np.ndarray]:
         out = {f"ac.{k}": v for k, v in self.state._asdict().items()}
         out["ac.episode"] = self.episode
         out["ac.noise"] = self._noise
-        out["ac.noise_pos"] = np.array(self._noise_pos)
+        out["ac.noise_pos"] = self._noise_pos
         return out
 
     def rng_states(self) -> list[dict]:
         return [rng.bit_generator.state for rng in self._rngs]
 
     def load_state_arrays(self, arrays: dict[str, np.ndarray], rng_states: list[dict]) -> None:
-        fields = {}
-        for k, v in self.state._asdict().items():
-            key = f"ac.{k}"
-            if key not in arrays:
-                raise ValueError(f"checkpoint has no '{key}'")
-            if arrays[key].shape != v.shape:
-                raise ValueError(f"checkpoint '{key}' has shape {arrays[key].shape}, this actor-critic"
-                                 f" needs {v.shape}")
-            fields[k] = np.array(arrays[key], dtype=v.dtype)
-        if len(rng_states) != self.batch or arrays["ac.noise"].shape != self._noise.shape:
-            raise ValueError("checkpoint noise state does not match this actor-critic")
-        self.state = ActorCriticState(**fields)
-        self.episode = np.array(arrays["ac.episode"], dtype=np.int64)
-        self._noise = np.array(arrays["ac.noise"])
-        self._noise_pos = int(arrays["ac.noise_pos"])
+        """Copy a checkpoint's arrays and RNG states in (in place); checks every shape first."""
+        targets = self.state_arrays()
+        _check_shapes(targets, arrays)
+        if len(rng_states) != self.batch:
+            raise ValueError(f"checkpoint has noise for {len(rng_states)} agents, not {self.batch}")
+        for key, arr in targets.items():
+            arr[...] = arrays[key]
+        self._aligned = bool(np.all(self._noise_pos == self._noise_pos[0]))
         for rng, st in zip(self._rngs, rng_states, strict=True):
             rng.bit_generator.state = st
-        self._eps = self._epsilon()
+        self._update_epsilon()
+
+
+# Fields of the fused kernel's arenas, in order.  Every state array of the two stages of an
+# :class:`Agent` is a view into one of three flat buffers (float, int, bool), so the compiled step
+# receives three buffers and a layout table instead of forty arrays (numba's per-argument cost
+# would otherwise exceed the learning work itself).
+F_FIELDS = ("w0", "th0", "tr0", "xt0", "w1", "th1", "tr1", "xt1", "x0", "x1", "w_v", "c_c", "w_a",
+            "c_a", "low", "high", "rates", "eps", "delta", "hyper")
+I_FIELDS = ("wins0", "win0", "wins1", "win1", "prev_j", "prev_a", "n_actions", "action", "winner",
+            "episode_c", "episode_a")
+B_FIELDS = ("el0", "el1", "has_prev", "active", "ended")
+N_HYPER = 15
+
+
+class Arena:
+    """Flat float / int / bool buffers holding named arrays, with a (fields, 5) layout table of
+    ``offset, d0, d1, d2, d3`` (unused trailing dims are 1)."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], order: tuple[str, ...], dtype: type) -> None:
+        sizes = [int(np.prod(arrays[n].shape)) for n in order]
+        self.buf = np.zeros(max(1, sum(sizes)), dtype=dtype)
+        self.layout = np.ones((len(order), 5), dtype=np.int64)
+        self.views: dict[str, np.ndarray] = {}
+        off = 0
+        for row, (name, size) in enumerate(zip(order, sizes, strict=True)):
+            arr = arrays[name]
+            view = self.buf[off:off + size].reshape(arr.shape)
+            view[...] = arr
+            self.views[name] = view
+            self.layout[row, 0] = off
+            self.layout[row, 1:1 + arr.ndim] = arr.shape
+            off += size
 
 
 @kernel
-def fused_step(obs: np.ndarray, low: np.ndarray, high: np.ndarray, clip: bool,
-               n_layers: int, x0: np.ndarray, x1: np.ndarray, n0: int,
-               w0: np.ndarray, th0: np.ndarray, tr0: np.ndarray, xt0: np.ndarray, wins0: np.ndarray,
-               win0: np.ndarray, el0: np.ndarray,
-               w1: np.ndarray, th1: np.ndarray, tr1: np.ndarray, xt1: np.ndarray, wins1: np.ndarray,
-               win1: np.ndarray, el1: np.ndarray,
-               eta: np.ndarray, eta_th: np.ndarray, theta_open: np.ndarray, trace_decay: float,
-               trace_all_eligible: bool, learn: bool, eta_td: float, use_stored: bool,
-               td_clip: bool, ac: ActorCriticState, reward: np.ndarray, terminated: np.ndarray,
-               truncated: np.ndarray, gamma: float, eta_c: float, eta_a: float, decay_c: float,
-               decay_a: float, trace_gamma: bool, eps: np.ndarray, n_actions: np.ndarray,
-               u: np.ndarray, active: np.ndarray, delta: np.ndarray, action: np.ndarray,
-               ended: np.ndarray, winner: np.ndarray) -> int:
-    """:meth:`Agent.step` for one or two clustering layers in a single compiled call: the same
-    kernels (:func:`layer_step`, :func:`ac_step`, :func:`td_modulate`) in the same order.
+def _f1(buf, lay, i):
+    o = lay[i, 0]
+    return buf[o:o + lay[i, 1]]
 
-    Returns 0, or 1 (nothing changed) if an observation or a reward of an active agent is not
-    finite.
+
+@kernel
+def _f2(buf, lay, i):
+    o = lay[i, 0]
+    return buf[o:o + lay[i, 1] * lay[i, 2]].reshape((lay[i, 1], lay[i, 2]))
+
+
+@kernel
+def _f3(buf, lay, i):
+    o = lay[i, 0]
+    return buf[o:o + lay[i, 1] * lay[i, 2] * lay[i, 3]].reshape((lay[i, 1], lay[i, 2], lay[i, 3]))
+
+
+@kernel
+def _f4(buf, lay, i):
+    o = lay[i, 0]
+    n = lay[i, 1] * lay[i, 2] * lay[i, 3] * lay[i, 4]
+    return buf[o:o + n].reshape((lay[i, 1], lay[i, 2], lay[i, 3], lay[i, 4]))
+
+
+@kernel
+def fused_step(obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
+               u: np.ndarray, fb: np.ndarray, fl: np.ndarray, ib: np.ndarray, il: np.ndarray,
+               bb: np.ndarray, bl: np.ndarray) -> int:
+    """:meth:`Agent.step` in one compiled call: the same kernels as the stages
+    (:func:`layer_step`, :func:`ac_step`, :func:`td_modulate`) in the same order, on views of the
+    arenas (field order :data:`F_FIELDS`, :data:`I_FIELDS`, :data:`B_FIELDS`).
+
+    Returns 0; 1 (nothing changed) if an observation or reward of an active agent is not finite;
+    ``-n`` when ``n`` agents ended an episode (their neuron traces are already cleared).
     """
+    w0, th0, tr0, xt0 = _f4(fb, fl, 0), _f3(fb, fl, 1), _f3(fb, fl, 2), _f4(fb, fl, 3)
+    w1, th1, tr1, xt1 = _f4(fb, fl, 4), _f3(fb, fl, 5), _f3(fb, fl, 6), _f4(fb, fl, 7)
+    x0, x1 = _f3(fb, fl, 8), _f3(fb, fl, 9)
+    w_v, c_c, w_a, c_a = _f2(fb, fl, 10), _f2(fb, fl, 11), _f4(fb, fl, 12), _f4(fb, fl, 13)
+    low, high, rates, eps = _f1(fb, fl, 14), _f1(fb, fl, 15), _f2(fb, fl, 16), _f1(fb, fl, 17)
+    delta, hp = _f1(fb, fl, 18), _f1(fb, fl, 19)
+    wins0, win0, wins1, win1 = _f3(ib, il, 0), _f2(ib, il, 1), _f3(ib, il, 2), _f2(ib, il, 3)
+    prev_j, prev_a, n_actions = _f1(ib, il, 4), _f2(ib, il, 5), _f1(ib, il, 6)
+    action, winner = _f2(ib, il, 7), _f1(ib, il, 8)
+    el0, el1, has_prev = _f2(bb, bl, 0), _f2(bb, bl, 1), _f1(bb, bl, 2)
+    active, ended = _f1(bb, bl, 3), _f1(bb, bl, 4)
+    clip, n_layers, n0 = hp[0] > 0.5, int(hp[1]), int(hp[2])
+    trace_decay, all_eligible, learn = hp[3], hp[4] > 0.5, hp[5] > 0.5
+    eta_td, use_stored, td_clip = hp[6], hp[7] > 0.5, hp[8] > 0.5
+    gamma, eta_c, eta_a, decay_c, decay_a, trace_gamma = hp[9], hp[10], hp[11], hp[12], hp[13], \
+        hp[14] > 0.5
+
     n_batch, dim = obs.shape
     for b in range(n_batch):
         if active[b]:
@@ -340,7 +412,6 @@ def fused_step(obs: np.ndarray, low: np.ndarray, high: np.ndarray, clip: bool,
             for k in range(dim):
                 if not np.isfinite(obs[b, k]):
                     return 1
-    g0 = x0.shape[1]
     d0 = x0.shape[2]
     for b in range(n_batch):
         for k in range(dim):
@@ -350,12 +421,12 @@ def fused_step(obs: np.ndarray, low: np.ndarray, high: np.ndarray, clip: bool,
                 if clip:
                     z = min(max(z, 0.0), 1.0)
             x0[b, k // d0, k % d0] = z
-    layer_step(w0, th0, tr0, xt0, wins0, win0, el0, x0, eta, eta_th, theta_open, trace_decay,
-               trace_all_eligible, learn, active)
+    layer_step(w0, th0, tr0, xt0, wins0, win0, el0, x0, rates[0], rates[1], rates[2], trace_decay,
+               all_eligible, learn, active)
     if n_layers == 2:
         multi_hot(win0, n0, x1)
-        layer_step(w1, th1, tr1, xt1, wins1, win1, el1, x1, eta, eta_th, theta_open, trace_decay,
-                   trace_all_eligible, learn, active)
+        layer_step(w1, th1, tr1, xt1, wins1, win1, el1, x1, rates[0], rates[1], rates[2],
+                   trace_decay, all_eligible, learn, active)
         for b in range(n_batch):
             winner[b] = win1[b, 0]
     else:
@@ -363,9 +434,8 @@ def fused_step(obs: np.ndarray, low: np.ndarray, high: np.ndarray, clip: bool,
             winner[b] = win0[b, 0]
     for b in range(n_batch):
         ended[b] = terminated[b] or truncated[b]
-    ac_step(ac.w_v, ac.c_c, ac.w_a, ac.c_a, ac.prev_j, ac.prev_a, ac.has_prev, winner, reward,
-            terminated, ended, gamma, eta_c, eta_a, decay_c, decay_a, trace_gamma, eps, n_actions,
-            u, active, delta, action)
+    ac_step(w_v, c_c, w_a, c_a, prev_j, prev_a, has_prev, winner, reward, terminated, ended, gamma,
+            eta_c, eta_a, decay_c, decay_a, trace_gamma, eps, n_actions, u, active, delta, action)
     if eta_td > 0.0 and learn:
         td_modulate(w0, th0, tr0, xt0, x0, delta, eta_td, use_stored, td_clip, active)
         if n_layers == 2:
@@ -374,15 +444,12 @@ def fused_step(obs: np.ndarray, low: np.ndarray, high: np.ndarray, clip: bool,
     for b in range(n_batch):
         if ended[b] and active[b]:
             n_ended += 1
-            for gi in range(g0):
-                for i in range(tr0.shape[2]):
-                    tr0[b, gi, i] = 0.0
+            tr0[b] = 0.0
             if n_layers == 2:
-                for i in range(tr1.shape[2]):
-                    tr1[b, 0, i] = 0.0
+                tr1[b] = 0.0
         else:
             ended[b] = False
-    return 0 if n_ended == 0 else -n_ended
+    return -n_ended
 
 
 class Agent:
@@ -390,7 +457,9 @@ class Agent:
 
     :meth:`step` runs, in order: clustering of the new observation, the actor-critic step with
     the reward of the transition into it, and the TD modulation of the clustering layers by the
-    TD error just computed, the same order as the lock-step ROS pipeline.
+    TD error just computed, the same order as the lock-step ROS pipeline.  With one or two
+    clustering layers the step is one compiled call over the stages' own arrays (which live in
+    shared buffers); with more layers it goes stage by stage.
     """
 
     def __init__(self, clustering: ClusteringConfig, actor_critic: ActorCriticConfig, obs_dim: int,
@@ -400,24 +469,73 @@ class Agent:
                                              batch)
         self.batch = batch
         self._dims = (batch, obs_dim)
-        self._delta = np.zeros(batch)
-        self._action = np.zeros((batch, self.actor_critic.n_actions.size), dtype=np.int64)
-        self._winner = np.zeros(batch, dtype=np.int64)
-        self._ended = np.zeros(batch, dtype=np.bool_)
-        self._all = np.ones(batch, dtype=np.bool_)
-        cs = self.clustering
-        self._low = cs._low if cs._low is not None else np.zeros(0)
-        self._high = cs._high if cs._high is not None else np.zeros(0)
-        self._fused = len(cs.layers) <= 2
+        self._fused = len(self.clustering.layers) <= 2
+        if self._fused:
+            self._build_arenas()
+
+    def _build_arenas(self) -> None:
+        cs, acs = self.clustering, self.actor_critic
+        B = self.batch
+        l0 = cs.layers[0]
+        two = len(cs.layers) == 2
+        l1 = cs.layers[1] if two else LayerState(
+            np.zeros((B, 1, 1, 1)), np.zeros((B, 1, 1)), np.zeros((B, 1, 1)), np.zeros((B, 1, 1, 1)),
+            np.zeros((B, 1, 1), np.int64), np.zeros((B, 1), np.int64), np.zeros((B, 1), np.bool_))
+        s = acs.state
+        floats = {"w0": l0.w, "th0": l0.theta, "tr0": l0.trace, "xt0": l0.x_trace, "w1": l1.w,
+                  "th1": l1.theta, "tr1": l1.trace, "xt1": l1.x_trace, "x0": cs.inputs[0],
+                  "x1": cs.inputs[1] if two else np.zeros((B, 1, 1)), "w_v": s.w_v, "c_c": s.c_c,
+                  "w_a": s.w_a, "c_a": s.c_a,
+                  "low": cs._low if cs._low is not None else np.zeros(0),
+                  "high": cs._high if cs._high is not None else np.zeros(0),
+                  "rates": cs.rates, "eps": acs.eps, "delta": np.zeros(B), "hyper": np.zeros(N_HYPER)}
+        ints = {"wins0": l0.wins, "win0": l0.winner, "wins1": l1.wins, "win1": l1.winner,
+                "prev_j": s.prev_j, "prev_a": s.prev_a, "n_actions": acs.n_actions,
+                "action": np.zeros((B, acs.n_actions.size), np.int64), "winner": np.zeros(B, np.int64),
+                "episode_c": cs.episode, "episode_a": acs.episode}
+        bools = {"el0": l0.eligible, "el1": l1.eligible, "has_prev": s.has_prev,
+                 "active": np.ones(B, np.bool_), "ended": np.zeros(B, np.bool_)}
+        self._fa = Arena(floats, F_FIELDS, np.float64)
+        self._ia = Arena(ints, I_FIELDS, np.int64)
+        self._ba = Arena(bools, B_FIELDS, np.bool_)
+        f, i, b = self._fa.views, self._ia.views, self._ba.views
+        # the stages now work on the arena views: every later write is in place
+        cs.layers[0] = LayerState(f["w0"], f["th0"], f["tr0"], f["xt0"], i["wins0"], i["win0"],
+                                  b["el0"])
+        if two:
+            cs.layers[1] = LayerState(f["w1"], f["th1"], f["tr1"], f["xt1"], i["wins1"], i["win1"],
+                                      b["el1"])
+            cs.inputs[1] = f["x1"]
+        cs.inputs[0] = f["x0"]
+        cs.rates, cs.episode = f["rates"], i["episode_c"]
+        if cs._low is not None:
+            cs._low, cs._high = f["low"], f["high"]
+        acs.state = ActorCriticState(f["w_v"], f["c_c"], f["w_a"], f["c_a"], i["prev_j"],
+                                     i["prev_a"], b["has_prev"])
+        acs.eps, acs.episode, acs.n_actions = f["eps"], i["episode_a"], i["n_actions"]
+        self._hyper_for: tuple[object, object] | None = None
+
+    def _hyper(self) -> None:
+        """Pack the scalar settings for the kernel (again whenever a stage got a new config)."""
+        c, a = self.clustering.cfg, self.actor_critic.cfg
+        if self._hyper_for == (c, a):
+            return
+        self._fa.views["hyper"][:] = (
+            c.clip_obs, len(self.clustering.layers), self.clustering.shapes[0][1], 1.0 / c.tau_i,
+            c.trace_on == "eligible", c.learn, c.eta_td, c.td_input == "stored", c.td_clip,
+            a.gamma, a.critic_lr, a.actor_lr, 1.0 / a.tau_c, 1.0 / a.tau_a, a.trace_gamma)
+        self._hyper_for = (c, a)
 
     def step(self, obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray,
              truncated: np.ndarray, active: np.ndarray | None = None
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One environment step for every agent; returns (actions (B, K), TD error (B,), winner (B,)).
 
+        ``active`` (B,) pauses the agents where it is false (``None``: all active, the fast path).
         ``reward``, ``terminated``, ``truncated`` describe the transition that produced ``obs``
         (zeros and false at an episode's first observation).  Where ``terminated | truncated`` the
-        returned action is -1 and the episode's traces are cleared.
+        returned action is -1 and the episode's traces are cleared.  The returned arrays are
+        overwritten by the next call.
         """
         if not self._fused:
             return self._step_stages(obs, reward, terminated, truncated, active)
@@ -425,33 +543,24 @@ class Agent:
             obs = np.asarray(obs, dtype=np.float64)
             if obs.shape != self._dims:
                 raise ValueError(f"observation of shape {obs.shape}, expected {self._dims}")
-        cs, acs = self.clustering, self.actor_critic
-        c, a = cs.cfg, acs.cfg
-        l0 = cs.layers[0]
-        l1 = cs.layers[1] if len(cs.layers) == 2 else l0
-        x1 = cs.inputs[1] if len(cs.layers) == 2 else cs.inputs[0]
-        eta, eta_th, theta_open = cs._rates
-        status = fused_step(
-            obs, self._low, self._high, c.clip_obs, len(cs.layers), cs.inputs[0], x1,
-            cs.shapes[0][1], l0.w, l0.theta, l0.trace, l0.x_trace, l0.wins, l0.winner, l0.eligible,
-            l1.w, l1.theta, l1.trace, l1.x_trace, l1.wins, l1.winner, l1.eligible,
-            eta, eta_th, theta_open, 1.0 / c.tau_i, c.trace_on == "eligible", c.learn, c.eta_td,
-            c.td_input == "stored", c.td_clip, acs.state,
-            np.asarray(reward, dtype=np.float64).reshape(self.batch),
-            np.asarray(terminated, dtype=np.bool_).reshape(self.batch),
-            np.asarray(truncated, dtype=np.bool_).reshape(self.batch),
-            a.gamma, a.critic_lr, a.actor_lr, 1.0 / a.tau_c, 1.0 / a.tau_a, a.trace_gamma,
-            acs._eps, acs.n_actions, acs._draw(), self._all if active is None else active,
-            self._delta, self._action, self._ended, self._winner)
+        B = self.batch
+        reward = np.asarray(reward, dtype=np.float64).reshape(B)
+        terminated = np.asarray(terminated, dtype=np.bool_).reshape(B)
+        truncated = np.asarray(truncated, dtype=np.bool_).reshape(B)
+        self._hyper()
+        self._ba.views["active"][:] = True if active is None else active
+        fa, ia, ba = self._fa, self._ia, self._ba
+        status = fused_step(obs, reward, terminated, truncated, self.actor_critic._draw(active),
+                            fa.buf, fa.layout, ia.buf, ia.layout, ba.buf, ba.layout)
         if status == 1:
             raise ValueError("observation or reward contains NaN or infinity")
         if status < 0:
-            ended = self._ended
-            cs.episode[ended] += 1
-            cs._rates = cs._schedule()
-            acs.episode[ended] += 1
-            acs._eps = acs._epsilon()
-        return self._action, self._delta, self._winner
+            ended = ba.views["ended"]
+            self.clustering.episode[ended] += 1
+            self.clustering._update_rates()
+            self.actor_critic.episode[ended] += 1
+            self.actor_critic._update_epsilon()
+        return ia.views["action"], fa.views["delta"], ia.views["winner"]
 
     def _step_stages(self, obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray,
                      truncated: np.ndarray, active: np.ndarray | None

@@ -125,11 +125,28 @@ def actor_critic_state(stage: ActorCriticStage) -> tuple[dict[str, np.ndarray], 
                                   "rng": stage.rng_states(), "batch": stage.batch}
 
 
-def save_agent(path: str | os.PathLike, agent: Agent, extra: dict[str, Any] | None = None) -> Path:
-    """Write the whole agent: weights, thresholds, traces, schedules and RNG state."""
+def agent_state(agent: Agent, index: int | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Arrays and metadata of the whole agent, or of agent ``index`` of its batch alone (as a
+    single agent whose seed is ``seed + index``)."""
     ca, cm = clustering_state(agent.clustering)
     aa, am = actor_critic_state(agent.actor_critic)
-    return save_arrays(path, {**ca, **aa}, {**cm, **am, "kind": "agent", **(extra or {})})
+    arrays, meta = {**ca, **aa}, {**cm, **am, "kind": "agent"}
+    if index is None:
+        return arrays, meta
+    arrays = {k: v[index:index + 1] for k, v in arrays.items()}
+    meta["clustering"] = {**meta["clustering"], "seed": meta["clustering"]["seed"] + index}
+    meta["actor_critic"] = {**meta["actor_critic"], "seed": meta["actor_critic"]["seed"] + index}
+    meta["rng"] = [meta["rng"][index]]
+    meta["batch"] = 1
+    return arrays, meta
+
+
+def save_agent(path: str | os.PathLike, agent: Agent, extra: dict[str, Any] | None = None,
+               index: int | None = None) -> Path:
+    """Write the whole agent (or agent ``index`` of the batch): weights, thresholds, traces,
+    schedules and RNG state."""
+    arrays, meta = agent_state(agent, index)
+    return save_arrays(path, arrays, {**meta, **(extra or {})})
 
 
 def restore_clustering(stage: ClusteringStage, arrays: dict[str, np.ndarray], meta: dict[str, Any]
@@ -159,6 +176,23 @@ def load_agent(path: str | os.PathLike) -> tuple[Agent, dict[str, Any]]:
                   meta["obs_dim"], meta["n_actions"], meta["batch"])
     restore_into(agent, arrays, meta)
     return agent, meta
+
+
+def load_agents(paths: list[Path]) -> tuple[Agent, list[dict[str, Any]]]:
+    """One batched :class:`Agent` from single-agent checkpoints (one per seed), in order."""
+    loaded = [load_with_fallback(p)[:2] for p in paths]
+    metas = [m for _, m in loaded]
+    first = metas[0]
+    for p, m in zip(paths, metas, strict=True):
+        if m.get("kind") != "agent" or m["batch"] != 1:
+            raise CheckpointError(f"{p}: not a single-agent checkpoint")
+        if m["obs_dim"] != first["obs_dim"] or m["n_actions"] != first["n_actions"]:
+            raise CheckpointError(f"{p}: another observation or action size than {paths[0]}")
+    agent = Agent(ClusteringConfig(**first["clustering"]), ActorCriticConfig(**first["actor_critic"]),
+                  first["obs_dim"], first["n_actions"], len(paths))
+    arrays = {k: np.concatenate([a[k] for a, _ in loaded]) for k in loaded[0][0]}
+    restore_into(agent, arrays, {**first, "rng": [m["rng"][0] for m in metas]})
+    return agent, metas
 
 
 def restore_into(agent: Agent, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:

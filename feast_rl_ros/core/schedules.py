@@ -23,10 +23,8 @@ def decayed(v0: float, factor: float, decay_episodes: float, episode: np.ndarray
     """``v0`` decayed to ``v0 * factor`` over ``decay_episodes`` episodes (Table 3 "decay factor",
     "decay time"); ``episode`` is each agent's count of finished episodes."""
     episode = np.asarray(episode, dtype=np.float64)
-    if decay_episodes <= 0:  # no decay time: the decayed value from the start
-        frac = np.ones_like(episode)
-    else:
-        frac = np.minimum(episode / decay_episodes, 1.0)
+    # no decay time: the decayed value from the start
+    frac = np.ones_like(episode) if decay_episodes <= 0 else np.minimum(episode / decay_episodes, 1.0)
     if mode == "linear":
         return v0 * (1.0 - (1.0 - factor) * frac)
     if mode == "exponential":

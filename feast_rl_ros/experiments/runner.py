@@ -1,8 +1,11 @@
 """Train agents on gymnasium envs: the loop behind ``feast-rl train`` and every experiment.
 
-One call trains ``seeds`` independent agents at once (a batch axis through the whole learner)
-and records every episode's length and return.  The loop per step is the paper's signal flow:
-observation -> clustering -> actor-critic (TD error, action) -> TD modulation -> env.
+One call trains ``seeds`` independent agents: in each worker process they are one batch (a
+leading axis through the whole learner), and ``workers`` processes share the seeds between the
+machine's cores.  With one env per seed (the default), seed ``s`` gives exactly the episodes of a
+single run with seed ``s``, whatever the batch or the number of workers.  The loop per step is the
+paper's signal flow: observation -> clustering -> actor-critic (TD error, action) -> TD
+modulation -> env.
 """
 
 from __future__ import annotations
@@ -10,6 +13,9 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import multiprocessing as mp
+import os
+import queue
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -20,21 +26,28 @@ import numpy as np
 
 from ..config import Preset
 from ..core.agent import Agent
-from ..core.checkpoint import load_with_fallback, restore_into, save_agent
+from ..core.checkpoint import agent_state, load_agents, save_arrays
 from ..envs import EnvBatch, finite_bounds
 
 CSV_COLUMNS = ("seed", "episode", "length", "return")
+EpisodeCallback = Callable[[int, int, int, float], None]
 
 
 @dataclass
 class RunResult:
-    """Episode lengths and returns of every agent: ``lengths[b]`` is a list per episode."""
+    """Episode lengths and returns of every seed: ``lengths[i]`` lists seed ``seeds[i]``'s episodes.
+
+    ``states[i]`` is that seed's checkpoint (arrays, metadata); ``agent`` the trained batch when
+    the run happened in this process.
+    """
 
     seeds: list[int]
     lengths: list[list[int]] = field(default_factory=list)
     returns: list[list[float]] = field(default_factory=list)
     steps: int = 0
     seconds: float = 0.0
+    states: list[tuple[dict[str, np.ndarray], dict[str, Any]]] = field(default_factory=list)
+    agent: Agent | None = None
 
     def matrix(self, what: str = "length") -> np.ndarray:
         """(seeds, episodes) array, cut to the shortest run."""
@@ -43,19 +56,18 @@ class RunResult:
         return np.array([r[:n] for r in rows], dtype=np.float64)
 
     def last_mean(self, n: int) -> float:
-        m = self.matrix()
-        return float(m[:, -n:].mean())
+        return float(self.matrix()[:, -n:].mean())
 
     def per_seed_last_mean(self, n: int) -> np.ndarray:
         return self.matrix()[:, -n:].mean(axis=1)
 
 
-def resolve_bounds(preset: Preset, env: EnvBatch) -> Preset:
+def resolve_bounds(preset: Preset, space: Any) -> Preset:
     """Fill empty ``obs_low``/``obs_high`` from the env's Box when it is bounded."""
     c = preset.clustering
     if c.obs_low:
         return preset
-    bounds = finite_bounds(env.observation_space)
+    bounds = finite_bounds(space)
     if bounds is None:
         raise ValueError(f"{preset.env.env_id} has unbounded observations: set 'obs_low' and"
                          " 'obs_high' in the preset's clustering section")
@@ -63,80 +75,134 @@ def resolve_bounds(preset: Preset, env: EnvBatch) -> Preset:
         c, obs_low=bounds[0], obs_high=bounds[1]))
 
 
-def make_agent(preset: Preset, env: EnvBatch, batch: int) -> Agent:
-    return Agent(preset.clustering, preset.actor_critic, env.obs_dim, env.n_actions, batch)
+def seed_checkpoint(out: Path, seed: int) -> Path:
+    return out / "checkpoints" / f"seed_{seed}.npz"
 
 
-def train(preset: Preset, episodes: int, seeds: int = 1, native: bool | None = None,
-          on_episode: Callable[[int, int, int, float], None] | None = None,
-          resume: Path | None = None, agent: Agent | None = None) -> tuple[RunResult, Agent, EnvBatch]:
-    """Train ``seeds`` agents, seeded ``preset``'s seed + b, for ``episodes`` episodes each.
-
-    ``native`` selects gymnasium's own vectorized env when it has one (default: when
-    ``seeds > 1``).  ``on_episode(seed_index, episode, length, return)`` is called as episodes end.
-    ``resume``: a checkpoint written by :func:`save_run`; its agents continue where they stopped
-    and ``episodes`` counts the total.
-    """
-    if native is None:
-        native = seeds > 1
-    env = EnvBatch(preset.env, seeds, native=native)
-    preset = resolve_bounds(preset, env)
-    base = preset.env.seed
-    result = RunResult(seeds=[base + b for b in range(seeds)],
-                       lengths=[[] for _ in range(seeds)], returns=[[] for _ in range(seeds)])
-    if agent is None:
-        agent = make_agent(preset, env, seeds)
+def _run_batch(preset: Preset, episodes: int, seeds: list[int], native: bool,
+               on_episode: EpisodeCallback | None, resume: Path | None) -> RunResult:
+    """Train the consecutive ``seeds`` as one batch in this process."""
+    preset = preset.with_seed(seeds[0])
+    batch = len(seeds)
+    env = EnvBatch(preset.env, batch, native=native)
+    preset = resolve_bounds(preset, env.observation_space)
+    result = RunResult(seeds=list(seeds), lengths=[[] for _ in seeds], returns=[[] for _ in seeds])
     if resume is not None:
-        arrays, meta, _ = load_with_fallback(resume)
-        restore_into(agent, arrays, meta)
-        result.lengths = [list(map(int, r)) for r in meta["lengths"]]
-        result.returns = [list(map(float, r)) for r in meta["returns"]]
-        env.restore_rng(meta.get("env_rng"))
+        agent, metas = load_agents([seed_checkpoint(resume, s) for s in seeds])
+        if agent.clustering.obs_dim != env.obs_dim:
+            raise ValueError(f"{resume}: checkpoints are for {agent.clustering.obs_dim}-dimensional"
+                             f" observations, {preset.env.env_id} has {env.obs_dim}")
+        agent.clustering.reconfigure(dataclasses.replace(
+            preset.clustering, seed=agent.clustering.cfg.seed))
+        agent.actor_critic.reconfigure(dataclasses.replace(
+            preset.actor_critic, seed=agent.actor_critic.cfg.seed))
+        result.lengths = [list(map(int, m["lengths"])) for m in metas]
+        result.returns = [list(map(float, m["returns"])) for m in metas]
+        if not env.native:
+            env.restore_rng([m.get("env_rng") for m in metas])
+    else:
+        agent = Agent(preset.clustering, preset.actor_critic, env.obs_dim, env.n_actions, batch)
+    active = np.array([len(r) < episodes for r in result.lengths], dtype=np.bool_)
+    n_active = int(active.sum())
     t0 = time.perf_counter()
-    done = np.array([len(r) >= episodes for r in result.lengths], dtype=np.bool_)
-    active = ~done
-    obs = env.reset(resumed=resume is not None)
-    reward = np.zeros(seeds)
-    term = np.zeros(seeds, dtype=np.bool_)
-    trunc = np.zeros(seeds, dtype=np.bool_)
-    ep_len = np.zeros(seeds, dtype=np.int64)
-    ep_ret = np.zeros(seeds)
-    steps = 0
-    while active.any():
-        actions, _, _ = agent.step(obs, reward, term, trunc, active)
-        ended = (term | trunc) & active
-        if ended.any():
-            for b in np.flatnonzero(ended):
-                result.lengths[b].append(int(ep_len[b]))
-                result.returns[b].append(float(ep_ret[b]))
-                if on_episode is not None:
-                    on_episode(int(b), len(result.lengths[b]) - 1, int(ep_len[b]), float(ep_ret[b]))
-                ep_len[b] = 0
-                ep_ret[b] = 0.0
-                if len(result.lengths[b]) >= episodes:
-                    active[b] = False
-        obs, reward, term, trunc = env.step(actions, ended | ~active, active)
-        stepped = active & ~ended
-        ep_len += stepped
-        ep_ret += np.where(stepped, reward, 0.0)
-        steps += int(stepped.sum())
-    result.steps = steps
+    obs = env.reset(resumed=resume is not None and not env.native)
+    reward, term, trunc = env._reward, env._term, env._trunc
+    while n_active:
+        actions = agent.step(obs, reward, term, trunc, None if n_active == batch else active)[0]
+        for b, length, ret in env.finished:  # episodes whose last observation was just learned
+            result.lengths[b].append(length)
+            result.returns[b].append(ret)
+            if on_episode is not None:
+                on_episode(seeds[b], len(result.lengths[b]) - 1, length, ret)
+            if len(result.lengths[b]) >= episodes:
+                active[b] = False
+                n_active -= 1
+        obs, reward, term, trunc = env.step(actions, active)
+    result.steps = env.steps
     result.seconds = time.perf_counter() - t0
-    return result, agent, env
+    env_rng = env.rng_state() if not env.native else [None] * batch
+    for b in range(batch):
+        arrays, meta = agent_state(agent, b)
+        meta.update(lengths=result.lengths[b], returns=result.returns[b], env_rng=env_rng[b],
+                    env_id=preset.env.env_id)
+        result.states.append((arrays, meta))
+    result.agent = agent
+    env.close()
+    return result
 
 
-def save_run(out: Path, preset: Preset, result: RunResult, agent: Agent, env: EnvBatch) -> None:
-    """``out/episodes.csv``, ``out/checkpoint.npz`` (whole batch, resumable) and ``out/run.json``."""
+def _worker(args: tuple, events: Any) -> RunResult:
+    preset, episodes, seeds, native, resume = args
+
+    def report(seed: int, episode: int, length: int, ret: float) -> None:
+        events.put((seed, episode, length, ret))
+
+    result = _run_batch(preset, episodes, seeds, native, report, resume)
+    result.agent = None  # stays in the worker; its states travel back
+    return result
+
+
+def default_workers(seeds: int) -> int:
+    return max(1, min(seeds, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                      else os.cpu_count() or 1))
+
+
+def train(preset: Preset, episodes: int, seeds: int = 1, native: bool = False,
+          on_episode: EpisodeCallback | None = None, resume: Path | None = None,
+          workers: int = 1) -> RunResult:
+    """Train ``seeds`` agents, seeded ``preset.env.seed + i``, for ``episodes`` episodes each.
+
+    ``workers`` processes share the seeds (each runs its share as one batch); ``native`` uses
+    gymnasium's own vectorized env where one exists (its episodes then depend on the batch).
+    ``on_episode(seed, episode, length, return)`` is called as episodes end.  ``resume``: a run
+    directory written by :func:`save_run`; its agents continue and ``episodes`` counts the total.
+    """
+    base = preset.env.seed
+    all_seeds = [base + i for i in range(seeds)]
+    workers = max(1, min(workers, seeds))
+    if workers == 1:
+        return _run_batch(preset, episodes, all_seeds, native, on_episode, resume)
+    chunks = [list(c) for c in np.array_split(all_seeds, workers) if len(c)]
+    ctx = mp.get_context("fork")
+    events = ctx.Manager().Queue()
+    t0 = time.perf_counter()
+    with ctx.Pool(len(chunks)) as pool:
+        pending = [pool.apply_async(_worker, ((preset, episodes, [int(s) for s in c], native, resume),
+                                              events)) for c in chunks]
+        while not all(p.ready() for p in pending):
+            try:
+                ev = events.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            if on_episode is not None:
+                on_episode(*ev)
+        parts = [p.get() for p in pending]
+    while on_episode is not None and not events.empty():
+        on_episode(*events.get())
+    out = RunResult(seeds=all_seeds, seconds=time.perf_counter() - t0)
+    for part in parts:
+        out.lengths += part.lengths
+        out.returns += part.returns
+        out.states += part.states
+        out.steps += part.steps
+    return out
+
+
+def save_run(out: Path, preset: Preset, result: RunResult) -> None:
+    """``out/episodes.csv``, ``out/checkpoints/seed_<s>.npz`` (one resumable agent per seed) and
+    ``out/run.json`` (settings and summary)."""
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "episodes.csv", result)
-    save_agent(out / "checkpoint.npz", agent,
-               {"lengths": result.lengths, "returns": result.returns, "seeds": result.seeds,
-                "env_rng": env.rng_state(), "preset": str(preset.path) if preset.path else None})
+    for seed, (arrays, meta) in zip(result.seeds, result.states, strict=True):
+        save_arrays(seed_checkpoint(out, seed), arrays, meta)
     summary: dict[str, Any] = {
-        "env_id": preset.env.env_id, "seeds": result.seeds, "episodes": len(result.lengths[0]),
-        "steps": result.steps, "seconds": round(result.seconds, 3),
+        "env_id": preset.env.env_id, "preset": str(preset.path) if preset.path else None,
+        "seeds": result.seeds, "episodes": len(result.lengths[0]), "steps": result.steps,
+        "seconds": round(result.seconds, 3),
         "mean_last_100": result.last_mean(100), "mean_last_500": result.last_mean(500),
         "per_seed_last_500": result.per_seed_last_mean(500).tolist(),
+        "clustering": dataclasses.asdict(preset.clustering),
+        "actor_critic": dataclasses.asdict(preset.actor_critic), "env": dataclasses.asdict(preset.env),
     }
     (out / "run.json").write_text(json.dumps(summary, indent=2) + "\n")
 

@@ -47,17 +47,18 @@ def test_fused_kernel_matches_stage_by_stage(preset):
 
 def test_batched_agent_equals_single_agents():
     p = load_preset("cart_pole")
-    res_batch, _, _ = train(p, episodes=15, seeds=3, native=False)
+    res_batch = train(p, episodes=15, seeds=3)
+    res_pool = train(p, episodes=15, seeds=3, workers=2)
     for b in range(3):
-        single, _, _ = train(p.with_seed(b), episodes=15, seeds=1)
-        assert single.lengths[0] == res_batch.lengths[b]
+        single = train(p.with_seed(b), episodes=15, seeds=1)
+        assert single.lengths[0] == res_batch.lengths[b] == res_pool.lengths[b]
 
 
 def test_seeded_run_is_reproducible_and_seeds_differ():
     p = load_preset("cart_pole")
-    r1, _, _ = train(p, episodes=30, seeds=1)
-    r2, _, _ = train(p, episodes=30, seeds=1)
-    r3, _, _ = train(p.with_seed(1), episodes=30, seeds=1)
+    r1 = train(p, episodes=30, seeds=1)
+    r2 = train(p, episodes=30, seeds=1)
+    r3 = train(p.with_seed(1), episodes=30, seeds=1)
     assert r1.lengths == r2.lengths
     assert r1.lengths != r3.lengths
 
@@ -76,6 +77,6 @@ def test_wrong_observation_shape_is_a_clear_error():
 def test_static_clusters_keep_their_initial_weights():
     p = load_preset("cart_pole")
     p = dataclasses.replace(p, clustering=dataclasses.replace(p.clustering, learn=False))
-    _, agent, _ = train(p, episodes=5, seeds=1)
+    agent = train(p, episodes=5, seeds=1).agent
     fresh = Agent(p.clustering, p.actor_critic, 4, [2])
     np.testing.assert_array_equal(agent.clustering.layers[0].w, fresh.clustering.layers[0].w)

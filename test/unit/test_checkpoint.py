@@ -28,10 +28,10 @@ def test_corrupted_file_is_detected_and_previous_kept(tmp_path):
     path.write_bytes(bytes(data))
     with pytest.raises(ck.CheckpointError):
         ck.load_arrays(path)
-    arrays, meta, used = ck.load_with_fallback(path)
+    _, _, used = ck.load_with_fallback(path)
     assert used.name == "a.prev.npz"
     path.write_bytes(bytes(data[:100]))
-    with pytest.raises(ck.CheckpointError, match="truncated|unreadable"):
+    with pytest.raises(ck.CheckpointError, match=r"truncated|unreadable"):
         ck.load_arrays(path)
 
 
@@ -41,7 +41,7 @@ def test_wrong_shape_is_a_clear_error_and_leaves_state_untouched(tmp_path):
     other = agent_for("acrobot")
     before = other.clustering.layers[0].w.copy()
     arrays, meta = ck.load_arrays(tmp_path / "s.npz")
-    with pytest.raises(ck.CheckpointError, match="shape|layer"):
+    with pytest.raises(ck.CheckpointError, match=r"shape|layer"):
         ck.restore_into(other, arrays, meta)
     np.testing.assert_array_equal(other.clustering.layers[0].w, before)
 

@@ -1,0 +1,97 @@
+"""Learner speed on CartPole-v1 (preset b), measured in one run; prints ratios, asserts nothing.
+
+    python bench/bench_core.py [--episodes 100]
+
+* raw gymnasium CartPole-v1 ``env.step`` rate (``gym.make``, with its wrappers);
+* env + agent steps per second through :func:`feast_rl_ros.experiments.runner.train`;
+* agent-only cost per step, replaying recorded observations, as a ratio of one ``env.step``;
+* throughput of 10 seeds batched in one call vs the same 10 seeds one call after another.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import gymnasium as gym
+import numpy as np
+
+from feast_rl_ros.config import load_preset
+from feast_rl_ros.core.agent import Agent
+from feast_rl_ros.experiments.runner import train
+
+
+def env_step_seconds(n: int = 50_000) -> float:
+    env = gym.make("CartPole-v1")
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = rng.integers(0, 2, n)
+    t = time.perf_counter()
+    for a in acts:
+        _, _, te, tr, _ = env.step(int(a))
+        if te or tr:
+            env.reset()
+    return (time.perf_counter() - t) / n
+
+
+def agent_step_seconds(preset, n: int = 50_000) -> float:
+    env = gym.make("CartPole-v1")
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    rec_obs, rec_r, rec_t = [], [], []
+    for _ in range(n):
+        _, r, te, tr, _ = env.step(int(rng.integers(0, 2)))
+        o = env.unwrapped.state
+        rec_obs.append(np.array(o, dtype=np.float64).reshape(1, 4))
+        rec_r.append(np.array([r]))
+        rec_t.append(np.array([te or tr]))
+        if te or tr:
+            env.reset()
+    agent = Agent(preset.clustering, preset.actor_critic, 4, [2])
+    f = np.zeros(1, dtype=np.bool_)
+    agent.step(rec_obs[0], rec_r[0], f, f)  # compile
+    t = time.perf_counter()
+    for o, r, d in zip(rec_obs, rec_r, rec_t, strict=True):
+        agent.step(o, r, d, f)
+    return (time.perf_counter() - t) / n
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=int, default=100)
+    args = ap.parse_args()
+    preset = load_preset("cart_pole")
+    train(preset, 2, 1)  # compile the kernels outside the timings
+    train(preset, 2, 2)
+
+    t_env = env_step_seconds()
+    t_agent = agent_step_seconds(preset)
+    single, _, _ = train(preset, args.episodes, 1)
+    print(f"gymnasium CartPole-v1 env.step:        {1 / t_env:12,.0f} steps/s ({t_env * 1e6:.2f} us)")
+    print(f"agent only (preset b), per step:       {1 / t_agent:12,.0f} steps/s ({t_agent * 1e6:.2f} us)")
+    print(f"agent cost / env.step cost:            {t_agent / t_env:12.2f}")
+    print(f"env + agent, 1 seed (train):           {single.steps / single.seconds:12,.0f} steps/s")
+
+    seeds = 10
+    t = time.perf_counter()
+    steps_seq = 0
+    for s in range(seeds):
+        r, _, _ = train(preset.with_seed(s), args.episodes, 1)
+        steps_seq += r.steps
+    t_seq = time.perf_counter() - t
+    t = time.perf_counter()
+    batched, _, _ = train(preset, args.episodes, seeds)  # native vectorized CartPole
+    t_batch = time.perf_counter() - t
+    t = time.perf_counter()
+    listed, _, _ = train(preset, args.episodes, seeds, native=False)
+    t_list = time.perf_counter() - t
+    rate_seq, rate_batch, rate_list = steps_seq / t_seq, batched.steps / t_batch, listed.steps / t_list
+    print(f"{seeds} seeds x {args.episodes} episodes, one call after another: {rate_seq:10,.0f} steps/s")
+    print(f"{seeds} seeds batched in one call (native vector env):  {rate_batch:10,.0f} steps/s")
+    print(f"{seeds} seeds batched in one call (one env per seed):   {rate_list:10,.0f} steps/s")
+    print(f"batched / sequential throughput:       {rate_batch / rate_seq:12.2f}x (native),"
+          f" {rate_list / rate_seq:.2f}x (one env per seed)")
+
+
+if __name__ == "__main__":
+    main()
