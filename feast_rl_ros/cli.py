@@ -68,6 +68,15 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_readings(args: argparse.Namespace) -> int:
+    from .experiments.readings import measure
+
+    measure(args.preset, args.seeds, args.episodes, Path(args.out), workers=args.workers,
+            only=args.only)
+    print(f"wrote {args.out}/{args.preset}.md")
+    return 0
+
+
 def cmd_presets(args: argparse.Namespace) -> int:
     for name in preset_names():
         print(name)
@@ -104,6 +113,16 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoints/;"
                    " --episodes is the total per seed")
     t.set_defaults(func=cmd_train)
+
+    r = sub.add_parser("readings", help="measure the readings of the paper's open points on a preset"
+                       " (resumable)")
+    r.add_argument("--preset", default="cart_pole")
+    r.add_argument("--seeds", type=int, default=5)
+    r.add_argument("--episodes", type=int, default=1000)
+    r.add_argument("--workers", type=int, default=1)
+    r.add_argument("--only", nargs="*", help="variant names to run (default: all)")
+    r.add_argument("--out", default="docs/readings")
+    r.set_defaults(func=cmd_readings)
 
     p = sub.add_parser("presets", help="list the preset names")
     p.set_defaults(func=cmd_presets)

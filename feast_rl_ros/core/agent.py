@@ -155,7 +155,8 @@ class ClusteringStage:
         if active is None:
             active = np.ones(self.batch, dtype=np.bool_)
         stored = self.cfg.td_input == "stored"
-        for layer, x in zip(self.layers, self.inputs, strict=True):
+        first = len(self.layers) - 1 if self.cfg.td_layers == "last" else 0
+        for layer, x in list(zip(self.layers, self.inputs, strict=True))[first:]:
             td_modulate(layer.w, layer.theta, layer.trace, layer.x_trace, x, delta,
                         self.cfg.eta_td, stored, self.cfg.td_clip, active)
 
@@ -328,7 +329,7 @@ F_FIELDS = ("w0", "th0", "tr0", "xt0", "w1", "th1", "tr1", "xt1", "x0", "x1", "w
 I_FIELDS = ("wins0", "win0", "wins1", "win1", "prev_j", "prev_a", "n_actions", "action", "winner",
             "episode_c", "episode_a")
 B_FIELDS = ("el0", "el1", "has_prev", "active", "ended")
-N_HYPER = 15
+N_HYPER = 16
 
 
 class Arena:
@@ -403,6 +404,7 @@ def fused_step(obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray, trun
     eta_td, use_stored, td_clip = hp[6], hp[7] > 0.5, hp[8] > 0.5
     gamma, eta_c, eta_a, decay_c, decay_a, trace_gamma = hp[9], hp[10], hp[11], hp[12], hp[13], \
         hp[14] > 0.5
+    td_last_only = hp[15] > 0.5
 
     n_batch, dim = obs.shape
     for b in range(n_batch):
@@ -437,7 +439,8 @@ def fused_step(obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray, trun
     ac_step(w_v, c_c, w_a, c_a, prev_j, prev_a, has_prev, winner, reward, terminated, ended, gamma,
             eta_c, eta_a, decay_c, decay_a, trace_gamma, eps, n_actions, u, active, delta, action)
     if eta_td > 0.0 and learn:
-        td_modulate(w0, th0, tr0, xt0, x0, delta, eta_td, use_stored, td_clip, active)
+        if n_layers == 1 or not td_last_only:
+            td_modulate(w0, th0, tr0, xt0, x0, delta, eta_td, use_stored, td_clip, active)
         if n_layers == 2:
             td_modulate(w1, th1, tr1, xt1, x1, delta, eta_td, use_stored, td_clip, active)
     n_ended = 0
@@ -523,7 +526,8 @@ class Agent:
         self._fa.views["hyper"][:] = (
             c.clip_obs, len(self.clustering.layers), self.clustering.shapes[0][1], 1.0 / c.tau_i,
             c.trace_on == "eligible", c.learn, c.eta_td, c.td_input == "stored", c.td_clip,
-            a.gamma, a.critic_lr, a.actor_lr, 1.0 / a.tau_c, 1.0 / a.tau_a, a.trace_gamma)
+            a.gamma, a.critic_lr, a.actor_lr, 1.0 / a.tau_c, 1.0 / a.tau_a, a.trace_gamma,
+            c.td_layers == "last")
         self._hyper_for = (c, a)
 
     def step(self, obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray,

@@ -72,6 +72,9 @@ class ClusteringConfig:
     td_input: str = param("stored", "input x used by the TD terms of eqs. 13-14: 'stored' is the input"
                           " that set the neuron's trace, 'current' the latest input",
                           choices=("stored", "current"))
+    td_layers: str = param("all", "which clustering layers the TD error modulates: every layer (the"
+                           " text) or only the last one, whose winner the actor-critic sees",
+                           choices=("all", "last"))
     td_clip: bool = param(True, "clip eta_td * |delta| * c_i at 1 so a large TD error cannot"
                           " overshoot the target")
     theta_init: float = param(0.0, "initial thresholds are drawn uniformly from [0, theta_init]",

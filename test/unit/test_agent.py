@@ -26,15 +26,17 @@ def drive(agent, steps, seed=0):
     return log
 
 
-def agent_for(preset, batch=1):
-    p = load_preset(preset)
+def agent_for(preset, batch=1, overrides=None):
+    p = load_preset(preset, overrides)
     dim = len(p.clustering.obs_low) or 2
     return Agent(p.clustering, p.actor_critic, dim, [3], batch)
 
 
-@pytest.mark.parametrize("preset", ["cart_pole", "acrobot"])
-def test_fused_kernel_matches_stage_by_stage(preset):
-    fast, slow = agent_for(preset), agent_for(preset)
+@pytest.mark.parametrize("preset, overrides", [
+    ("cart_pole", None), ("acrobot", None), ("acrobot", {"clustering": {"td_layers": "last"}}),
+    ("cart_pole", {"clustering": {"trace_on": "eligible", "td_input": "current"}})])
+def test_fused_kernel_matches_stage_by_stage(preset, overrides):
+    fast, slow = agent_for(preset, overrides=overrides), agent_for(preset, overrides=overrides)
     slow._fused = False
     for (a1, d1, w1), (a2, d2, w2) in zip(drive(fast, 400), drive(slow, 400), strict=True):
         np.testing.assert_array_equal(a1, a2)
