@@ -138,7 +138,7 @@ class ClusteringStage:
                 multi_hot(self.layers[i - 1].winner, self.shapes[i - 1][1], self.inputs[i])
             layer_step(layer.w, layer.theta, layer.trace, layer.x_trace, layer.wins, layer.winner,
                        layer.eligible, self.inputs[i], eta, eta_th, theta_open, decay,
-                       all_eligible, self.cfg.learn, active)
+                       all_eligible, self.cfg.winner_rule == "nearest", self.cfg.learn, active)
         return self.layers[-1].winner[:, 0].copy()
 
     def first_layer_winners(self) -> np.ndarray:
@@ -329,7 +329,7 @@ F_FIELDS = ("w0", "th0", "tr0", "xt0", "w1", "th1", "tr1", "xt1", "x0", "x1", "w
 I_FIELDS = ("wins0", "win0", "wins1", "win1", "prev_j", "prev_a", "n_actions", "action", "winner",
             "episode_c", "episode_a")
 B_FIELDS = ("el0", "el1", "has_prev", "active", "ended")
-N_HYPER = 16
+N_HYPER = 17
 
 
 class Arena:
@@ -404,7 +404,7 @@ def fused_step(obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray, trun
     eta_td, use_stored, td_clip = hp[6], hp[7] > 0.5, hp[8] > 0.5
     gamma, eta_c, eta_a, decay_c, decay_a, trace_gamma = hp[9], hp[10], hp[11], hp[12], hp[13], \
         hp[14] > 0.5
-    td_last_only = hp[15] > 0.5
+    td_last_only, nearest_wins = hp[15] > 0.5, hp[16] > 0.5
 
     n_batch, dim = obs.shape
     for b in range(n_batch):
@@ -424,11 +424,11 @@ def fused_step(obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray, trun
                     z = min(max(z, 0.0), 1.0)
             x0[b, k // d0, k % d0] = z
     layer_step(w0, th0, tr0, xt0, wins0, win0, el0, x0, rates[0], rates[1], rates[2], trace_decay,
-               all_eligible, learn, active)
+               all_eligible, nearest_wins, learn, active)
     if n_layers == 2:
         multi_hot(win0, n0, x1)
         layer_step(w1, th1, tr1, xt1, wins1, win1, el1, x1, rates[0], rates[1], rates[2],
-                   trace_decay, all_eligible, learn, active)
+                   trace_decay, all_eligible, nearest_wins, learn, active)
         for b in range(n_batch):
             winner[b] = win1[b, 0]
     else:
@@ -527,7 +527,7 @@ class Agent:
             c.clip_obs, len(self.clustering.layers), self.clustering.shapes[0][1], 1.0 / c.tau_i,
             c.trace_on == "eligible", c.learn, c.eta_td, c.td_input == "stored", c.td_clip,
             a.gamma, a.critic_lr, a.actor_lr, 1.0 / a.tau_c, 1.0 / a.tau_a, a.trace_gamma,
-            c.td_layers == "last")
+            c.td_layers == "last", c.winner_rule == "nearest")
         self._hyper_for = (c, a)
 
     def step(self, obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray,

@@ -67,6 +67,9 @@ class ClusteringConfig:
                           low=0.0, high=100.0)
     tau_i: float = param(10.0, "neuron trace time constant tau_i (eqs. 13-14; not given in Table 3)",
                          low=1.0, high=1e9)
+    winner_rule: str = param("eligible", "eq. 2: the nearest *eligible* neuron spikes (the text), or the"
+                             " nearest neuron spikes and adapts only when it is eligible (eq. 2 as"
+                             " written, a minimum over all neurons)", choices=("eligible", "nearest"))
     trace_on: str = param("winner", "which neurons get their trace set to 1: the eligible winner only,"
                           " or every eligible neuron", choices=("winner", "eligible"))
     td_input: str = param("stored", "input x used by the TD terms of eqs. 13-14: 'stored' is the input"
@@ -146,13 +149,17 @@ def init_layer(rng: np.random.Generator, batch: int, groups: int, neurons: int, 
 def layer_step(w: np.ndarray, theta: np.ndarray, trace: np.ndarray, x_trace: np.ndarray,
                wins: np.ndarray, winner: np.ndarray, eligible: np.ndarray, x: np.ndarray,
                eta: np.ndarray, eta_th: np.ndarray, theta_open: np.ndarray, trace_decay: float,
-               trace_all_eligible: bool, learn: bool, active: np.ndarray) -> None:
+               trace_all_eligible: bool, nearest_wins: bool, learn: bool, active: np.ndarray) -> None:
     """One step of a clustering layer for every agent ``b`` with ``active[b]`` (eqs. 1-6), in place.
 
     ``x``: (B, G, d) the input of every group; ``eta``, ``eta_th``, ``theta_open``: (B,) the
     scheduled rates of each agent; ``trace_decay = 1 / tau_i``.  Writes ``winner`` and
     ``eligible``; decays every neuron trace by ``c -= c / tau_i`` and sets the trace of the
     eligible winner (or of every eligible neuron) to 1, remembering its input in ``x_trace``.
+
+    ``nearest_wins`` selects the reading of eq. 2 in which the overall nearest neuron always
+    spikes and adapts only if it is itself eligible (otherwise the group's thresholds open),
+    instead of the nearest among the eligible neurons.
     """
     n_batch, n_groups, n_neurons, dim = w.shape
     keep = 1.0 - trace_decay
@@ -182,6 +189,8 @@ def layer_step(w: np.ndarray, theta: np.ndarray, trace: np.ndarray, x_trace: np.
                     if v < v_el:
                         v_el = v
                         best_el = i
+            if nearest_wins and best_el != best_all:
+                best_el = -1  # the nearest neuron is not eligible: nobody adapts
             if best_el >= 0:  # eq. (2): least v among the eligible
                 i = best_el
                 winner[b, g] = i

@@ -34,7 +34,8 @@ def agent_for(preset, batch=1, overrides=None):
 
 @pytest.mark.parametrize("preset, overrides", [
     ("cart_pole", None), ("acrobot", None), ("acrobot", {"clustering": {"td_layers": "last"}}),
-    ("cart_pole", {"clustering": {"trace_on": "eligible", "td_input": "current"}})])
+    ("cart_pole", {"clustering": {"trace_on": "eligible", "td_input": "current"}}),
+    ("acrobot", {"clustering": {"winner_rule": "nearest"}})])
 def test_fused_kernel_matches_stage_by_stage(preset, overrides):
     fast, slow = agent_for(preset, overrides=overrides), agent_for(preset, overrides=overrides)
     slow._fused = False

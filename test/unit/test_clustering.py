@@ -15,11 +15,12 @@ def make_layer(w, theta):
     return layer
 
 
-def step(layer, x, eta=0.1, eta_th=0.2, theta_open=0.05, tau_i=4.0, all_eligible=False, learn=True):
+def step(layer, x, eta=0.1, eta_th=0.2, theta_open=0.05, tau_i=4.0, all_eligible=False, learn=True,
+         nearest=False):
     layer_step(layer.w, layer.theta, layer.trace, layer.x_trace, layer.wins, layer.winner,
                layer.eligible, np.asarray(x, dtype=np.float64)[None, None], np.array([eta]),
-               np.array([eta_th]), np.array([theta_open]), 1.0 / tau_i, all_eligible, learn,
-               np.ones(1, dtype=np.bool_))
+               np.array([eta_th]), np.array([theta_open]), 1.0 / tau_i, all_eligible, nearest,
+               learn, np.ones(1, dtype=np.bool_))
 
 
 def test_eligible_winner_adapts_weights_and_threshold():
@@ -42,6 +43,21 @@ def test_winner_is_least_distance_among_eligible_only():
     layer = make_layer([[0.0, 0.0], [1.0, 1.0], [0.8, 0.9]], [0.4, 2.0, 2.0])
     step(layer, [0.3, 0.4])
     assert layer.winner[0, 0] == 2
+
+
+def test_nearest_wins_reading():
+    # neuron 0 is nearest but not eligible: it spikes, nobody adapts, thresholds open
+    layer = make_layer([[0.0, 0.0], [1.0, 1.0]], [0.4, 2.0])
+    w_before = layer.w.copy()
+    step(layer, [0.3, 0.4], nearest=True, theta_open=0.05)
+    assert layer.winner[0, 0] == 0 and not layer.eligible[0, 0]
+    np.testing.assert_array_equal(layer.w, w_before)
+    np.testing.assert_allclose(layer.theta[0, 0], [0.45, 2.05])
+    # once the nearest is eligible it adapts as in eqs. 3-6
+    layer = make_layer([[0.0, 0.0], [1.0, 1.0]], [0.6, 2.0])
+    step(layer, [0.3, 0.4], nearest=True)
+    assert layer.winner[0, 0] == 0 and layer.eligible[0, 0]
+    np.testing.assert_allclose(layer.w[0, 0, 0], [0.03, 0.04])
 
 
 def test_no_eligible_neuron_opens_thresholds_without_adapting():
