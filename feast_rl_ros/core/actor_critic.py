@@ -56,7 +56,8 @@ class ActorCriticState(NamedTuple):
     ``w_v``, ``c_c``: (B, H) critic weights and traces; ``w_a``, ``c_a``: (B, K, A, H) actor weights
     and traces for ``K`` action groups of up to ``A`` actions over ``H`` hidden neurons;
     ``prev_j`` (B,) and ``prev_a`` (B, K): the hidden neuron and actions of the previous step;
-    ``has_prev`` (B,): whether a transition is open (false at an episode start).
+    ``has_prev`` (B,): whether a transition is open (false at an episode start); ``live`` (B, C),
+    ``n_live`` (B,), ``slot`` (B, H): the hidden states whose traces are nonzero.
     """
 
     w_v: np.ndarray
@@ -66,6 +67,9 @@ class ActorCriticState(NamedTuple):
     prev_j: np.ndarray
     prev_a: np.ndarray
     has_prev: np.ndarray
+    live: np.ndarray
+    n_live: np.ndarray
+    slot: np.ndarray
 
 
 def init_actor_critic(batch: int, hidden: int, n_actions: np.ndarray, init_value: float = 0.0
@@ -77,12 +81,22 @@ def init_actor_critic(batch: int, hidden: int, n_actions: np.ndarray, init_value
         w_a=np.zeros((batch, groups, amax, hidden)), c_a=np.zeros((batch, groups, amax, hidden)),
         prev_j=np.zeros(batch, dtype=np.int64), prev_a=np.zeros((batch, groups), dtype=np.int64),
         has_prev=np.zeros(batch, dtype=np.bool_),
+        live=np.zeros((batch, min(hidden, LIVE_CAP)), dtype=np.int64),
+        n_live=np.zeros(batch, dtype=np.int64), slot=np.full((batch, hidden), -1, dtype=np.int64),
     )
+
+
+TRACE_FLOOR = 1e-6
+"""Traces that fell below this are dropped (set to 0), so a step costs O(recently visited states),
+not O(all states): the TAC baseline has up to 10^6 of them."""
+LIVE_CAP = 4096
+"""Most hidden states with a live trace per agent; when full, the weakest trace is dropped."""
 
 
 @kernel
 def ac_step(w_v: np.ndarray, c_c: np.ndarray, w_a: np.ndarray, c_a: np.ndarray,
-            prev_j: np.ndarray, prev_a: np.ndarray, has_prev: np.ndarray, j: np.ndarray,
+            prev_j: np.ndarray, prev_a: np.ndarray, has_prev: np.ndarray, live: np.ndarray,
+            n_live: np.ndarray, slot: np.ndarray, j: np.ndarray,
             reward: np.ndarray, terminated: np.ndarray, ended: np.ndarray, gamma: float,
             eta_c: float, eta_a: float, decay_c: float, decay_a: float, trace_gamma: bool,
             eps: np.ndarray, n_actions: np.ndarray, u: np.ndarray, active: np.ndarray,
@@ -94,8 +108,10 @@ def ac_step(w_v: np.ndarray, c_c: np.ndarray, w_a: np.ndarray, c_a: np.ndarray,
     terminated or truncated (no action is chosen, traces are cleared). ``decay_c = 1 / tau_c``,
     ``decay_a = 1 / tau_a``; ``eps``: (B,) epsilon; ``u``: (B, K, 2) uniform draws for exploration
     and tie-breaking.  Writes ``delta_out`` (B,) and ``action_out`` (B, K) (-1 when ``ended``).
+    ``live[b, :n_live[b]]`` lists the hidden states with a nonzero trace (``slot`` is the inverse).
     """
-    n_batch, n_groups, amax, hidden = w_a.shape
+    n_batch, n_groups, amax, _ = w_a.shape
+    cap = live.shape[1]
     keep_c = 1.0 - decay_c
     keep_a = 1.0 - decay_a
     if trace_gamma:
@@ -109,25 +125,39 @@ def ac_step(w_v: np.ndarray, c_c: np.ndarray, w_a: np.ndarray, c_a: np.ndarray,
         if has_prev[b]:
             v_next = 0.0 if terminated[b] else w_v[b, jb]
             delta = reward[b] + gamma * v_next - w_v[b, prev_j[b]]  # eq. (10)
-            for h in range(hidden):
+            s = 0
+            while s < n_live[b]:
+                h = live[b, s]
                 w_v[b, h] += c_c[b, h] * eta_c * delta  # eq. (11)
                 c_c[b, h] *= keep_c  # eq. (8)
-            for k in range(n_groups):
-                for i in range(amax):
-                    for h in range(hidden):
+                strongest = c_c[b, h]
+                for k in range(n_groups):
+                    for i in range(amax):
                         w_a[b, k, i, h] += c_a[b, k, i, h] * eta_a * delta  # eq. (12)
                         c_a[b, k, i, h] *= keep_a  # eq. (9)
+                        strongest = max(strongest, c_a[b, k, i, h])
+                if strongest < TRACE_FLOOR:  # drop a dead trace: swap-remove from the live list
+                    _drop(c_c, c_a, live, n_live, slot, b, s)
+                else:
+                    s += 1
         delta_out[b] = delta
         if ended[b]:
-            for h in range(hidden):
-                c_c[b, h] = 0.0
+            while n_live[b] > 0:
+                _drop(c_c, c_a, live, n_live, slot, b, 0)
             for k in range(n_groups):
                 action_out[b, k] = -1
-                for i in range(amax):
-                    for h in range(hidden):
-                        c_a[b, k, i, h] = 0.0
             has_prev[b] = False
             continue
+        if slot[b, jb] < 0:
+            if n_live[b] == cap:  # full: drop the weakest critic trace
+                weakest = 0
+                for s in range(1, cap):
+                    if c_c[b, live[b, s]] < c_c[b, live[b, weakest]]:
+                        weakest = s
+                _drop(c_c, c_a, live, n_live, slot, b, weakest)
+            live[b, n_live[b]] = jb
+            slot[b, jb] = n_live[b]
+            n_live[b] += 1
         c_c[b, jb] = 1.0
         for k in range(n_groups):
             na = n_actions[k]
@@ -160,3 +190,21 @@ def ac_step(w_v: np.ndarray, c_c: np.ndarray, w_a: np.ndarray, c_a: np.ndarray,
             action_out[b, k] = a
         prev_j[b] = jb
         has_prev[b] = True
+
+
+@kernel
+def _drop(c_c: np.ndarray, c_a: np.ndarray, live: np.ndarray, n_live: np.ndarray,
+          slot: np.ndarray, b: int, s: int) -> None:
+    """Zero the traces of ``live[b, s]`` and remove it from the live list."""
+    h = live[b, s]
+    c_c[b, h] = 0.0
+    for k in range(c_a.shape[1]):
+        for i in range(c_a.shape[2]):
+            c_a[b, k, i, h] = 0.0
+    slot[b, h] = -1
+    last = n_live[b] - 1
+    if s != last:
+        moved = live[b, last]
+        live[b, s] = moved
+        slot[b, moved] = s
+    n_live[b] = last

@@ -278,7 +278,8 @@ class ActorCriticStage:
             active = np.ones(self.batch, dtype=np.bool_)
         c, s = self.cfg, self.state
         u = self._draw(None if active.all() else active)
-        ac_step(s.w_v, s.c_c, s.w_a, s.c_a, s.prev_j, s.prev_a, s.has_prev, winner, reward,
+        ac_step(s.w_v, s.c_c, s.w_a, s.c_a, s.prev_j, s.prev_a, s.has_prev, s.live, s.n_live, s.slot,
+                winner, reward,
                 terminated, ended, c.gamma, c.critic_lr, c.actor_lr, 1.0 / c.tau_c, 1.0 / c.tau_a,
                 c.trace_gamma, self.eps, self.n_actions, u, active, self._delta, self._action)
         done = ended & active
@@ -327,7 +328,7 @@ class ActorCriticStage:
 F_FIELDS = ("w0", "th0", "tr0", "xt0", "w1", "th1", "tr1", "xt1", "x0", "x1", "w_v", "c_c", "w_a",
             "c_a", "low", "high", "rates", "eps", "delta", "hyper")
 I_FIELDS = ("wins0", "win0", "wins1", "win1", "prev_j", "prev_a", "n_actions", "action", "winner",
-            "episode_c", "episode_a")
+            "episode_c", "episode_a", "live", "n_live", "slot")
 B_FIELDS = ("el0", "el1", "has_prev", "active", "ended")
 N_HYPER = 17
 
@@ -397,6 +398,7 @@ def fused_step(obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray, trun
     wins0, win0, wins1, win1 = _f3(ib, il, 0), _f2(ib, il, 1), _f3(ib, il, 2), _f2(ib, il, 3)
     prev_j, prev_a, n_actions = _f1(ib, il, 4), _f2(ib, il, 5), _f1(ib, il, 6)
     action, winner = _f2(ib, il, 7), _f1(ib, il, 8)
+    live, n_live, slot = _f2(ib, il, 11), _f1(ib, il, 12), _f2(ib, il, 13)
     el0, el1, has_prev = _f2(bb, bl, 0), _f2(bb, bl, 1), _f1(bb, bl, 2)
     active, ended = _f1(bb, bl, 3), _f1(bb, bl, 4)
     clip, n_layers, n0 = hp[0] > 0.5, int(hp[1]), int(hp[2])
@@ -436,8 +438,9 @@ def fused_step(obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray, trun
             winner[b] = win0[b, 0]
     for b in range(n_batch):
         ended[b] = terminated[b] or truncated[b]
-    ac_step(w_v, c_c, w_a, c_a, prev_j, prev_a, has_prev, winner, reward, terminated, ended, gamma,
-            eta_c, eta_a, decay_c, decay_a, trace_gamma, eps, n_actions, u, active, delta, action)
+    ac_step(w_v, c_c, w_a, c_a, prev_j, prev_a, has_prev, live, n_live, slot, winner, reward,
+            terminated, ended, gamma, eta_c, eta_a, decay_c, decay_a, trace_gamma, eps, n_actions, u,
+            active, delta, action)
     if eta_td > 0.0 and learn:
         if n_layers == 1 or not td_last_only:
             td_modulate(w0, th0, tr0, xt0, x0, delta, eta_td, use_stored, td_clip, active)
@@ -495,7 +498,8 @@ class Agent:
         ints = {"wins0": l0.wins, "win0": l0.winner, "wins1": l1.wins, "win1": l1.winner,
                 "prev_j": s.prev_j, "prev_a": s.prev_a, "n_actions": acs.n_actions,
                 "action": np.zeros((B, acs.n_actions.size), np.int64), "winner": np.zeros(B, np.int64),
-                "episode_c": cs.episode, "episode_a": acs.episode}
+                "episode_c": cs.episode, "episode_a": acs.episode, "live": s.live,
+                "n_live": s.n_live, "slot": s.slot}
         bools = {"el0": l0.eligible, "el1": l1.eligible, "has_prev": s.has_prev,
                  "active": np.ones(B, np.bool_), "ended": np.zeros(B, np.bool_)}
         self._fa = Arena(floats, F_FIELDS, np.float64)
@@ -514,7 +518,7 @@ class Agent:
         if cs._low is not None:
             cs._low, cs._high = f["low"], f["high"]
         acs.state = ActorCriticState(f["w_v"], f["c_c"], f["w_a"], f["c_a"], i["prev_j"],
-                                     i["prev_a"], b["has_prev"])
+                                     i["prev_a"], b["has_prev"], i["live"], i["n_live"], i["slot"])
         acs.eps, acs.episode, acs.n_actions = f["eps"], i["episode_a"], i["n_actions"]
         self._hyper_for: tuple[object, object] | None = None
 

@@ -91,3 +91,49 @@ def test_bad_inputs_are_rejected_before_learning():
     with pytest.raises(ValueError, match="NaN"):
         s.step([1], [np.nan], F, F)
     np.testing.assert_array_equal(s.state.w_v, before)
+
+
+def test_sparse_live_traces_match_the_dense_equations():
+    """A numpy transcription of eqs. 8-12 over every state agrees with the kernel, which only
+    touches states whose trace is still alive."""
+    rng = np.random.default_rng(3)
+    H, A, gamma, ec, ea, tc, ta = 6, 2, 0.9, 0.1, 0.05, 3.0, 2.0
+    cfg = ActorCriticConfig(gamma=gamma, critic_lr=ec, actor_lr=ea, tau_c=tc, tau_a=ta,
+                            epsilon_min=0.3, epsilon_decay_episodes=0.0)
+    s = ActorCriticStage(cfg, n_hidden=H, n_actions=[A])
+    w_v, w_a = np.zeros(H), np.zeros((A, H))
+    c_c, c_a = np.zeros(H), np.zeros((A, H))
+    prev = None
+    for _ in range(2000):
+        j = int(rng.integers(H))
+        r = float(rng.normal())
+        end = bool(rng.random() < 0.05)
+        term = end and bool(rng.random() < 0.5)
+        d, a = s.step([j], [r], np.array([term]), np.array([end and not term]))
+        if prev is not None:
+            delta = r + gamma * (0.0 if term else w_v[j]) - w_v[prev]
+            assert d[0] == pytest.approx(delta, abs=1e-4)
+            w_v += c_c * ec * delta
+            w_a += c_a * ea * delta
+            c_c *= 1 - 1 / tc
+            c_a *= 1 - 1 / ta
+        if end:
+            c_c[:], c_a[:], prev = 0.0, 0.0, None
+            continue
+        c_c[j] = 1.0
+        c_a[a[0, 0], j] = 1.0
+        prev = j
+    np.testing.assert_allclose(s.state.w_v[0], w_v, atol=1e-4)
+    np.testing.assert_allclose(s.state.w_a[0, 0], w_a, atol=1e-4)
+    assert s.state.n_live[0] <= H
+
+
+def test_live_list_drops_dead_traces_and_keeps_slots_consistent():
+    cfg = ActorCriticConfig(tau_c=1.0, tau_a=1.0, epsilon_min=1.0, epsilon_decay_episodes=0.0)
+    s = ActorCriticStage(cfg, n_hidden=50, n_actions=[2])
+    for j in range(40):
+        s.step([j], [0.0], F, F)
+    st = s.state
+    # with tau = 1 a trace lives for one update: only the latest state is alive
+    assert st.n_live[0] == 1 and st.live[0, 0] == 39 and st.slot[0, 39] == 0
+    assert (st.slot[0] >= 0).sum() == 1 and np.count_nonzero(st.c_c[0]) == 1
