@@ -5,7 +5,8 @@
 * raw gymnasium CartPole-v1 ``env.step`` rate (``gym.make``, with its wrappers);
 * env + agent steps per second through :func:`feast_rl_ros.experiments.runner.train`;
 * agent-only cost per step, replaying recorded observations, as a ratio of one ``env.step``;
-* throughput of 10 seeds batched in one call vs the same 10 seeds one call after another.
+* throughput of 10 seeds in one call (batched; 1 or 2 processes; native vector env) vs the
+  same 10 seeds as 10 single-seed calls in one process.
 """
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ def main() -> None:
 
     t_env = env_step_seconds()
     t_agent = agent_step_seconds(preset)
-    single, _, _ = train(preset, args.episodes, 1)
+    single = train(preset, args.episodes, 1)
     print(f"gymnasium CartPole-v1 env.step:        {1 / t_env:12,.0f} steps/s ({t_env * 1e6:.2f} us)")
     print(f"agent only (preset b), per step:       {1 / t_agent:12,.0f} steps/s ({t_agent * 1e6:.2f} us)")
     print(f"agent cost / env.step cost:            {t_agent / t_env:12.2f}")
@@ -76,21 +77,17 @@ def main() -> None:
     t = time.perf_counter()
     steps_seq = 0
     for s in range(seeds):
-        r, _, _ = train(preset.with_seed(s), args.episodes, 1)
-        steps_seq += r.steps
-    t_seq = time.perf_counter() - t
-    t = time.perf_counter()
-    batched, _, _ = train(preset, args.episodes, seeds)  # native vectorized CartPole
-    t_batch = time.perf_counter() - t
-    t = time.perf_counter()
-    listed, _, _ = train(preset, args.episodes, seeds, native=False)
-    t_list = time.perf_counter() - t
-    rate_seq, rate_batch, rate_list = steps_seq / t_seq, batched.steps / t_batch, listed.steps / t_list
-    print(f"{seeds} seeds x {args.episodes} episodes, one call after another: {rate_seq:10,.0f} steps/s")
-    print(f"{seeds} seeds batched in one call (native vector env):  {rate_batch:10,.0f} steps/s")
-    print(f"{seeds} seeds batched in one call (one env per seed):   {rate_list:10,.0f} steps/s")
-    print(f"batched / sequential throughput:       {rate_batch / rate_seq:12.2f}x (native),"
-          f" {rate_list / rate_seq:.2f}x (one env per seed)")
+        steps_seq += train(preset.with_seed(s), args.episodes, 1).steps
+    rate_seq = steps_seq / (time.perf_counter() - t)
+    print(f"{seeds} seeds x {args.episodes} episodes, {seeds} single-seed calls: {rate_seq:10,.0f} steps/s")
+    for label, kw in (("one call, batched, 1 process", {"workers": 1}),
+                      ("one call, batched, 2 processes", {"workers": 2}),
+                      ("one call, native vector env", {"native": True})):
+        t = time.perf_counter()
+        r = train(preset, args.episodes, seeds, **kw)
+        rate = r.steps / (time.perf_counter() - t)
+        print(f"{seeds} seeds x {args.episodes} episodes, {label}: {rate:10,.0f} steps/s"
+              f" = {rate / rate_seq:.2f}x the single-seed calls")
 
 
 if __name__ == "__main__":
