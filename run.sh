@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One entry point for a fresh machine (Debian, Python 3.11): creates .venv, installs the pinned
 # dependencies on first use (again whenever a requirements file changes), then runs the job.
-#   ./run.sh demo    the main job: learn CartPole, print progress, write runs/demo/*.png
+#   ./run.sh demo    the main job: three ROS 2 nodes learn CartPole, progress, runs/demo/*.png
 #   ./run.sh test    ruff + the whole test suite
 #   ./run.sh bench   the benchmarks in bench/
 #   ./run.sh shell   a shell inside the venv
@@ -27,15 +27,30 @@ ensure_venv() {
   fi
 }
 
+# The ROS 2 client library and message wheels (Kilted, requirements/ros.txt) go into the same venv,
+# so the three nodes, `feast-rl pipeline` and the ROS tests run without a ROS install.
+ensure_ros() {
+  local stamp
+  stamp="$VENV/.ros-$(sha1sum requirements/ros.txt | cut -c1-16)"
+  if [ ! -f "$stamp" ]; then
+    echo "run.sh: installing the ROS 2 wheels (requirements/ros.txt) into $VENV" >&2
+    "$VENV/bin/python" -m pip install --quiet -r requirements/ros.txt
+    rm -f "$VENV"/.ros-*
+    touch "$stamp"
+  fi
+}
+
 cmd=${1:-help}
 shift || true
 case "$cmd" in
   demo)
     ensure_venv
-    "$VENV/bin/feast-rl" train --preset cart_pole --episodes 1000 --seeds 1 --seed 0 --out runs/demo "$@"
+    ensure_ros
+    "$VENV/bin/feast-rl" pipeline --preset cart_pole --episodes 400 --seed 0 --out runs/demo "$@"
     ;;
   test)
     ensure_venv
+    ensure_ros
     "$VENV/bin/ruff" check .
     "$VENV/bin/python" -m pytest -q test "$@"
     ;;

@@ -33,6 +33,9 @@ setup(
     entry_points={
         "console_scripts": [
             "feast-rl = feast_rl_ros.cli:main",
+            "env_bridge = feast_rl_ros.nodes.env_bridge:main",
+            "clustering = feast_rl_ros.nodes.clustering:main",
+            "actor_critic = feast_rl_ros.nodes.actor_critic:main",
         ],
     },
 )

@@ -77,6 +77,12 @@ def cmd_readings(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_pipeline(args: argparse.Namespace) -> int:
+    from .pipeline import run_pipeline_cli
+
+    return run_pipeline_cli(args)
+
+
 def cmd_presets(args: argparse.Namespace) -> int:
     for name in preset_names():
         print(name)
@@ -123,6 +129,21 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--only", nargs="*", help="variant names to run (default: all)")
     r.add_argument("--out", default="docs/readings")
     r.set_defaults(func=cmd_readings)
+
+    pl = sub.add_parser("pipeline", help="run the three ROS 2 nodes as separate processes (lock-step)"
+                        " and write the same episodes.csv and learning curve as train")
+    pl.add_argument("--preset", default="cart_pole", help="preset name in config/ or a YAML path")
+    pl.add_argument("--episodes", type=int, default=300)
+    pl.add_argument("--seed", type=int, default=0, help="seed of every node (as train --seed)")
+    pl.add_argument("--out", default="runs/pipeline", help="output directory")
+    pl.add_argument("--set", action="append", metavar="NODE.KEY=VALUE",
+                    help="a node parameter, e.g. clustering.eta=0.002 or env_bridge.action_timeout=5.0")
+    pl.add_argument("--domain-id", type=int, default=None,
+                    help="ROS_DOMAIN_ID of the nodes (default: one derived from the pid, 1..232)")
+    pl.add_argument("--executor", choices=("single_threaded", "events"), default=None,
+                    help="rclpy executor of the nodes (default: the preset's, single_threaded)")
+    pl.add_argument("--quiet", action="store_true", help="no progress bar; only warnings and errors")
+    pl.set_defaults(func=cmd_pipeline)
 
     p = sub.add_parser("presets", help="list the preset names")
     p.set_defaults(func=cmd_presets)

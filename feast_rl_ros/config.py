@@ -33,11 +33,12 @@ from .core.actor_critic import ActorCriticConfig
 from .core.clustering import ClusteringConfig
 from .core.params import ParamError, build, param_fields
 from .envs import EnvConfig
+from .nodes.settings import NODE_SETTINGS
 
 SECTIONS: dict[str, list[type]] = {
-    "env_bridge": [EnvConfig],
-    "clustering": [ClusteringConfig],
-    "actor_critic": [ActorCriticConfig],
+    "env_bridge": [EnvConfig, NODE_SETTINGS["env_bridge"]],
+    "clustering": [ClusteringConfig, NODE_SETTINGS["clustering"]],
+    "actor_critic": [ActorCriticConfig, NODE_SETTINGS["actor_critic"]],
 }
 """Node name -> the dataclasses whose fields are that node's parameters.  The ROS node modules
 append their own (non-learning) settings here."""

@@ -1,0 +1,204 @@
+"""``actor_critic``: the actor-critic layer (eqs. 7-12) on the clustering layer's spikes.
+
+Subscribes to ``spikes`` and ``reward`` (and the latched ``env_info`` and ``clustering_info``);
+joins them by ``(episode, step)``, computes the TD error of the transition into that step and the
+next action, and publishes ``td_error`` (broadcast: the clustering node modulates with it) and
+``action`` (none for an episode's final step).
+
+Lock-step: steps are taken strictly in order; a repeated spike is answered by repeating the TD
+error and action of that step (the recovery from a lost message).  Free-running: the newest
+complete step is taken; skipped steps are counted ``dropped``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.actor_critic import ActorCriticConfig
+from ..core.checkpoint import (
+    CheckpointError,
+    actor_critic_state,
+    load_with_fallback,
+    restore_actor_critic,
+    save_arrays,
+)
+from ..core.params import ParamError
+from . import protocol as P
+from .common import LATCHED_QOS, LOOP_QOS, LearnerNode, floats, ints, layout, run
+from .settings import ActorCriticNodeSettings
+
+MAX_BUFFER = 64
+
+
+class ActorCriticNode(LearnerNode):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("actor_critic", **kwargs)
+        from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
+
+        self.cfg: ActorCriticConfig = self.declare_config("cfg", ActorCriticConfig)
+        self.settings: ActorCriticNodeSettings = self.declare_config("settings",
+                                                                     ActorCriticNodeSettings)
+        self.start_params()
+        self.lock_step = self.settings.timing == "lock_step"
+        self.stage: Any = None
+        self.n_actions: list[int] | None = None
+        self.n_hidden: int | None = None
+        self.seq = P.Sequencer()
+        self.spikes: dict[P.Key, int] = {}
+        self.rewards: dict[P.Key, P.Reward] = {}
+        self.last_out: list[Any] = []
+        self.returns: list[float] = []
+        self.td_pub = self.create_publisher(Float64MultiArray, "td_error", LOOP_QOS)
+        self.action_pub = self.create_publisher(Int64MultiArray, "action", LOOP_QOS)
+        self.create_subscription(Float64MultiArray, "reward", self._on_reward, LOOP_QOS)
+        self.create_subscription(Int64MultiArray, "spikes", self._on_spike, LOOP_QOS)
+        self.create_subscription(String, "env_info", self._on_env_info, LATCHED_QOS)
+        self.create_subscription(String, "clustering_info", self._on_clustering_info, LATCHED_QOS)
+        self._lay_td = layout(P.TD_ERROR, 3)
+        self._lay_act: Any = None
+        self.start_common(self.settings)
+
+    # -- set-up --------------------------------------------------------------------------------
+    def _on_env_info(self, msg: Any) -> None:
+        self.n_actions = [int(n) for n in json.loads(msg.data)["n_actions"]]
+        self._build()
+
+    def _on_clustering_info(self, msg: Any) -> None:
+        self.n_hidden = int(json.loads(msg.data)["n_hidden"])
+        self._build()
+
+    def _build(self) -> None:
+        if self.stage is not None or self.n_actions is None or self.n_hidden is None:
+            return
+        from ..core.agent import ActorCriticStage
+
+        try:
+            stage = ActorCriticStage(self.cfg, self.n_hidden, self.n_actions, 1)
+        except (ParamError, ValueError) as exc:
+            self._fatal(f"cannot build the actor-critic: {exc}")
+            return
+        path = self.settings.checkpoint_path
+        if path and Path(path).exists():
+            try:
+                arrays, meta, used = load_with_fallback(path)
+                restore_actor_critic(stage, arrays, meta)
+            except CheckpointError as exc:
+                self._fatal(f"{exc}; refusing to start (move the file away or fix the preset)")
+                return
+            self.get_logger().info(f"restored {used} (episode {int(stage.episode[0])})")
+        self.stage = stage
+        k = len(self.n_actions)
+        self._lay_act = layout(P.ACTION.format(k), 2 + k)
+        self.get_logger().info(f"{self.n_hidden} hidden states, actions {self.n_actions},"
+                               f" {self.settings.timing}")
+        self._process()
+
+    def _fatal(self, text: str) -> None:
+        self.get_logger().fatal(text)
+        self.exit_code = 2
+        self.finished = True
+
+    # -- the loop ------------------------------------------------------------------------------
+    def _reject(self, exc: Exception) -> None:
+        self.counters.rejected += 1
+        self.get_logger().warning(f"rejected: {exc}", throttle_duration_sec=2.0)
+
+    def _on_spike(self, msg: Any) -> None:
+        try:
+            key, w = P.decode_spike(msg.data, self.n_hidden)
+        except P.ProtocolError as exc:
+            self._reject(exc)
+            return
+        kind = self.seq.classify(key)
+        if kind == "last":
+            self.counters.duplicate += 1
+            for pub, m in self.last_out:  # our answer was lost: send it again
+                pub.publish(m)
+            self.counters.resent += bool(self.last_out)
+            return
+        if kind == "old" or key in self.spikes:
+            self.counters.duplicate += 1
+            return
+        self.spikes[key] = w
+        self._trim(self.spikes)
+        self._process()
+
+    def _on_reward(self, msg: Any) -> None:
+        try:
+            r = P.decode_reward(msg.data)
+        except P.ProtocolError as exc:
+            self._reject(exc)
+            return
+        if self.seq.classify(r.key) in ("last", "old") or r.key in self.rewards:
+            self.counters.duplicate += 1
+            return
+        self.rewards[r.key] = r
+        self._trim(self.rewards)
+        self._process()
+
+    def _trim(self, d: dict) -> None:
+        while len(d) > MAX_BUFFER:
+            d.pop(min(d))
+            self.counters.dropped += 1
+
+    def _process(self) -> None:
+        while self.stage is not None:
+            common = self.spikes.keys() & self.rewards.keys()
+            if not common:
+                return
+            if self.lock_step:
+                key = self.seq.expected if self.seq.last is not None else min(common)
+                if key not in common:
+                    return
+            else:
+                key = max(common)
+                self.counters.dropped += self.seq.skipped(key)
+            for d in (self.spikes, self.rewards):
+                for k in [k for k in d if k < key]:
+                    del d[k]
+            self._step(key, self.spikes.pop(key), self.rewards.pop(key))
+
+    def _step(self, key: P.Key, winner: int, r: P.Reward) -> None:
+        p = self.take_pending()
+        if "cfg" in p:
+            self.stage.reconfigure(self.cfg)
+        delta, action = self.stage.step(np.asarray([winner]), np.asarray([r.reward]),
+                                        np.asarray([r.terminated]), np.asarray([r.truncated]))
+        e, t = key
+        out = [(self.td_pub, floats(self._lay_td, [float(e), float(t), float(delta[0])]))]
+        if not r.ended:
+            out.append((self.action_pub, ints(self._lay_act, [e, t, *action[0].tolist()])))
+        for pub, m in out:
+            self.send(pub, m)
+        self.last_out = out
+        self.counters.steps += 1
+        self.seq.advance(key, r.ended)
+        if r.ended:
+            self.counters.episodes += 1
+            self.maybe_periodic_save(self.counters.episodes)
+
+    def status(self) -> tuple[int, str, dict[str, Any]]:
+        if self.stage is None:
+            return 1, "waiting for env_info and clustering_info", {}
+        return 0, f"step {self.seq.last}", {"epsilon": float(self.stage.eps[0]),
+                                            "schedule_episode": int(self.stage.episode[0])}
+
+    # -- checkpoint ----------------------------------------------------------------------------
+    def _save(self, path: Path) -> Path | None:
+        if self.stage is None:
+            return None
+        arrays, meta = actor_critic_state(self.stage)
+        return save_arrays(path, arrays, {**meta, "kind": "actor_critic_node",
+                                          "last_step": list(self.seq.last or ())})
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(ActorCriticNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,262 @@
+"""``clustering``: the FEAST clustering layers (eqs. 1-6) and their TD modulation (eqs. 13-14).
+
+Subscribes to ``observation`` and ``td_error`` (and the latched ``env_info``); publishes
+``spikes`` (the winner of the last layer), ``first_layer_spikes`` (every group's winner of the
+first layer, with two layers), the latched ``clustering_info`` (hidden-layer size), the layer
+state on ``clustering_state`` and neuron markers on ``markers`` at ``state_period``.
+
+Lock-step: observation ``(e, t+1)`` (or ``(e+1, 0)``) is held until the TD error of ``(e, t)`` has
+been applied, the order of :meth:`feast_rl_ros.core.agent.Agent.step`.  A repeated observation is
+answered by repeating its spike (the pipeline's recovery from a lost message).
+Free-running: each new observation is clustered at once; a TD error is applied when it arrives
+(counted ``late`` if a newer observation came first).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.checkpoint import (
+    CheckpointError,
+    clustering_state,
+    load_with_fallback,
+    restore_clustering,
+    save_arrays,
+)
+from ..core.clustering import ClusteringConfig
+from ..core.params import ParamError
+from . import protocol as P
+from .common import LATCHED_QOS, LOOP_QOS, LearnerNode, info_msg, ints, layout, run
+from .settings import ClusteringNodeSettings
+
+MAX_BUFFER = 64
+
+
+class ClusteringNode(LearnerNode):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("clustering", **kwargs)
+        from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
+
+        self.cfg: ClusteringConfig = self.declare_config("cfg", ClusteringConfig)
+        self.settings: ClusteringNodeSettings = self.declare_config("settings", ClusteringNodeSettings)
+        self.start_params()
+        self.lock_step = self.settings.timing == "lock_step"
+        self.stage: Any = None
+        self.bounds: tuple[list[float], list[float]] | None = None
+        self.seq = P.Sequencer()
+        self.buffer: dict[P.Key, P.Observation] = {}
+        self.awaiting_td: dict[P.Key, bool] = {}   # processed steps whose TD error is due -> ended
+        self.last_td: P.Key | None = None
+        self.last_spike: list[Any] = []
+        self.spike_pub = self.create_publisher(Int64MultiArray, "spikes", LOOP_QOS)
+        self.first_pub = self.create_publisher(Int64MultiArray, "first_layer_spikes", LOOP_QOS)
+        self.info_pub = self.create_publisher(String, "clustering_info", LATCHED_QOS)
+        self._Float64MultiArray = Float64MultiArray
+        self.create_subscription(Float64MultiArray, "td_error", self._on_td, LOOP_QOS)
+        self.create_subscription(Float64MultiArray, "observation", self._on_obs, LOOP_QOS)
+        self.create_subscription(String, "env_info", self._on_env_info, LATCHED_QOS)
+        self._lay_spike = layout(P.SPIKES, 3)
+        self._lay_first: Any = None
+        self.start_common(self.settings)
+        from .visual import StatePublisher
+
+        self.visual = StatePublisher(self) if self.settings.state_period > 0 else None
+
+    # -- set-up once the env is known ----------------------------------------------------------
+    def _effective(self, cfg: ClusteringConfig) -> ClusteringConfig:
+        if cfg.obs_low or self.bounds is None:
+            return cfg
+        return dataclasses.replace(cfg, obs_low=list(self.bounds[0]), obs_high=list(self.bounds[1]))
+
+    def _on_env_info(self, msg: Any) -> None:
+        if self.stage is not None:
+            return
+        from ..core.agent import ClusteringStage
+
+        info = json.loads(msg.data)
+        dim = int(info["obs_dim"])
+        if info.get("obs_low") is not None:
+            self.bounds = (info["obs_low"], info["obs_high"])
+        cfg = self._effective(self.cfg)
+        if not cfg.obs_low and self.bounds is None and info.get("env_id") != "topics":
+            self._fatal(f"{info.get('env_id')} has unbounded observations: set 'obs_low' and"
+                        " 'obs_high' in the clustering section")
+            return
+        try:
+            stage = ClusteringStage(cfg, dim, 1)
+        except (ParamError, ValueError) as exc:
+            self._fatal(f"cannot build the clustering layers: {exc}")
+            return
+        path = self.settings.checkpoint_path
+        if path and Path(path).exists():
+            try:
+                arrays, meta, used = load_with_fallback(path)
+                restore_clustering(stage, arrays, meta)
+            except CheckpointError as exc:
+                self._fatal(f"{exc}; refusing to start (move the file away or fix the preset)")
+                return
+            self.get_logger().info(f"restored {used} (episode {int(stage.episode[0])})")
+        self.stage = stage
+        if len(stage.layers) > 1:
+            self._lay_first = layout(P.FIRST_LAYER.format(stage.shapes[0][0]), 2 + stage.shapes[0][0])
+        self.info_pub.publish(info_msg(json.dumps({
+            "n_hidden": stage.n_hidden, "obs_dim": dim, "layers": [list(s) for s in stage.shapes],
+            "obs_low": list(cfg.obs_low), "obs_high": list(cfg.obs_high)})))
+        self.get_logger().info(f"{len(stage.layers)} layer(s) {[s[1] for s in stage.shapes]} over"
+                               f" {dim}-dim observations, {self.settings.timing}")
+        self._process()
+
+    def _fatal(self, text: str) -> None:
+        self.get_logger().fatal(text)
+        self.exit_code = 2
+        self.finished = True
+
+    # -- the loop ------------------------------------------------------------------------------
+    def _reject(self, exc: Exception) -> None:
+        self.counters.rejected += 1
+        self.get_logger().warning(f"rejected: {exc}", throttle_duration_sec=2.0)
+
+    def _on_obs(self, msg: Any) -> None:
+        try:
+            ob = P.decode_observation(msg.data, self.stage.obs_dim if self.stage is not None else None)
+        except P.ProtocolError as exc:
+            self._reject(exc)
+            return
+        kind = self.seq.classify(ob.key)
+        if kind == "last":
+            self.counters.duplicate += 1
+            self._resend_spike()
+            return
+        if kind == "old":
+            self.counters.stale += 1
+            return
+        if ob.key in self.buffer:
+            self.counters.duplicate += 1
+            self._resend_spike()  # our spike (or its TD error) was lost: send it again
+            return
+        if not self.lock_step:
+            self.buffer.clear()  # only the newest observation matters
+        self.buffer[ob.key] = ob
+        if len(self.buffer) > MAX_BUFFER:
+            self.buffer.pop(min(self.buffer))
+            self.counters.dropped += 1
+        self._process()
+
+    def _resend_spike(self) -> None:
+        for pub, m in self.last_spike:
+            pub.publish(m)
+        if self.last_spike:
+            self.counters.resent += 1
+
+    def _process(self) -> None:
+        while self.stage is not None and self.buffer:
+            if self.lock_step:
+                if self.awaiting_td:
+                    return
+                key = self.seq.expected if self.seq.last is not None else min(self.buffer)
+                ob = self.buffer.pop(key, None)
+                if ob is None:
+                    return
+            else:
+                key = max(self.buffer)
+                ob = self.buffer.pop(key)
+                skipped = self.seq.skipped(key)
+                self.counters.dropped += skipped
+                self._end_stale_episodes(key)
+            self._cluster(ob)
+
+    def _apply_pending(self) -> None:
+        p = self.take_pending()
+        if "cfg" in p and self.stage is not None:
+            self.stage.reconfigure(self._effective(self.cfg))
+
+    def _cluster(self, ob: P.Observation) -> None:
+        self._apply_pending()
+        try:
+            winner = int(self.stage.step(np.asarray([ob.x]))[0])
+        except ValueError as exc:
+            self._reject(exc)
+            return
+        e, t = ob.key
+        out = [(self.spike_pub, ints(self._lay_spike, [e, t, winner]))]
+        if self._lay_first is not None:
+            out.append((self.first_pub, ints(self._lay_first,
+                                             [e, t, *self.stage.first_layer_winners()[0].tolist()])))
+        for pub, m in out:
+            self.send(pub, m)
+        self.last_spike = out
+        self.counters.steps += 1
+        self.seq.advance(ob.key, ob.ended)
+        self.awaiting_td[ob.key] = ob.ended
+        if len(self.awaiting_td) > MAX_BUFFER:
+            self.awaiting_td.pop(min(self.awaiting_td))
+
+    def _end_stale_episodes(self, key: P.Key) -> None:
+        """Free-running: a new episode began before the TD error of the old one's end came."""
+        for k in [k for k, ended in self.awaiting_td.items() if ended and k[0] < key[0]]:
+            del self.awaiting_td[k]
+            self._episode_over()
+            self.counters.late += 1
+
+    def _episode_over(self) -> None:
+        self.stage.end_episode(np.ones(1, dtype=np.bool_))
+        self.counters.episodes += 1
+        self.maybe_periodic_save(self.counters.episodes)
+
+    def _on_td(self, msg: Any) -> None:
+        try:
+            key, delta = P.decode_td(msg.data)
+        except P.ProtocolError as exc:
+            self._reject(exc)
+            return
+        if key not in self.awaiting_td:
+            if key == self.last_td or (self.last_td is not None and key < self.last_td):
+                self.counters.duplicate += 1
+            else:
+                self.counters.rejected += 1
+                self.get_logger().warning(f"TD error for step {key}, which was not clustered",
+                                          throttle_duration_sec=2.0)
+            return
+        if self.lock_step and key != self.seq.last:
+            self.counters.stale += 1
+            return
+        if key != self.seq.last:
+            self.counters.late += 1
+        ended = self.awaiting_td.pop(key)
+        for k in [k for k in self.awaiting_td if k < key]:  # older ones will never be applied
+            self.counters.dropped += 1
+            del self.awaiting_td[k]
+        self.stage.modulate(np.asarray([delta]))
+        self.last_td = key
+        if ended:
+            self._episode_over()
+        self._process()
+
+    def status(self) -> tuple[int, str, dict[str, Any]]:
+        if self.stage is None:
+            return 1, "waiting for env_info", {}
+        r = self.stage.rates[:, 0]
+        return 0, f"step {self.seq.last}", {"eta": float(r[0]), "eta_th": float(r[1]),
+                                            "theta_open": float(r[2]),
+                                            "schedule_episode": int(self.stage.episode[0])}
+
+    # -- checkpoint ------------------------------------------------------------------------------
+    def _save(self, path: Path) -> Path | None:
+        if self.stage is None:
+            return None
+        arrays, meta = clustering_state(self.stage)
+        return save_arrays(path, arrays, {**meta, "kind": "clustering_node",
+                                          "last_step": list(self.seq.last or ())})
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(ClusteringNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,335 @@
+"""What the three nodes share: parameters from dataclasses, QoS, diagnostics, checkpoints, main().
+
+Parameters: every :func:`~feast_rl_ros.core.params.param` field of a node's dataclasses is a
+declared ROS parameter whose descriptor carries the field's description and range; structural
+fields (``live=False``) are read-only.  The on-set callback checks a new value with
+:func:`~feast_rl_ros.core.params.check_value` and the dataclass's ``validate()`` and rejects it
+with the reason; an accepted value is applied at the node's next step.
+"""
+
+from __future__ import annotations
+
+import array
+import dataclasses
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import (
+    Float64MultiArray,
+    Int64MultiArray,
+    MultiArrayDimension,
+    MultiArrayLayout,
+    String,
+)
+from std_srvs.srv import Trigger
+
+from ..core.params import ParamError, check_value, field_default, param_fields
+from .protocol import Counters
+
+# REP 2003: reliable for the learning loop (a lost step would stall lock-step), a deep enough
+# queue for the few messages in flight; sensor-data QoS for robot observations.
+LOOP_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST)
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+EPISODE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+SENSOR_QOS = qos_profile_sensor_data
+
+
+def layout(label: str, n: int) -> MultiArrayLayout:
+    """``layout.dim[0]`` names the fields of a loop message (shared by every message of a topic)."""
+    return MultiArrayLayout(dim=[MultiArrayDimension(label=label, size=n, stride=n)], data_offset=0)
+
+
+def floats(lay: MultiArrayLayout, values: list[float]) -> Float64MultiArray:
+    return Float64MultiArray(layout=lay, data=array.array("d", values))
+
+
+def ints(lay: MultiArrayLayout, values: list[int]) -> Int64MultiArray:
+    return Int64MultiArray(layout=lay, data=array.array("q", values))
+
+
+def _descriptor(name: str, f: dataclasses.Field, info: Any) -> ParameterDescriptor:
+    doc = info.doc
+    if info.choices:
+        doc += f" (one of: {', '.join(info.choices)})"
+    if not info.live:
+        doc += " [read-only while running: restart the node to change it]"
+    d = ParameterDescriptor(name=name, description=doc, read_only=not info.live)
+    default = field_default(f)
+    if isinstance(default, (bool, list, str)):
+        if isinstance(default, list) and (info.low is not None or info.high is not None):
+            d.additional_constraints = f"every element in [{info.low}, {info.high}]"
+        return d
+    if isinstance(default, int) and (info.low is not None or info.high is not None):
+        d.integer_range = [IntegerRange(from_value=int(info.low if info.low is not None else -2**63),
+                                        to_value=int(info.high if info.high is not None else 2**63 - 1),
+                                        step=0)]
+    elif isinstance(default, float) and (info.low is not None or info.high is not None):
+        d.floating_point_range = [FloatingPointRange(
+            from_value=float(info.low if info.low is not None else -sys.float_info.max),
+            to_value=float(info.high if info.high is not None else sys.float_info.max), step=0.0)]
+    return d
+
+
+def _ros_value(v: Any) -> Any:
+    if isinstance(v, (array.array, tuple)):
+        return list(v)
+    if hasattr(v, "tolist"):
+        return v.tolist()
+    return v
+
+
+class LearnerNode(Node):
+    """A node whose parameters are the fields of dataclasses (``self.<attr>`` for each).
+
+    Subclasses call :meth:`declare_config` for each dataclass, then :meth:`start_params`;
+    :meth:`take_pending` returns the settings changed since the last call (apply them at a step).
+    """
+
+    def __init__(self, name: str, **kwargs: Any) -> None:
+        super().__init__(name, **kwargs)
+        self.counters = Counters()
+        self._owners: dict[str, tuple[str, type]] = {}
+        self._pending: dict[str, Any] = {}
+        self._lock = threading.Lock()
+        self._t0 = time.monotonic()
+        self._diag_steps = 0
+        self._diag_time = time.monotonic()
+        self.finished = False
+        self.exit_code: int | None = None
+        self._outbox: dict[Any, list[Any]] = {}
+
+    # -- parameters ---------------------------------------------------------------------------
+    def declare_config(self, attr: str, cls: type) -> Any:
+        values: dict[str, Any] = {}
+        for name, (f, info) in param_fields(cls).items():
+            default = field_default(f)
+            desc = _descriptor(name, f, info)
+            try:
+                if isinstance(default, list) and not default:
+                    p = self.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, desc)
+                else:
+                    p = self.declare_parameter(name, default, desc)
+            except Exception as exc:  # wrong type in a params file, out-of-range value
+                raise ParamError(f"parameter '{name}' of {self.get_name()}: {exc}"
+                                 f" (expected a value like {default!r})") from None
+            if p.value is not None:
+                values[name] = _ros_value(p.value)
+            self._owners[name] = (attr, cls)
+        from ..core.params import build
+
+        obj = build(cls, values, where=f"{self.get_name()} parameters")
+        setattr(self, attr, obj)
+        return obj
+
+    def start_params(self) -> None:
+        self.add_on_set_parameters_callback(self._on_set)
+
+    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
+        changes: dict[str, dict[str, Any]] = {}
+        for p in params:
+            owner = self._owners.get(p.name)
+            if owner is None:
+                continue
+            attr, cls = owner
+            f, info = param_fields(cls)[p.name]
+            try:
+                changes.setdefault(attr, {})[p.name] = check_value(p.name, _ros_value(p.value), f, info)
+            except ParamError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        new: dict[str, Any] = {}
+        with self._lock:
+            for attr, ch in changes.items():
+                base = self._pending.get(attr, getattr(self, attr))
+                obj = dataclasses.replace(base, **ch)
+                try:
+                    validate = getattr(obj, "validate", None)
+                    if validate is not None:
+                        validate()
+                    self.check_change(attr, obj)
+                except (ParamError, ValueError) as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+                new[attr] = obj
+            self._pending.update(new)
+        for ch in changes.values():
+            self.get_logger().info(f"parameters {ch} accepted; they take effect at the next step")
+        return SetParametersResult(successful=True)
+
+    def check_change(self, attr: str, obj: Any) -> None:
+        """Subclasses: raise ``ParamError`` to refuse a new settings object."""
+
+    def take_pending(self) -> dict[str, Any]:
+        if not self._pending:
+            return {}
+        with self._lock:
+            out, self._pending = self._pending, {}
+        for attr, obj in out.items():
+            setattr(self, attr, obj)
+        return out
+
+    # -- sending ------------------------------------------------------------------------------
+    def send(self, pub: Any, msg: Any, limit: int = 1000) -> None:
+        """Publish ``msg`` once ``pub`` has matched a subscriber (a message published before the
+        receiver is discovered would be lost); until then keep it, in order."""
+        box = self._outbox.get(pub)
+        if box is None and pub.get_subscription_count() > 0:
+            pub.publish(msg)
+            return
+        if box is None:
+            box = self._outbox[pub] = []
+            if not hasattr(self, "_outbox_timer"):
+                self._outbox_timer = self.create_timer(0.02, self._flush_outbox)
+        box.append(msg)
+        del box[:-limit]
+
+    def _flush_outbox(self) -> None:
+        for pub in list(self._outbox):
+            if pub.get_subscription_count() > 0:
+                for m in self._outbox.pop(pub):
+                    pub.publish(m)
+
+    # -- diagnostics, services ------------------------------------------------------------------
+    def start_common(self, settings: Any) -> None:
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(settings.diagnostics_period, self._publish_diagnostics)
+        self.create_service(Trigger, "save", self._on_save)
+
+    def status(self) -> tuple[int, str, dict[str, Any]]:
+        """(level, message, extra values) for the diagnostics message; subclasses extend."""
+        return DiagnosticStatus.OK, "running", {}
+
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        rate = (self.counters.steps - self._diag_steps) / max(now - self._diag_time, 1e-9)
+        self._diag_steps, self._diag_time = self.counters.steps, now
+        level, message, extra = self.status()
+        values = {**self.counters.as_dict(), "steps_per_s": round(rate, 1),
+                  "uptime_s": round(now - self._t0, 1), **extra}
+        st = DiagnosticStatus(level=level, name=f"feast_rl_ros: {self.get_fully_qualified_name()}",
+                              message=message, hardware_id=self.get_fully_qualified_name(),
+                              values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[st])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(msg)
+
+    def save_checkpoint(self) -> Path | None:
+        """Write the node's state to ``checkpoint_path``; subclasses implement :meth:`_save`."""
+        path = getattr(self.settings, "checkpoint_path", "")
+        if not path:
+            return None
+        out = self._save(Path(path))
+        if out is not None:
+            self.get_logger().info(f"saved state to {out}")
+        return out
+
+    def _save(self, path: Path) -> Path | None:
+        raise NotImplementedError
+
+    def _on_save(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if not self.settings.checkpoint_path:
+            response.success, response.message = False, "no checkpoint_path parameter set"
+            return response
+        try:
+            out = self.save_checkpoint()
+        except Exception as exc:  # report, don't crash the node
+            response.success, response.message = False, f"save failed: {exc}"
+            return response
+        response.success = out is not None
+        response.message = f"saved {out}" if out is not None else "nothing to save yet"
+        return response
+
+    def maybe_periodic_save(self, episodes_done: int) -> None:
+        n = self.settings.checkpoint_every
+        if n > 0 and episodes_done > 0 and episodes_done % n == 0:
+            self.save_checkpoint()
+
+    def on_shutdown(self) -> None:
+        """Called once when the node stops (saves the checkpoint)."""
+        try:
+            self.save_checkpoint()
+        except Exception as exc:
+            self.get_logger().error(f"could not save the checkpoint on shutdown: {exc}")
+
+
+def info_msg(text: str) -> String:
+    return String(data=text)
+
+
+def make_executor(kind: str, context: Any = None) -> Any:
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def run(factory: Callable[[], LearnerNode], args: list[str] | None = None) -> int:
+    """A node's main: init, spin with ``spin_once`` until SIGINT/SIGTERM or the node is finished,
+    save on the way out.  Returns the exit code (2 for a settings or checkpoint error)."""
+    args = sys.argv if args is None else args
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+
+    def _stop(*_: Any) -> None:
+        stop.set()
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, _stop)
+    node = None
+    executor = None
+    try:
+        try:
+            node = factory()
+        except (ParamError, ValueError) as exc:
+            print(f"[FATAL] {exc}", file=sys.stderr, flush=True)
+            return 2
+        executor = make_executor(node.settings.executor)
+        executor.add_node(node)
+        while not stop.is_set() and rclpy.ok() and not node.finished:
+            executor.spin_once(timeout_sec=0.1)
+        for _ in range(50):  # handle what already arrived (e.g. the last TD error) before saving
+            if not rclpy.ok():
+                break
+            executor.spin_once(timeout_sec=0.0)
+        return node.exit_code or 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    except RCLError:
+        if not rclpy.ok():
+            return 0
+        raise
+    finally:
+        if node is not None:
+            node.on_shutdown()
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,385 @@
+"""``env_bridge``: the environment side of the pipeline (a gymnasium env, or a robot's topics).
+
+Publishes ``observation``, ``reward`` and ``episode`` (see :mod:`feast_rl_ros.nodes.protocol`) and
+``env_info`` (latched JSON: observation size and bounds, actions per group); subscribes to
+``action``.
+
+* ``timing: lock_step`` (default): the env is stepped only when the action for the current step
+  has arrived.  Without it for ``action_timeout`` seconds the observation and reward of the step
+  are sent again (logged); the learners answer a repeated step by repeating their output, so a
+  lost message or a restarted learner node costs one timeout and nothing else.  With every seed
+  the same, the episodes equal those of ``feast-rl train --seeds 1``: the env is reset with
+  ``seed`` at the first episode and without a seed afterwards, exactly as the in-process runner.
+* ``timing: free_running``: ``rate_hz`` steps per second on the latest action (late actions
+  counted).
+* ``source: topics``: observations assembled from robot topics by :mod:`msg_adapters`, reward
+  from a Float32/Float64 topic, actions out through an action adapter (see ``BridgeSettings``).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.checkpoint import CheckpointError, load_with_fallback, save_arrays
+from ..envs import EnvConfig, action_sizes, finite_bounds, make_env, observation_dim, to_env_action
+from . import protocol as P
+from .common import (
+    EPISODE_QOS,
+    LATCHED_QOS,
+    LOOP_QOS,
+    SENSOR_QOS,
+    LearnerNode,
+    floats,
+    info_msg,
+    layout,
+    run,
+)
+from .settings import BridgeSettings
+
+
+class EnvBridge(LearnerNode):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("env_bridge", **kwargs)
+        from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
+
+        self.env_cfg: EnvConfig = self.declare_config("env_cfg", EnvConfig)
+        self.settings: BridgeSettings = self.declare_config("settings", BridgeSettings)
+        self.start_params()
+        s = self.settings
+        self.lock_step = s.timing == "lock_step"
+        self.obs_pub = self.create_publisher(Float64MultiArray, "observation", LOOP_QOS)
+        self.reward_pub = self.create_publisher(Float64MultiArray, "reward", LOOP_QOS)
+        self.episode_pub = self.create_publisher(Float64MultiArray, "episode", EPISODE_QOS)
+        self.info_pub = self.create_publisher(String, "env_info", LATCHED_QOS)
+        self.create_subscription(Int64MultiArray, "action", self._on_action, LOOP_QOS)
+        self.env: Any = None
+        self.robot: RobotSource | None = None
+        if s.source == "gym":
+            self.env = make_env(self.env_cfg)
+            self.obs_dim = observation_dim(self.env.observation_space)
+            self.n_actions = action_sizes(self.env.action_space)
+            bounds = finite_bounds(self.env.observation_space)
+            names = None
+        else:
+            self.robot = RobotSource(self, s)
+            self.obs_dim, self.n_actions = self.robot.obs_dim, self.robot.n_actions
+            bounds, names = None, self.robot.names
+        self.episode = 0           # index of the current episode
+        self.step_t = 0            # step within it
+        self.ep_return = 0.0
+        self.prev_ended = False
+        self.started = False
+        self.awaiting: P.Key | None = None  # lock-step: the step whose action we wait for
+        self.deadline = 0.0
+        self.last_sent: tuple[Any, Any] | None = None
+        self.latest_action: tuple[P.Key, list[int]] | None = None
+        self.episodes_done = 0
+        self.lengths: list[int] = []
+        self._env_rng: dict | None = None  # env RNG state at the last episode boundary
+        self._resumed = False
+        self._boundary_episode = 0
+        self._lay_obs = layout(P.OBSERVATION.format(self.obs_dim), 4 + self.obs_dim)
+        self._lay_rew = layout(P.REWARD, 5)
+        self._lay_ep = layout(P.EPISODE, 5)
+        self._restore()
+        info = {"env_id": self.env_cfg.env_id if self.env is not None else "topics",
+                "obs_dim": self.obs_dim, "n_actions": self.n_actions,
+                "obs_low": bounds[0] if bounds else None, "obs_high": bounds[1] if bounds else None,
+                "obs_names": names, "timing": s.timing}
+        self.info_pub.publish(info_msg(json.dumps(info)))
+        if self.robot is None:
+            period = 0.02 if self.lock_step else 1.0 / s.rate_hz
+            self.create_timer(period, self._tick)
+        self.start_common(s)
+        self.get_logger().info(
+            f"{info['env_id']}: {self.obs_dim}-dim observations, actions {self.n_actions},"
+            f" {s.timing}" + (f", resuming at episode {self.episode}" if self._resumed else ""))
+
+    # -- gym env -------------------------------------------------------------------------------
+    def _ready(self) -> bool:
+        return self.obs_pub.get_subscription_count() > 0 and \
+            self.reward_pub.get_subscription_count() > 0
+
+    def _reset(self) -> list[float]:
+        if self._resumed or self.started:
+            obs, _ = self.env.reset()
+        else:
+            obs, _ = self.env.reset(seed=self.env_cfg.seed)
+        self.started = True
+        return np.asarray(obs, dtype=np.float64).ravel().tolist()
+
+    def _begin_episode(self) -> None:
+        x = self._reset()
+        self.step_t, self.ep_return, self.prev_ended = 0, 0.0, False
+        self._publish_step(x, 0.0, False, False)
+
+    def _publish_step(self, x: list[float], reward: float, term: bool, trunc: bool) -> None:
+        key = (self.episode, self.step_t)
+        om = floats(self._lay_obs, P.encode_observation(key, term, trunc, x))
+        rm = floats(self._lay_rew, P.encode_reward(key, reward, term, trunc))
+        self.send(self.reward_pub, rm)
+        self.send(self.obs_pub, om)
+        self.counters.steps += 1
+        self.last_sent = (om, rm)
+        if term or trunc:
+            self.awaiting = None
+        else:
+            self.awaiting = key
+            self.deadline = time.monotonic() + self.settings.action_timeout
+
+    def _limit_reached(self) -> bool:
+        m = self.settings.max_episodes
+        return m > 0 and self.episodes_done >= m
+
+    def _env_step(self, actions: list[int]) -> None:
+        obs, r, term, trunc, _ = self.env.step(to_env_action(self.env.action_space, np.asarray(actions)))
+        self.step_t += 1
+        self.ep_return += float(r)
+        x = np.asarray(obs, dtype=np.float64).ravel().tolist()
+        reward = float(r)
+        if term and self.env_cfg.replace_terminal_reward:
+            reward = self.env_cfg.terminal_reward
+        self._publish_step(x, reward, bool(term), bool(trunc))
+        if term or trunc:
+            self._end_episode(bool(term), bool(trunc))
+
+    def _end_episode(self, term: bool, trunc: bool) -> None:
+        msg = floats(self._lay_ep, P.encode_episode(self.episode, self.step_t, self.ep_return,
+                                                    term, trunc))
+        self.episode_pub.publish(msg)
+        self.lengths.append(self.step_t)
+        self.counters.episodes += 1
+        self.episodes_done += 1
+        self.prev_ended = True
+        if self.env is not None:
+            self._env_rng = self.env.unwrapped.np_random.bit_generator.state
+        self.episode += 1
+        self._boundary_episode = self.episode
+        self.maybe_periodic_save(self.episodes_done)
+        if self._limit_reached():
+            self.get_logger().info(f"{self.episodes_done} episodes done (max_episodes); idle")
+
+    def _tick(self) -> None:
+        self.take_pending()
+        if self._limit_reached():
+            return
+        if not self.started:
+            if self._ready():
+                self._begin_episode()
+            return
+        if self.lock_step:
+            if self.prev_ended:
+                self._begin_episode()
+            elif self.awaiting is not None and time.monotonic() > self.deadline:
+                self._resend()
+            return
+        # free-running: one step per tick on the latest action
+        if self.prev_ended:
+            self._begin_episode()
+            return
+        key = (self.episode, self.step_t)
+        if self.latest_action is None or self.latest_action[0] != key:
+            self.counters.late += 1
+        acts = self.latest_action[1] if self.latest_action is not None else [0] * len(self.n_actions)
+        self._env_step(acts)
+
+    def _resend(self) -> None:
+        assert self.last_sent is not None
+        self.get_logger().warning(
+            f"no action for step {self.awaiting} within {self.settings.action_timeout} s; sending the"
+            " observation again (are clustering and actor_critic running?)", throttle_duration_sec=5.0)
+        om, rm = self.last_sent
+        self.reward_pub.publish(rm)
+        self.obs_pub.publish(om)
+        self.counters.resent += 1
+        self.deadline = time.monotonic() + self.settings.action_timeout
+
+    def _on_action(self, msg: Any) -> None:
+        try:
+            key, acts = P.decode_action(msg.data, self.n_actions)
+        except P.ProtocolError as exc:
+            self.counters.rejected += 1
+            self.get_logger().warning(f"rejected: {exc}", throttle_duration_sec=2.0)
+            return
+        if self.robot is not None:
+            self.robot.act(key, acts)
+            return
+        if not self.lock_step:
+            if self.latest_action is not None and key <= self.latest_action[0]:
+                self.counters.stale += 1
+                return
+            self.latest_action = (key, acts)
+            return
+        if key != self.awaiting:
+            if self.awaiting is not None and key > self.awaiting:
+                self.counters.rejected += 1
+                self.get_logger().warning(f"action for step {key} while waiting for {self.awaiting}",
+                                          throttle_duration_sec=2.0)
+            else:
+                self.counters.duplicate += 1
+            return
+        self.take_pending()
+        self._env_step(acts)
+        if self.prev_ended and not self._limit_reached():
+            self._begin_episode()  # the next episode's first observation, as the runner's autoreset
+
+    def status(self) -> tuple[int, str, dict[str, Any]]:
+        level = 0
+        msg = f"episode {self.episode}, step {self.step_t}"
+        if self.lock_step and self.awaiting is not None and time.monotonic() > self.deadline:
+            level, msg = 1, f"waiting for the action of step {self.awaiting}"
+        if not self.started:
+            level, msg = 1, "waiting for subscribers of observation and reward"
+        return level, msg, {"episode": self.episode, "mean_length_last_100":
+                            round(float(np.mean(self.lengths[-100:])), 2) if self.lengths else 0.0}
+
+    # -- checkpoint: the env's RNG at the last episode boundary ---------------------------------
+    def _save(self, path: Path) -> Path | None:
+        if self.env is None:
+            return None
+        if self._env_rng is None:
+            return None  # no episode has ended yet: nothing to resume from
+        meta = {"kind": "env_bridge", "env_id": self.env_cfg.env_id,
+                "episode": self._boundary_episode, "env_rng": self._env_rng}
+        return save_arrays(path, {"lengths": np.asarray(self.lengths, dtype=np.int64)}, meta)
+
+    def _restore(self) -> None:
+        path = self.settings.checkpoint_path
+        if not path or not Path(path).exists() or self.env is None:
+            return
+        try:
+            _, meta, used = load_with_fallback(path)
+        except CheckpointError as exc:
+            raise ValueError(f"env_bridge: {exc}") from None
+        if meta.get("kind") != "env_bridge" or meta.get("env_id") != self.env_cfg.env_id:
+            raise ValueError(f"env_bridge: {used} is not an env_bridge checkpoint of"
+                             f" {self.env_cfg.env_id}")
+        rng = np.random.Generator(np.random.PCG64())
+        rng.bit_generator.state = meta["env_rng"]
+        self.env.unwrapped.np_random = rng
+        self._env_rng = meta["env_rng"]
+        self.episode = self._boundary_episode = int(meta["episode"])
+        self._resumed = True
+        self.get_logger().info(f"restored the env's RNG from {used}; next episode {self.episode}")
+
+
+class RobotSource:
+    """``source: topics``: observations, reward and episode ends from robot topics."""
+
+    def __init__(self, node: EnvBridge, s: BridgeSettings) -> None:
+        from std_msgs.msg import Bool, Empty
+
+        import msg_adapters as ma
+
+        self.node = node
+        specs = s.observation_specs()
+        self.adapters: dict[str, Any] = {}
+        self.order: list[str] = []
+        for spec in specs:
+            opts = {k: v for k, v in spec.items() if k not in ("topic", "adapter")}
+            key = spec["topic"]
+            self.adapters[key] = ma.build_observation_adapter(spec["adapter"], **opts)
+            self.order.append(key)
+        self.assembler = ma.ObservationAssembler(self.adapters)
+        if self.assembler.size is None:
+            raise ValueError("observation_topics: every adapter needs a fixed size (e.g. joint_state"
+                             " with joints, float64_multi_array with expected_length)")
+        self.obs_dim = int(self.assembler.size)
+        self.names = self.assembler.names
+        self.reward_adapter = ma.build_reward_adapter(s.reward_adapter)
+        aspec = s.action_spec()
+        self.action_adapter = ma.build_action_adapter(aspec["adapter"], **{
+            k: v for k, v in aspec.items() if k != "adapter"})
+        self.n_actions = [int(n) for n in self.action_adapter.n_actions]
+        self.reward = 0.0
+        self.terminal = False
+        self.fresh = False
+        # reward and terminal first: when they arrive together with an observation, the executor
+        # handles them before it (subscriptions are served in creation order)
+        node.create_subscription(self.reward_adapter.msg_type(), s.reward_topic, self._on_reward,
+                                 SENSOR_QOS)
+        if s.terminal_topic:
+            node.create_subscription(Bool, s.terminal_topic, self._on_terminal, SENSOR_QOS)
+        for i, key in enumerate(self.order):
+            node.create_subscription(self.adapters[key].msg_type(), key,
+                                     lambda m, k=key, first=(i == 0): self._on_obs(k, m, first),
+                                     SENSOR_QOS)
+        self.cmd_pub = node.create_publisher(self.action_adapter.msg_type(), s.action_topic, LOOP_QOS)
+        self.reset_pub = node.create_publisher(Empty, s.reset_topic, LOOP_QOS) if s.reset_topic \
+            else None
+        self._empty = Empty
+        self.pending_reward = 0.0
+        if s.rate_hz > 0:
+            node.create_timer(1.0 / s.rate_hz, self._step)
+
+    def _on_reward(self, msg: Any) -> None:
+        try:
+            self.pending_reward += self.reward_adapter(msg)
+        except ValueError as exc:
+            self.node.counters.rejected += 1
+            self.node.get_logger().warning(f"reward rejected: {exc}", throttle_duration_sec=2.0)
+
+    def _on_terminal(self, msg: Any) -> None:
+        self.terminal = self.terminal or bool(msg.data)
+
+    def _on_obs(self, key: str, msg: Any, first: bool) -> None:
+        try:
+            self.assembler.update(key, msg)
+        except ValueError as exc:
+            self.node.counters.rejected += 1
+            self.node.get_logger().warning(f"{key}: {exc}", throttle_duration_sec=2.0)
+            return
+        self.fresh = True
+        if first and self.node.settings.rate_hz <= 0:
+            self._step()
+
+    def _step(self) -> None:
+        n = self.node
+        n.take_pending()
+        if not self.assembler.ready or n._limit_reached():
+            return
+        if not n._ready():
+            return
+        if not self.fresh:
+            n.counters.dropped += 1  # no new observation since the last step
+        self.fresh = False
+        x = self.assembler.vector().tolist()
+        if not n.started or n.prev_ended:
+            n.started = True
+            n.step_t, n.ep_return, n.prev_ended = 0, 0.0, False
+            self.pending_reward, self.terminal = 0.0, False
+            n._publish_step(x, 0.0, False, False)
+            return
+        n.step_t += 1
+        r, self.pending_reward = self.pending_reward, 0.0
+        term, self.terminal = self.terminal, False
+        limit = n.env_cfg.max_episode_steps
+        trunc = (not term) and limit > 0 and n.step_t >= limit
+        n.ep_return += r
+        if term and n.env_cfg.replace_terminal_reward:
+            r = n.env_cfg.terminal_reward
+        n._publish_step(x, r, term, trunc)
+        if term or trunc:
+            n._end_episode(term, trunc)
+            if self.reset_pub is not None:
+                self.reset_pub.publish(self._empty())
+
+    def act(self, key: P.Key, acts: list[int]) -> None:
+        if key != (self.node.episode, self.node.step_t):
+            self.node.counters.late += 1
+            if key[0] != self.node.episode:
+                return  # an action of an episode that is over
+        self.cmd_pub.publish(self.action_adapter(np.asarray(acts, dtype=np.int64)))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(EnvBridge, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

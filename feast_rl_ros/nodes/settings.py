@@ -1,0 +1,138 @@
+"""The nodes' own (non-learning) settings, without ROS: timing, robot wiring, checkpoints.
+
+Each node's ROS parameters are the fields of its learning dataclass (``EnvConfig``,
+``ClusteringConfig``, ``ActorCriticConfig``) plus one of the classes here; all are declared with
+the description and range of their :func:`~feast_rl_ros.core.params.param` field, and preset
+files may set them like any other key (``/**:`` sets the shared ones for all three nodes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import yaml
+
+from ..core.params import ParamError, param
+
+TIMINGS = ("lock_step", "free_running")
+EXECUTORS = ("single_threaded", "events")
+
+
+@dataclass
+class NodeSettings:
+    """Settings every node of the pipeline has."""
+
+    timing: str = param("lock_step", "lock_step: each step waits for the previous one to finish, so a"
+                        " seeded run equals the in-process run; free_running: act on each message as"
+                        " it arrives (robots)", choices=TIMINGS, live=False)
+    checkpoint_path: str = param("", "state file (.npz): restored at start if it exists, written on"
+                                 " shutdown, every checkpoint_every episodes and by the 'save' service"
+                                 " ('' = none)", live=False)
+    checkpoint_every: int = param(0, "also save every this many episodes (0: only on shutdown and on"
+                                  " request)", low=0, high=10**9)
+    diagnostics_period: float = param(1.0, "seconds between status messages on /diagnostics",
+                                      low=0.05, high=3600.0, live=False)
+    executor: str = param("single_threaded", "rclpy executor: single_threaded, or events"
+                          " (rclpy.experimental.EventsExecutor, spun with spin_once)",
+                          choices=EXECUTORS, live=False)
+
+    def validate(self) -> None:
+        pass
+
+
+@dataclass
+class BridgeSettings(NodeSettings):
+    """``env_bridge``: where observations come from and how steps are timed."""
+
+    source: str = param("gym", "gym: step the gymnasium env of env_id; topics: assemble observations"
+                        " from robot topics (observation_topics, reward_topic, ...)",
+                        choices=("gym", "topics"), live=False)
+    max_episodes: int = param(0, "stop stepping after this many episodes (0: run until shut down)",
+                              low=0, high=10**9)
+    action_timeout: float = param(2.0, "lock_step: seconds without the action for the current step"
+                                  " before the observation is sent again (recovers from a lost"
+                                  " message or a restarted node)", low=0.01, high=3600.0)
+    rate_hz: float = param(50.0, "free_running: steps per second (source topics: 0 = one step per"
+                           " message of the first observation topic)", low=0.0, high=100000.0,
+                           live=False)
+    observation_topics: str = param("", "source topics: YAML list of {topic, adapter, ...adapter"
+                                    " options}, concatenated in this order, e.g. [{topic: joint_states,"
+                                    " adapter: joint_state, joints: [slider], fields: [position]}]",
+                                    live=False)
+    reward_topic: str = param("", "source topics: Float32/Float64 reward topic", live=False)
+    reward_adapter: str = param("float64", "source topics: reward adapter name (float32, float64)",
+                                choices=("float32", "float64"), live=False)
+    terminal_topic: str = param("", "source topics: std_msgs/Bool topic; true ends the episode as"
+                                " terminated ('' = episodes end only by max_episode_steps)", live=False)
+    action_topic: str = param("", "source topics: topic the robot's commands go to", live=False)
+    action_adapter: str = param("", "source topics: YAML mapping {adapter, ...options} of the action"
+                                " adapter, e.g. {adapter: int32, n_actions: 2} or {adapter: twist_table,"
+                                " table: [[0.2, 0.0], [0.0, 0.5]]}", live=False)
+    reset_topic: str = param("", "source topics: std_msgs/Empty published when an episode ends ('' ="
+                             " none)", live=False)
+
+    def validate(self) -> None:
+        if self.source == "topics":
+            if self.timing != "free_running":
+                raise ParamError("source 'topics' needs timing 'free_running' (a robot does not wait"
+                                 " for the learner)")
+            self.observation_specs()
+            self.action_spec()
+        elif self.timing == "free_running" and self.rate_hz <= 0:
+            raise ParamError("timing 'free_running' with source 'gym' needs rate_hz > 0")
+
+    def observation_specs(self) -> list[dict[str, Any]]:
+        specs = _yaml(self.observation_topics, "observation_topics")
+        if not isinstance(specs, list) or not specs:
+            raise ParamError("'observation_topics' must be a non-empty YAML list of {topic, adapter,"
+                             " ...options}")
+        for i, s in enumerate(specs):
+            if not isinstance(s, dict) or not isinstance(s.get("topic"), str) or \
+                    not isinstance(s.get("adapter"), str):
+                raise ParamError(f"'observation_topics'[{i}] must be a mapping with 'topic' and"
+                                 f" 'adapter', got {s!r}")
+        if not self.reward_topic:
+            raise ParamError("source 'topics' needs 'reward_topic'")
+        return specs
+
+    def action_spec(self) -> dict[str, Any]:
+        spec = _yaml(self.action_adapter, "action_adapter")
+        if not isinstance(spec, dict) or not isinstance(spec.get("adapter"), str):
+            raise ParamError("'action_adapter' must be a YAML mapping {adapter, ...options}")
+        if not self.action_topic:
+            raise ParamError("source 'topics' needs 'action_topic'")
+        return spec
+
+
+@dataclass
+class ClusteringNodeSettings(NodeSettings):
+    """``clustering``: what it shows of its layers."""
+
+    state_period: float = param(2.0, "seconds between layer-state and marker messages (0: never)",
+                                low=0.0, high=3600.0, live=False)
+    marker_dims: list = param([0, 1], "two or three observation dimensions the neuron markers are"
+                              " drawn over", low=0, high=10**6)
+
+    def validate(self) -> None:
+        if len(self.marker_dims) not in (2, 3):
+            raise ParamError(f"'marker_dims' needs 2 or 3 dimensions, got {self.marker_dims}")
+
+
+@dataclass
+class ActorCriticNodeSettings(NodeSettings):
+    """``actor_critic``: only the shared settings."""
+
+
+def _yaml(text: str, name: str) -> Any:
+    try:
+        return yaml.safe_load(text) if text else None
+    except yaml.YAMLError as exc:
+        raise ParamError(f"'{name}' is not valid YAML: {exc}") from None
+
+
+NODE_SETTINGS: dict[str, type] = {
+    "env_bridge": BridgeSettings,
+    "clustering": ClusteringNodeSettings,
+    "actor_critic": ActorCriticNodeSettings,
+}

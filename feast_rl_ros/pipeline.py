@@ -1,0 +1,277 @@
+"""``feast-rl pipeline``: the three ROS 2 nodes as separate processes, without ``ros2 launch``.
+
+Starts ``env_bridge``, ``clustering`` and ``actor_critic`` (``python -m feast_rl_ros.nodes.<x>``)
+with the preset as their ``--params-file`` on a ROS domain of their own, streams their logs with a
+prefix per node, follows the ``episode`` topic for the progress bar, and writes
+``OUT/episodes.csv`` (the format of ``feast-rl train``) and ``OUT/learning_curve.png``.  It stops
+the nodes with SIGINT (they save their checkpoints) when the episodes are done, on Ctrl-C, or when
+one of them exits, and kills what is left after a grace period: no process outlives it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+NODES = ("env_bridge", "clustering", "actor_critic")
+
+
+class PipelineError(RuntimeError):
+    """A node failed or the pipeline made no progress."""
+
+
+def _set_pdeathsig() -> None:  # runs in the child before exec: die with the parent (Linux)
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def node_command(name: str, params_file: Path, params: dict[str, Any]) -> list[str]:
+    cmd = [sys.executable, "-m", f"feast_rl_ros.nodes.{name}", "--ros-args",
+           "--params-file", str(params_file)]
+    for k, v in params.items():
+        cmd += ["-p", f"{k}:={_ros_value(v)}"]
+    return cmd
+
+
+def _ros_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (list, tuple)):
+        return "[" + ",".join(_ros_value(x) for x in v) + "]"
+    return str(v)
+
+
+def free_domain_id() -> int:
+    """A domain id in 1..232 (Fast DDS exits above 232), derived from the pid."""
+    return 1 + (os.getpid() * 7 + int(time.time())) % 232
+
+
+@dataclass
+class PipelineRun:
+    lengths: list[int] = field(default_factory=list)
+    returns: list[float] = field(default_factory=list)
+    steps: int = 0
+    seconds: float = 0.0
+    exit_codes: dict[str, int | None] = field(default_factory=dict)
+
+
+class Pipeline:
+    """The three node processes and a small monitor node in this process."""
+
+    def __init__(self, params_file: Path, episodes: int, seed: int, domain_id: int | None = None,
+                 node_params: dict[str, dict[str, Any]] | None = None, log_dir: Path | None = None,
+                 log: Callable[[str], None] | None = None, stall_timeout: float = 60.0) -> None:
+        self.params_file = Path(params_file)
+        self.episodes = episodes
+        self.seed = seed
+        self.domain_id = free_domain_id() if domain_id is None else domain_id
+        if not 0 <= self.domain_id <= 232:
+            raise ValueError(f"domain id {self.domain_id}: Fast DDS needs 0..232")
+        self.node_params = node_params or {}
+        self.log_dir = log_dir
+        self.log = log or (lambda line: print(line, file=sys.stderr, flush=True))
+        self.stall_timeout = stall_timeout
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.result = PipelineRun()  # filled as episodes arrive, also when a run is interrupted
+        self._threads: list[threading.Thread] = []
+
+    def env(self) -> dict[str, str]:
+        env = dict(os.environ)
+        env["ROS_DOMAIN_ID"] = str(self.domain_id)
+        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        env["PYTHONUNBUFFERED"] = "1"
+        env["RCUTILS_COLORIZED_OUTPUT"] = "0"
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            env["ROS_LOG_DIR"] = str(self.log_dir)
+        return env
+
+    def start(self) -> None:
+        env = self.env()
+        for name in NODES:
+            params = {"seed": self.seed, **self.node_params.get(name, {})}
+            if name == "env_bridge":
+                params["max_episodes"] = self.episodes
+            p = subprocess.Popen(node_command(name, self.params_file, params), env=env,
+                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                 bufsize=1, start_new_session=True, preexec_fn=_set_pdeathsig)
+            self.procs[name] = p
+            t = threading.Thread(target=self._pump, args=(name, p), daemon=True)
+            t.start()
+            self._threads.append(t)
+
+    def _pump(self, name: str, p: subprocess.Popen) -> None:
+        assert p.stdout is not None
+        width = max(map(len, NODES))
+        for line in p.stdout:
+            self.log(f"[{name:<{width}}] {line.rstrip()}")
+
+    def stop(self, grace: float = 15.0) -> dict[str, int | None]:
+        """SIGINT every node (they save and exit), then SIGKILL what is left after ``grace`` s."""
+        for p in self.procs.values():
+            if p.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    p.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + grace
+        for p in self.procs.values():
+            try:
+                p.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+        for t in self._threads:
+            t.join(timeout=2.0)
+        return {n: p.returncode for n, p in self.procs.items()}
+
+    def run(self, on_episode: Callable[[int, int, float], None] | None = None) -> PipelineRun:
+        """Start, follow the episodes until ``episodes`` are done (and their last step was learned),
+        stop.  Raises :class:`PipelineError` if a node exits early or nothing happens for
+        ``stall_timeout`` seconds; KeyboardInterrupt stops the nodes and propagates."""
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import Float64MultiArray
+
+        from .nodes import protocol as P
+        from .nodes.common import EPISODE_QOS, LOOP_QOS
+
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=self.domain_id, args=[])
+        node = rclpy.create_node("pipeline_monitor", context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        result = self.result
+        seen: dict[int, tuple[int, float]] = {}
+        final: dict[str, Any] = {"key": None, "td": False}
+        progress = {"t": time.monotonic()}
+
+        def on_ep(msg: Any) -> None:
+            try:
+                e, n, ret, _, _ = P.decode_episode(msg.data)
+            except P.ProtocolError:
+                return
+            if e in seen:
+                return
+            seen[e] = (n, ret)
+            progress["t"] = time.monotonic()
+            if on_episode is not None:
+                on_episode(len(seen) - 1, n, ret)
+
+        def on_td(msg: Any) -> None:
+            progress["t"] = time.monotonic()
+            try:
+                key, _ = P.decode_td(msg.data)
+            except P.ProtocolError:
+                return
+            final["last_td"] = key
+
+        node.create_subscription(Float64MultiArray, "episode", on_ep, EPISODE_QOS)
+        node.create_subscription(Float64MultiArray, "td_error", on_td, LOOP_QOS)
+        t0 = time.monotonic()
+        try:
+            self.start()
+            while True:
+                ex.spin_once(timeout_sec=0.1)
+                dead = {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
+                if dead:
+                    raise PipelineError(f"node(s) exited early: {dead} (see their log lines above)")
+                if len(seen) >= self.episodes:
+                    last = max(seen)
+                    if final.get("last_td") == (last, seen[last][0]):
+                        break  # the last episode's final step has been learned
+                if time.monotonic() - progress["t"] > self.stall_timeout:
+                    raise PipelineError(f"no progress for {self.stall_timeout:.0f} s")
+        finally:
+            result.seconds = time.monotonic() - t0
+            result.exit_codes = self.stop()
+            ex.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+            for e in sorted(seen):
+                result.lengths.append(seen[e][0])
+                result.returns.append(seen[e][1])
+            result.steps = sum(result.lengths)
+        return result
+
+
+def run_pipeline_cli(args: Any) -> int:
+    """The ``feast-rl pipeline`` command (arguments from :mod:`feast_rl_ros.cli`)."""
+    import yaml
+    from tqdm import tqdm
+
+    from .config import load_preset
+    from .experiments.plots import learning_curves
+    from .experiments.runner import RunResult, write_csv
+
+    overrides: dict[str, dict[str, Any]] = {s: {"seed": args.seed} for s in NODES}
+    node_params: dict[str, dict[str, Any]] = {}
+    for item in args.set or []:
+        sec, _, rest = item.partition(".")
+        key, _, raw = rest.partition("=")
+        overrides.setdefault(sec, {})[key] = yaml.safe_load(raw)
+        node_params.setdefault(sec, {})[key] = yaml.safe_load(raw)
+    preset = load_preset(args.preset, overrides)  # a bad preset fails here, before any node starts
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    bar = tqdm(total=args.episodes, desc="episodes", unit="ep", dynamic_ncols=True, file=sys.stderr,
+               mininterval=0.5, disable=args.quiet)
+    recent: list[int] = []
+
+    def on_episode(i: int, length: int, ret: float) -> None:
+        recent.append(length)
+        del recent[:-100]
+        bar.update(1)
+        bar.set_postfix_str(f"mean length (last 100) {sum(recent) / len(recent):.1f}", refresh=False)
+
+    def log(line: str) -> None:
+        if not args.quiet or "[ERROR]" in line or "[FATAL]" in line or "[WARN" in line:
+            bar.write(line, file=sys.stderr)
+
+    if args.executor:
+        for n in NODES:
+            node_params.setdefault(n, {})["executor"] = args.executor
+    pipe = Pipeline(preset.path, args.episodes, args.seed, args.domain_id, node_params,
+                    log_dir=out / "ros_log", log=log)
+    print(f"feast-rl pipeline: {preset.env.env_id}, preset {preset.path}, seed {args.seed}, ROS domain"
+          f" {pipe.domain_id}; nodes: {', '.join(NODES)}", file=sys.stderr)
+    code = 0
+    try:
+        run = pipe.run(on_episode)
+    except KeyboardInterrupt:
+        print("feast-rl pipeline: interrupted; the nodes were stopped", file=sys.stderr)
+        code, run = 130, pipe.result
+    except PipelineError as exc:
+        print(f"feast-rl pipeline: error: {exc}", file=sys.stderr)
+        code, run = 1, pipe.result
+    bar.close()
+    result = RunResult(seeds=[args.seed], lengths=[run.lengths], returns=[run.returns],
+                       steps=run.steps, seconds=run.seconds)
+    write_csv(out / "episodes.csv", result)
+    if run.lengths:
+        higher = sum(run.returns) > 0
+        learning_curves({"proposed (3 ROS nodes)": result.matrix()}, out / "learning_curve.png",
+                        f"{preset.env.env_id}, preset {Path(str(preset.path)).stem}, ROS pipeline",
+                        higher_is_better=higher)
+    bad = {n: c for n, c in run.exit_codes.items() if c not in (0, None)}
+    if bad:
+        print(f"feast-rl pipeline: node exit codes {bad}", file=sys.stderr)
+        code = code or 1
+    n = len(run.lengths)
+    last = run.lengths[-100:]
+    print(f"{preset.env.env_id}: {n} episodes through 3 ROS nodes in {run.seconds:.1f} s"
+          f" ({run.steps / max(run.seconds, 1e-9):,.0f} steps/s incl. start-up); mean length last"
+          f" 100: {sum(last) / max(len(last), 1):.1f}; wrote {out}/episodes.csv, learning_curve.png")
+    return code

@@ -1,0 +1,82 @@
+"""The pipeline's message protocol and node settings (no rclpy needed)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from feast_rl_ros.config import load_preset
+from feast_rl_ros.core.params import ParamError
+from feast_rl_ros.nodes import protocol as P
+from feast_rl_ros.nodes.settings import BridgeSettings
+
+
+def test_observation_round_trip_and_checks():
+    data = P.encode_observation((3, 7), False, True, [0.5, -1.0])
+    ob = P.decode_observation(data, 2)
+    assert ob.key == (3, 7) and ob.truncated and not ob.terminated and ob.x == [0.5, -1.0]
+    assert ob.ended
+    with pytest.raises(P.ProtocolError, match="6 values, expected 7"):
+        P.decode_observation(data, 3)
+    with pytest.raises(P.ProtocolError, match="NaN"):
+        P.decode_observation(P.encode_observation((0, 0), False, False, [math.nan]), 1)
+    with pytest.raises(P.ProtocolError, match="integers"):
+        P.decode_observation([0.5, 0, 0, 0, 1.0], 1)
+    with pytest.raises(P.ProtocolError, match="'terminated' must be 0 or 1"):
+        P.decode_observation([0, 0, 2, 0, 1.0], 1)
+
+
+def test_spike_action_td_checks():
+    assert P.decode_spike([1, 2, 99], 100) == ((1, 2), 99)
+    with pytest.raises(P.ProtocolError, match="outside the hidden layer"):
+        P.decode_spike([1, 2, 100], 100)
+    assert P.decode_action([0, 4, 1, 2], [2, 3]) == ((0, 4), [1, 2])
+    with pytest.raises(P.ProtocolError, match="group 1 outside"):
+        P.decode_action([0, 4, 1, 3], [2, 3])
+    with pytest.raises(P.ProtocolError, match="3 values, expected 4"):
+        P.decode_action([0, 4, 1], [2, 3])
+    assert P.decode_td([2, 5, -0.25]) == ((2, 5), -0.25)
+    with pytest.raises(P.ProtocolError):
+        P.decode_td([2, 5, math.inf])
+    r = P.decode_reward(P.encode_reward((1, 0), 0.0, False, False))
+    assert r.key == (1, 0) and not r.ended
+
+
+def test_sequencer():
+    s = P.Sequencer()
+    assert s.classify((4, 2)) == "next"  # anything starts a stream
+    s.advance((4, 2), False)
+    assert s.expected == (4, 3)
+    assert s.classify((4, 3)) == "next"
+    assert s.classify((4, 2)) == "last"
+    assert s.classify((4, 1)) == "old"
+    assert s.classify((4, 6)) == "ahead" and s.skipped((4, 6)) == 3
+    s.advance((4, 3), True)
+    assert s.expected == (5, 0)
+    assert s.classify((5, 0)) == "next"
+    assert s.classify((5, 1)) == "ahead"
+
+
+def test_bridge_settings_validation():
+    BridgeSettings().validate()
+    with pytest.raises(ParamError, match="needs timing 'free_running'"):
+        BridgeSettings(source="topics").validate()
+    with pytest.raises(ParamError, match="observation_topics"):
+        BridgeSettings(source="topics", timing="free_running").validate()
+    s = BridgeSettings(source="topics", timing="free_running",
+                       observation_topics="[{topic: js, adapter: joint_state, joints: [a]}]",
+                       reward_topic="r", action_topic="cmd", action_adapter="{adapter: int32, n_actions: 2}")
+    s.validate()
+    assert s.observation_specs()[0]["joints"] == ["a"]
+    assert s.action_spec() == {"adapter": "int32", "n_actions": 2}
+
+
+def test_presets_accept_node_settings(tmp_path):
+    f = tmp_path / "p.yaml"
+    f.write_text("/**:\n  ros__parameters:\n    timing: free_running\n"
+                 "env_bridge:\n  ros__parameters:\n    rate_hz: 20.0\n")
+    p = load_preset(f)
+    assert p.extra["env_bridge"][0].timing == "free_running"
+    assert p.extra["clustering"][0].timing == "free_running"
+    assert p.extra["env_bridge"][0].rate_hz == 20.0

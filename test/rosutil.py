@@ -1,0 +1,79 @@
+"""Helpers of the ROS tests: an isolated ROS environment per test, waits with deadlines."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import random
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+_rng = random.Random(os.getpid() ^ time.time_ns())
+_used: set[int] = set()
+_counter = itertools.count()
+
+
+def domain_id() -> int:
+    """A ROS domain id in 1..232 not used before by this test process (Fast DDS exits above 232)."""
+    while True:
+        d = _rng.randint(1, 232)
+        if d not in _used:
+            _used.add(d)
+            return d
+
+
+def ros_env(tmp: Path, domain: int) -> dict[str, str]:
+    """Environment for a child ROS process: its own domain, localhost discovery, logs in ``tmp``."""
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               ROS_LOG_DIR=str(tmp / "ros_log"), PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0",
+               MPLBACKEND="Agg")
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    return env
+
+
+def wait_for(cond: Callable[[], bool], timeout: float, spin: Callable[[], None] | None = None,
+             what: str = "condition") -> None:
+    """Spin (or poll) until ``cond()`` holds; AssertionError after ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        if spin is not None:
+            spin()
+        else:
+            time.sleep(0.01)
+
+
+def node_proc(name: str, env: dict[str, str], params_file: Path, params: dict[str, object],
+              log: Path) -> subprocess.Popen:
+    from feast_rl_ros.pipeline import node_command
+
+    fh = open(log, "w")  # noqa: SIM115 - closed by the process owner via stop()
+    return subprocess.Popen(node_command(name, params_file, params), env=env, stdout=fh,
+                            stderr=subprocess.STDOUT, cwd=ROOT, start_new_session=True)
+
+
+def stop(procs: list[subprocess.Popen], timeout: float = 15.0) -> list[int]:
+    """SIGINT every process, wait, SIGKILL stragglers; returns the exit codes."""
+    import signal
+
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    codes = []
+    for p in procs:
+        try:
+            codes.append(p.wait(timeout=timeout))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            codes.append(p.wait())
+    return codes
+
+
+def python() -> str:
+    return sys.executable

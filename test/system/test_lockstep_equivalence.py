@@ -1,0 +1,43 @@
+"""The three nodes as separate processes, lock-step: exactly the episodes of `feast-rl train`."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from feast_rl_ros.config import load_preset
+from feast_rl_ros.experiments.runner import read_csv, train
+from test.rosutil import ROOT, domain_id, ros_env
+
+pytestmark = pytest.mark.ros
+
+
+def _pipeline(tmp_path, preset: str, episodes: int, seed: int, *extra: str) -> list[int]:
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "feast_rl_ros.cli", "pipeline", "--preset", preset, "--episodes",
+           str(episodes), "--seed", str(seed), "--out", str(out), "--domain-id", str(domain_id()),
+           "--quiet", *extra]
+    p = subprocess.run(cmd, env=ros_env(tmp_path, 0), cwd=ROOT, capture_output=True, text=True,
+                       timeout=180)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert (out / "learning_curve.png").is_file()
+    return read_csv(out / "episodes.csv").lengths[0]
+
+
+def test_cart_pole_three_processes_equal_train(tmp_path):
+    ros = _pipeline(tmp_path, "cart_pole", 30, 5)
+    ref = train(load_preset("cart_pole").with_seed(5), 30, 1).lengths[0]
+    assert len(ros) == 30
+    assert ros == ref
+
+
+def test_two_layer_acrobot_equal_train(tmp_path):
+    """Two clustering layers (per-dimension groups, first_layer_spikes), several action groups
+    would go the same way; Acrobot episodes are long, so a few suffice."""
+    ros = _pipeline(tmp_path, "acrobot", 3, 2)
+    ref = train(load_preset("acrobot").with_seed(2), 3, 1).lengths[0]
+    assert ros == ref
