@@ -40,6 +40,19 @@ ensure_ros() {
   fi
 }
 
+# The optional extras (PPO baseline: torch CPU wheel + Stable-Baselines3; the Optuna tuner), so that
+# the test command tests them too.
+ensure_baselines() {
+  local stamp
+  stamp="$VENV/.baselines-$(sha1sum requirements/baselines.txt | cut -c1-16)"
+  if [ ! -f "$stamp" ]; then
+    echo "run.sh: installing the baselines' extras (requirements/baselines.txt) into $VENV" >&2
+    "$VENV/bin/python" -m pip install --quiet -r requirements/baselines.txt
+    rm -f "$VENV"/.baselines-*
+    touch "$stamp"
+  fi
+}
+
 cmd=${1:-help}
 shift || true
 case "$cmd" in
@@ -51,6 +64,7 @@ case "$cmd" in
   test)
     ensure_venv
     ensure_ros
+    ensure_baselines
     "$VENV/bin/ruff" check .
     "$VENV/bin/python" -m pytest -q test "$@"
     ;;

@@ -23,6 +23,8 @@ setup(
                       "scipy"],
     extras_require={
         "test": ["pytest", "hypothesis", "ruff"],
+        "baselines": ["torch==2.13.0", "stable-baselines3"],
+        "tune": ["optuna"],
     },
     zip_safe=True,
     maintainer="feast_rl_ros developers",

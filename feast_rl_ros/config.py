@@ -33,6 +33,8 @@ from .core.actor_critic import ActorCriticConfig
 from .core.clustering import ClusteringConfig
 from .core.params import ParamError, build, param_fields
 from .envs import EnvConfig
+from .experiments.baselines.ppo import PPOConfig
+from .experiments.baselines.tac import TabularConfig
 from .nodes.settings import NODE_SETTINGS
 
 SECTIONS: dict[str, list[type]] = {
@@ -42,6 +44,8 @@ SECTIONS: dict[str, list[type]] = {
 }
 """Node name -> the dataclasses whose fields are that node's parameters.  The ROS node modules
 append their own (non-learning) settings here."""
+NODE_SECTIONS = tuple(SECTIONS)
+SECTIONS.update({"tac": [TabularConfig], "ppo": [PPOConfig]})  # baselines' presets (no node)
 
 
 class PresetError(ParamError):
@@ -162,10 +166,13 @@ def load_preset(name_or_path: str | os.PathLike, overrides: dict[str, dict[str, 
         if sec not in SECTIONS:
             raise PresetError(f"override: unknown section '{sec}'")
         sections[sec].update(vals)
-    built = {name: build_section(name, vals, str(path)) for name, vals in sections.items()}
+    present = {str(k).lstrip("/") for k in yaml.safe_load(path.read_text())} | set(overrides or {})
+    built = {name: build_section(name, vals, str(path)) for name, vals in sections.items()
+             if name in NODE_SECTIONS or name in present}
     return Preset(env=built["env_bridge"][0], clustering=built["clustering"][0],
                   actor_critic=built["actor_critic"][0],
-                  extra={k: v[1:] for k, v in built.items() if len(v) > 1}, path=path)
+                  extra={k: v[1:] if k in NODE_SECTIONS else v for k, v in built.items()
+                         if k not in NODE_SECTIONS or len(v) > 1}, path=path)
 
 
 def to_yaml(preset: Preset, header: str = "") -> str:
@@ -174,7 +181,7 @@ def to_yaml(preset: Preset, header: str = "") -> str:
     objs = {"env_bridge": [preset.env], "clustering": [preset.clustering],
             "actor_critic": [preset.actor_critic]}
     for name, extra in preset.extra.items():
-        objs[name] = objs[name] + list(extra)
+        objs[name] = objs.get(name, []) + list(extra)
     for name, items in objs.items():
         params: dict[str, Any] = {}
         for obj in items:

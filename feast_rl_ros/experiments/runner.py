@@ -79,15 +79,39 @@ def seed_checkpoint(out: Path, seed: int) -> Path:
     return out / "checkpoints" / f"seed_{seed}.npz"
 
 
+ALGOS = ("proposed", "tac", "random")
+
+
+def make_agent(algo: str, preset: Preset, obs_dim: int, n_actions: list[int], batch: int) -> Any:
+    """The proposed agent, the TAC baseline or the random agent, all with ``Agent``'s ``step``."""
+    if algo == "proposed":
+        return Agent(preset.clustering, preset.actor_critic, obs_dim, n_actions, batch)
+    if algo == "tac":
+        from .baselines.tac import TabularAgent
+
+        if "tac" not in preset.extra:
+            raise ValueError(f"{preset.path}: a TAC run needs a 'tac' section (see config/tac_*.yaml)")
+        return TabularAgent(preset.extra["tac"][0], preset.actor_critic, obs_dim, n_actions, batch)
+    if algo == "random":
+        from .baselines.random_agent import RandomAgent
+
+        return RandomAgent(preset.actor_critic, n_actions, batch)
+    raise ValueError(f"unknown algorithm {algo!r}; known: {ALGOS}")
+
+
 def _run_batch(preset: Preset, episodes: int, seeds: list[int], native: bool,
-               on_episode: EpisodeCallback | None, resume: Path | None) -> RunResult:
+               on_episode: EpisodeCallback | None, resume: Path | None,
+               algo: str = "proposed") -> RunResult:
     """Train the consecutive ``seeds`` as one batch in this process."""
     preset = preset.with_seed(seeds[0])
     batch = len(seeds)
     env = EnvBatch(preset.env, batch, native=native)
-    preset = resolve_bounds(preset, env.observation_space)
+    if algo == "proposed":
+        preset = resolve_bounds(preset, env.observation_space)
     result = RunResult(seeds=list(seeds), lengths=[[] for _ in seeds], returns=[[] for _ in seeds])
     if resume is not None:
+        if algo != "proposed":
+            raise ValueError("--resume is for the proposed agent")
         agent, metas = load_agents([seed_checkpoint(resume, s) for s in seeds])
         if agent.clustering.obs_dim != env.obs_dim:
             raise ValueError(f"{resume}: checkpoints are for {agent.clustering.obs_dim}-dimensional"
@@ -101,7 +125,7 @@ def _run_batch(preset: Preset, episodes: int, seeds: list[int], native: bool,
         if not env.native:
             env.restore_rng([m.get("env_rng") for m in metas])
     else:
-        agent = Agent(preset.clustering, preset.actor_critic, env.obs_dim, env.n_actions, batch)
+        agent = make_agent(algo, preset, env.obs_dim, env.n_actions, batch)
     active = np.array([len(r) < episodes for r in result.lengths], dtype=np.bool_)
     n_active = int(active.sum())
     t0 = time.perf_counter()
@@ -121,7 +145,7 @@ def _run_batch(preset: Preset, episodes: int, seeds: list[int], native: bool,
     result.steps = env.steps
     result.seconds = time.perf_counter() - t0
     env_rng = env.rng_state() if not env.native else [None] * batch
-    for b in range(batch):
+    for b in range(batch if isinstance(agent, Agent) else 0):
         arrays, meta = agent_state(agent, b)
         meta.update(lengths=result.lengths[b], returns=result.returns[b], env_rng=env_rng[b],
                     env_id=preset.env.env_id)
@@ -132,12 +156,12 @@ def _run_batch(preset: Preset, episodes: int, seeds: list[int], native: bool,
 
 
 def _worker(args: tuple, events: Any) -> RunResult:
-    preset, episodes, seeds, native, resume = args
+    preset, episodes, seeds, native, resume, algo = args
 
     def report(seed: int, episode: int, length: int, ret: float) -> None:
         events.put((seed, episode, length, ret))
 
-    result = _run_batch(preset, episodes, seeds, native, report, resume)
+    result = _run_batch(preset, episodes, seeds, native, report, resume, algo)
     result.agent = None  # stays in the worker; its states travel back
     return result
 
@@ -149,26 +173,27 @@ def default_workers(seeds: int) -> int:
 
 def train(preset: Preset, episodes: int, seeds: int = 1, native: bool = False,
           on_episode: EpisodeCallback | None = None, resume: Path | None = None,
-          workers: int = 1) -> RunResult:
+          workers: int = 1, algo: str = "proposed") -> RunResult:
     """Train ``seeds`` agents, seeded ``preset.env.seed + i``, for ``episodes`` episodes each.
 
     ``workers`` processes share the seeds (each runs its share as one batch); ``native`` uses
     gymnasium's own vectorized env where one exists (its episodes then depend on the batch).
     ``on_episode(seed, episode, length, return)`` is called as episodes end.  ``resume``: a run
     directory written by :func:`save_run`; its agents continue and ``episodes`` counts the total.
+    ``algo``: ``proposed``, ``tac`` (needs a ``tac`` section) or ``random``.
     """
     base = preset.env.seed
     all_seeds = [base + i for i in range(seeds)]
     workers = max(1, min(workers, seeds))
     if workers == 1:
-        return _run_batch(preset, episodes, all_seeds, native, on_episode, resume)
+        return _run_batch(preset, episodes, all_seeds, native, on_episode, resume, algo)
     chunks = [list(c) for c in np.array_split(all_seeds, workers) if len(c)]
     ctx = mp.get_context("fork")
     events = ctx.Manager().Queue()
     t0 = time.perf_counter()
     with ctx.Pool(len(chunks)) as pool:
-        pending = [pool.apply_async(_worker, ((preset, episodes, [int(s) for s in c], native, resume),
-                                              events)) for c in chunks]
+        pending = [pool.apply_async(_worker, ((preset, episodes, [int(s) for s in c], native, resume,
+                                               algo), events)) for c in chunks]
         while not all(p.ready() for p in pending):
             try:
                 ev = events.get(timeout=0.2)

@@ -1,0 +1,58 @@
+"""Statistics of the ablation tables (paper Tables 5-6): mean (std) of each run's average
+latency, and an unpaired two-sample t-test at 95 % against the proposed configuration."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Comparison:
+    name: str
+    mean: float
+    std: float
+    n: int
+    p_value: float | None
+    significant: bool | None
+
+
+def run_means(lengths: np.ndarray, last: int) -> np.ndarray:
+    """(runs, episodes) -> each run's mean episode length over its last ``last`` episodes."""
+    return lengths[:, -last:].mean(axis=1)
+
+
+def compare(reference: np.ndarray, others: dict[str, np.ndarray], alpha: float = 0.05,
+            reference_name: str = "proposed") -> list[Comparison]:
+    """Mean (sample std) per configuration and Student's unpaired t-test of each against
+    ``reference`` (per-run averages)."""
+    from scipy.stats import ttest_ind
+
+    out = [Comparison(reference_name, float(reference.mean()), float(reference.std(ddof=1))
+                      if reference.size > 1 else 0.0, int(reference.size), None, None)]
+    for name, values in others.items():
+        p = float(ttest_ind(reference, values, equal_var=True).pvalue) if min(
+            reference.size, values.size) > 1 else float("nan")
+        out.append(Comparison(name, float(values.mean()),
+                              float(values.std(ddof=1)) if values.size > 1 else 0.0,
+                              int(values.size), p, bool(p < alpha) if np.isfinite(p) else None))
+    return out
+
+
+def markdown(rows: list[Comparison], paper: dict[str, str] | None = None) -> str:
+    """The ablation table as markdown, with the paper's numbers beside ours when given."""
+    head = "| configuration | ours: average latency (std) | significant change? | p |"
+    sep = "| --- | ---: | :---: | ---: |"
+    if paper is not None:
+        head += " paper |"
+        sep += " ---: |"
+    lines = [head, sep]
+    for r in rows:
+        mark = "" if r.significant is None else ("✓" if r.significant else "")
+        p = "" if r.p_value is None else f"{r.p_value:.3g}"
+        line = f"| {r.name} | {r.mean:.0f} ({r.std:.0f}), n={r.n} | {mark} | {p} |"
+        if paper is not None:
+            line += f" {paper.get(r.name, '')} |"
+        lines.append(line)
+    return "\n".join(lines) + "\n"
