@@ -148,6 +148,8 @@ class Pipeline:
         from .nodes import protocol as P
         from .nodes.common import EPISODE_QOS, LOOP_QOS
 
+        # the monitor must discover the nodes the way they discover each other
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         ctx = rclpy.Context()
         rclpy.init(context=ctx, domain_id=self.domain_id, args=[])
         node = rclpy.create_node("pipeline_monitor", context=ctx)
@@ -155,7 +157,6 @@ class Pipeline:
         ex.add_node(node)
         result = self.result
         seen: dict[int, tuple[int, float]] = {}
-        final: dict[str, Any] = {"key": None, "td": False}
         progress = {"t": time.monotonic()}
 
         def on_ep(msg: Any) -> None:
@@ -171,12 +172,7 @@ class Pipeline:
                 on_episode(len(seen) - 1, n, ret)
 
         def on_td(msg: Any) -> None:
-            progress["t"] = time.monotonic()
-            try:
-                key, _ = P.decode_td(msg.data)
-            except P.ProtocolError:
-                return
-            final["last_td"] = key
+            progress["t"] = time.monotonic()  # steps are being learned
 
         node.create_subscription(Float64MultiArray, "episode", on_ep, EPISODE_QOS)
         node.create_subscription(Float64MultiArray, "td_error", on_td, LOOP_QOS)
@@ -189,9 +185,7 @@ class Pipeline:
                 if dead:
                     raise PipelineError(f"node(s) exited early: {dead} (see their log lines above)")
                 if len(seen) >= self.episodes:
-                    last = max(seen)
-                    if final.get("last_td") == (last, seen[last][0]):
-                        break  # the last episode's final step has been learned
+                    break  # in lock-step an episode is announced once its last step was learned
                 if time.monotonic() - progress["t"] > self.stall_timeout:
                     raise PipelineError(f"no progress for {self.stall_timeout:.0f} s")
         finally:

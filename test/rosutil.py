@@ -77,3 +77,48 @@ def stop(procs: list[subprocess.Popen], timeout: float = 15.0) -> list[int]:
 
 def python() -> str:
     return sys.executable
+
+
+class Ros:
+    """An rclpy context on a domain of its own, an executor, and the nodes to clean up."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        from test.rosutil import domain_id
+
+        self.rclpy = rclpy
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id(), args=[])
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.nodes: list = []
+
+    def add(self, node):
+        self.nodes.append(node)
+        self.ex.add_node(node)
+        return node
+
+    def node(self, name: str):
+        return self.add(self.rclpy.create_node(name, context=self.ctx))
+
+    def spin(self) -> None:
+        self.ex.spin_once(timeout_sec=0.01)
+
+    def wait(self, cond, timeout: float = 10.0, what: str = "condition") -> None:
+        from test.rosutil import wait_for
+
+        wait_for(cond, timeout, self.spin, what)
+
+    def call(self, client, request, timeout: float = 10.0):
+        assert client.wait_for_service(timeout_sec=timeout), "service not available"
+        fut = client.call_async(request)
+        self.ex.spin_until_future_complete(fut, timeout_sec=timeout)
+        assert fut.done(), "service call timed out"
+        return fut.result()
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        for n in self.nodes:
+            n.destroy_node()
+        self.rclpy.try_shutdown(context=self.ctx)

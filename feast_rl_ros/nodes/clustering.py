@@ -237,6 +237,9 @@ class ClusteringNode(LearnerNode):
             self._episode_over()
         self._process()
 
+    def busy(self) -> bool:
+        return self.lock_step and bool(self.awaiting_td)
+
     def status(self) -> tuple[int, str, dict[str, Any]]:
         if self.stage is None:
             return 1, "waiting for env_info", {}

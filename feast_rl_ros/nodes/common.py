@@ -182,6 +182,10 @@ class LearnerNode(Node):
             self.get_logger().info(f"parameters {ch} accepted; they take effect at the next step")
         return SetParametersResult(successful=True)
 
+    def busy(self) -> bool:
+        """True while a message this node needs to finish its last step is due (shutdown waits)."""
+        return False
+
     def check_change(self, attr: str, obj: Any) -> None:
         """Subclasses: raise ``ParamError`` to refuse a new settings object."""
 
@@ -219,7 +223,7 @@ class LearnerNode(Node):
     def start_common(self, settings: Any) -> None:
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(settings.diagnostics_period, self._publish_diagnostics)
-        self.create_service(Trigger, "save", self._on_save)
+        self.create_service(Trigger, "~/save", self._on_save)
 
     def status(self) -> tuple[int, str, dict[str, Any]]:
         """(level, message, extra values) for the diagnostics message; subclasses extend."""
@@ -314,10 +318,12 @@ def run(factory: Callable[[], LearnerNode], args: list[str] | None = None) -> in
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok() and not node.finished:
             executor.spin_once(timeout_sec=0.1)
-        for _ in range(50):  # handle what already arrived (e.g. the last TD error) before saving
-            if not rclpy.ok():
+        # before saving, handle what has arrived or is due (e.g. the TD error of the last step)
+        deadline = time.monotonic() + 2.0
+        for i in range(1000):
+            if not rclpy.ok() or (not node.busy() and i > 20) or time.monotonic() > deadline:
                 break
-            executor.spin_once(timeout_sec=0.0)
+            executor.spin_once(timeout_sec=0.01 if node.busy() else 0.0)
         return node.exit_code or 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0

@@ -57,6 +57,8 @@ class EnvBridge(LearnerNode):
         self.episode_pub = self.create_publisher(Float64MultiArray, "episode", EPISODE_QOS)
         self.info_pub = self.create_publisher(String, "env_info", LATCHED_QOS)
         self.create_subscription(Int64MultiArray, "action", self._on_action, LOOP_QOS)
+        self.td_sub = self.create_subscription(Float64MultiArray, "td_error", self._on_td, LOOP_QOS)
+        self.unlearned: dict[int, tuple[int, Any]] = {}  # lock-step: ended episodes -> (length, msg)
         self.env: Any = None
         self.robot: RobotSource | None = None
         if s.source == "gym":
@@ -103,7 +105,8 @@ class EnvBridge(LearnerNode):
     # -- gym env -------------------------------------------------------------------------------
     def _ready(self) -> bool:
         return self.obs_pub.get_subscription_count() > 0 and \
-            self.reward_pub.get_subscription_count() > 0
+            self.reward_pub.get_subscription_count() > 0 and \
+            (not self.lock_step or self.td_sub.get_publisher_count() > 0)
 
     def _reset(self) -> list[float]:
         if self._resumed or self.started:
@@ -151,7 +154,11 @@ class EnvBridge(LearnerNode):
     def _end_episode(self, term: bool, trunc: bool) -> None:
         msg = floats(self._lay_ep, P.encode_episode(self.episode, self.step_t, self.ep_return,
                                                     term, trunc))
-        self.episode_pub.publish(msg)
+        if self.lock_step:  # published once its last step has been learned (see _learned)
+            self.unlearned[self.episode] = (self.step_t, msg)
+            self.deadline = time.monotonic() + self.settings.action_timeout
+        else:
+            self.episode_pub.publish(msg)
         self.lengths.append(self.step_t)
         self.counters.episodes += 1
         self.episodes_done += 1
@@ -167,6 +174,8 @@ class EnvBridge(LearnerNode):
     def _tick(self) -> None:
         self.take_pending()
         if self._limit_reached():
+            if self.unlearned and self.lock_step and time.monotonic() > self.deadline:
+                self._resend()  # the final step's TD error did not come: ask again
             return
         if not self.started:
             if self._ready():
@@ -188,10 +197,30 @@ class EnvBridge(LearnerNode):
         acts = self.latest_action[1] if self.latest_action is not None else [0] * len(self.n_actions)
         self._env_step(acts)
 
+    def _learned(self, key: P.Key) -> None:
+        """Lock-step: the TD error (or the action) of step ``key`` exists, so every episode that
+        ended before it has been learned to its end: publish their ``episode`` messages."""
+        for e in sorted(self.unlearned):
+            n, msg = self.unlearned[e]
+            if e < key[0] or (e == key[0] and key[1] >= n):
+                self.episode_pub.publish(msg)
+                del self.unlearned[e]
+
+    def _on_td(self, msg: Any) -> None:
+        if not self.unlearned:
+            return
+        try:
+            key, _ = P.decode_td(msg.data)
+        except P.ProtocolError:
+            return
+        self._learned(key)
+
     def _resend(self) -> None:
         assert self.last_sent is not None
+        what = f"the action for step {self.awaiting}" if self.awaiting is not None else \
+            f"the TD error of the last step of episode {max(self.unlearned)}"
         self.get_logger().warning(
-            f"no action for step {self.awaiting} within {self.settings.action_timeout} s; sending the"
+            f"no {what} within {self.settings.action_timeout} s; sending the"
             " observation again (are clustering and actor_critic running?)", throttle_duration_sec=5.0)
         om, rm = self.last_sent
         self.reward_pub.publish(rm)
@@ -223,6 +252,7 @@ class EnvBridge(LearnerNode):
             else:
                 self.counters.duplicate += 1
             return
+        self._learned(key)
         self.take_pending()
         self._env_step(acts)
         if self.prev_ended and not self._limit_reached():

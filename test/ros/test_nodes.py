@@ -1,0 +1,196 @@
+"""Each node in-process (own context and domain): parameters, the protocol checks, checkpoints."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+
+from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
+from std_srvs.srv import Trigger
+
+from feast_rl_ros.core.agent import ClusteringStage
+from feast_rl_ros.core.checkpoint import clustering_state, load_arrays, save_arrays
+from feast_rl_ros.core.clustering import ClusteringConfig
+from feast_rl_ros.nodes import protocol as P
+from feast_rl_ros.nodes.actor_critic import ActorCriticNode
+from feast_rl_ros.nodes.clustering import ClusteringNode
+from feast_rl_ros.nodes.common import LATCHED_QOS, LOOP_QOS, floats, ints, layout
+
+pytestmark = pytest.mark.ros
+CP_LOW, CP_HIGH = [-2.4, -0.75, -0.2095, -0.75], [2.4, 0.75, 0.2095, 0.75]
+
+
+class Peer:
+    """The test's side of a node: publishers of its inputs, recorders of its outputs."""
+
+    def __init__(self, ros, inputs: dict, outputs: dict) -> None:
+        self.ros = ros
+        self.node = ros.node("peer")
+        self.pubs = {t: self.node.create_publisher(ty, t, LATCHED_QOS if t.endswith("info") else LOOP_QOS)
+                     for t, ty in inputs.items()}
+        self.got: dict[str, list] = {t: [] for t in outputs}
+        for t, ty in outputs.items():
+            self.node.create_subscription(ty, t, lambda m, t=t: self.got[t].append(list(m.data)),
+                                          LOOP_QOS)
+
+    def ready(self, *outputs: str) -> None:
+        self.ros.wait(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values())
+                      and all(self.node.count_publishers(t) > 0 for t in outputs),
+                      what="discovery")
+
+    def pub(self, topic: str, msg) -> None:
+        self.pubs[topic].publish(msg)
+
+    def params(self, target: str, **values):
+        cli = self.node.create_client(SetParameters, f"/{target}/set_parameters")
+        req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                                for k, v in values.items()])
+        return self.ros.call(cli, req).results
+
+
+def obs_msg(key, x, term=False, trunc=False):
+    return floats(layout(P.OBSERVATION.format(len(x)), 4 + len(x)),
+                  P.encode_observation(key, term, trunc, x))
+
+
+def env_info(obs_dim=4, n_actions=(2,), low=None, high=None):
+    return String(data=json.dumps({"env_id": "CartPole-v1", "obs_dim": obs_dim,
+                                   "n_actions": list(n_actions), "obs_low": low, "obs_high": high}))
+
+
+def clustering(ros, **params):
+    over = [Parameter("obs_low", value=CP_LOW), Parameter("obs_high", value=CP_HIGH)]
+    over += [Parameter(k, value=v) for k, v in params.items()]
+    return ros.add(ClusteringNode(context=ros.ctx, parameter_overrides=over))
+
+
+def test_parameters_have_descriptors_and_reject_bad_values(ros):
+    node = clustering(ros, theta_open=0.005)
+    peer = Peer(ros, {}, {})
+    cli = peer.node.create_client(DescribeParameters, "/clustering/describe_parameters")
+    d = {x.name: x for x in ros.call(cli, DescribeParameters.Request(
+        names=["eta", "n_neurons", "trace_on", "seed", "timing"])).descriptors}
+    assert "weight learning rate" in d["eta"].description
+    r = d["eta"].floating_point_range[0]
+    assert (r.from_value, r.to_value) == (0.0, 1.0)
+    assert d["n_neurons"].read_only and not d["eta"].read_only
+    assert d["seed"].integer_range[0].to_value == 2**31 - 1
+    assert "winner" in d["trace_on"].description and "lock_step" in d["timing"].description
+    get = peer.node.create_client(GetParameters, "/clustering/get_parameters")
+    vals = ros.call(get, GetParameters.Request(names=["theta_open", "obs_low"])).values
+    assert vals[0].double_value == 0.005 and list(vals[1].double_array_value) == CP_LOW
+
+    res = peer.params("clustering", eta=0.002)
+    assert res[0].successful
+    for bad, why in [({"eta": 2.0}, "out of range"), ({"trace_on": "all"}, "must be one of"),
+                     ({"n_neurons": [50]}, "read-only"), ({"eta": 1}, "Wrong parameter type"),
+                     ({"marker_dims": [0]}, "2 or 3 dimensions")]:
+        r = peer.params("clustering", **bad)[0]
+        assert not r.successful and why.lower() in r.reason.lower(), (bad, r.reason)
+    assert node.get_parameter("eta").value == 0.002
+    # accepted values take effect at the next step
+    peer2 = Peer(ros, {"env_info": String, "observation": Float64MultiArray},
+                 {"spikes": Int64MultiArray})
+    peer2.pub("env_info", env_info())
+    ros.wait(lambda: node.stage is not None, what="stage")
+    assert node.stage.cfg.eta == 1e-3
+    peer2.ready("spikes")
+    peer2.pub("observation", obs_msg((0, 0), [0.1, 0.0, 0.0, 0.0]))
+    ros.wait(lambda: peer2.got["spikes"], what="spike")
+    assert node.stage.cfg.eta == 0.002 and node.stage.cfg.theta_open == 0.005
+
+
+def test_clustering_lock_step_order_and_rejections(ros):
+    node = clustering(ros)
+    peer = Peer(ros, {"env_info": String, "observation": Float64MultiArray,
+                      "td_error": Float64MultiArray}, {"spikes": Int64MultiArray})
+    peer.pub("env_info", env_info())
+    ros.wait(lambda: node.stage is not None, what="stage")
+    peer.ready("spikes")
+    td = layout(P.TD_ERROR, 3)
+    peer.pub("observation", obs_msg((0, 0), [0.1, 0.0, 0.0, 0.0]))
+    peer.pub("observation", obs_msg((0, 1), [0.2, 0.0, 0.0, 0.0]))  # held until TD of (0, 0)
+    ros.wait(lambda: len(peer.got["spikes"]) >= 1, what="first spike")
+    for _ in range(20):
+        ros.spin()
+    assert [s[:2] for s in peer.got["spikes"]] == [[0, 0]]
+    peer.pub("td_error", floats(td, [0, 0, 0.5]))
+    ros.wait(lambda: len(peer.got["spikes"]) >= 2, what="second spike")
+    assert peer.got["spikes"][1][:2] == [0, 1]
+    # a repeated observation is answered with the same spike, nothing is learned
+    w = node.stage.layers[0].w.copy()
+    peer.pub("observation", obs_msg((0, 1), [0.2, 0.0, 0.0, 0.0]))
+    ros.wait(lambda: len(peer.got["spikes"]) >= 3, what="repeated spike")
+    assert peer.got["spikes"][2] == peer.got["spikes"][1]
+    assert np.array_equal(w, node.stage.layers[0].w)
+    # malformed input: counted, never learned from
+    peer.pub("observation", obs_msg((0, 2), [math.nan, 0.0, 0.0, 0.0]))
+    peer.pub("observation", obs_msg((0, 2), [0.0, 0.0]))
+    peer.pub("td_error", floats(td, [0, 7, 0.5]))
+    ros.wait(lambda: node.counters.rejected >= 3, what="rejections")
+    assert node.counters.duplicate == 1 and node.counters.steps == 2
+    assert np.array_equal(w, node.stage.layers[0].w)
+
+
+def test_actor_critic_joins_spikes_and_rewards(ros):
+    node = ros.add(ActorCriticNode(context=ros.ctx))
+    peer = Peer(ros, {"env_info": String, "clustering_info": String, "spikes": Int64MultiArray,
+                      "reward": Float64MultiArray},
+                {"td_error": Float64MultiArray, "action": Int64MultiArray})
+    peer.pub("env_info", env_info(n_actions=(2, 3)))
+    peer.pub("clustering_info", String(data=json.dumps({"n_hidden": 10})))
+    ros.wait(lambda: node.stage is not None, what="stage")
+    peer.ready("td_error", "action")
+    sp, rw = layout(P.SPIKES, 3), layout(P.REWARD, 5)
+    peer.pub("spikes", ints(sp, [0, 0, 4]))
+    for _ in range(10):
+        ros.spin()
+    assert not peer.got["action"]  # no reward for (0, 0) yet
+    peer.pub("reward", floats(rw, P.encode_reward((0, 0), 0.0, False, False)))
+    ros.wait(lambda: peer.got["action"], what="action")
+    e, t, *acts = peer.got["action"][0]
+    assert (e, t) == (0, 0) and len(acts) == 2 and 0 <= acts[0] < 2 and 0 <= acts[1] < 3
+    assert peer.got["td_error"][0] == [0.0, 0.0, 0.0]
+    peer.pub("spikes", ints(sp, [0, 1, 10]))  # outside the hidden layer of 10
+    ros.wait(lambda: node.counters.rejected == 1, what="rejection")
+    peer.pub("reward", floats(rw, P.encode_reward((0, 1), 1.0, True, False)))
+    peer.pub("spikes", ints(sp, [0, 1, 9]))
+    ros.wait(lambda: len(peer.got["td_error"]) == 2, what="final TD error")
+    for _ in range(10):
+        ros.spin()
+    assert len(peer.got["action"]) == 1  # no action for an episode's final step
+    assert node.counters.episodes == 1 and int(node.stage.episode[0]) == 1
+
+
+def test_checkpoint_save_service_and_wrong_shape(ros, tmp_path):
+    path = tmp_path / "c.npz"
+    node = clustering(ros, checkpoint_path=str(path))
+    peer = Peer(ros, {"env_info": String}, {})
+    peer.pub("env_info", env_info())
+    ros.wait(lambda: node.stage is not None, what="stage")
+    node.stage.layers[0].w[0, 0, 0, 0] = 0.123
+    cli = peer.node.create_client(Trigger, "/clustering/save")
+    res = ros.call(cli, Trigger.Request())
+    assert res.success, res.message
+    assert load_arrays(path)[0]["layer0.w"][0, 0, 0, 0] == 0.123
+
+    # a checkpoint of another shape: a clear error, the file stays as it was
+    other = ClusteringStage(ClusteringConfig(n_neurons=[50], obs_low=CP_LOW, obs_high=CP_HIGH), 4)
+    bad = tmp_path / "bad.npz"
+    save_arrays(bad, *clustering_state(other))
+    before = bad.read_bytes()
+    ros.ex.remove_node(node)
+    ros.nodes.remove(node)
+    node.destroy_node()
+    n2 = clustering(ros, checkpoint_path=str(bad))
+    peer.pub("env_info", env_info())
+    ros.wait(lambda: n2.finished, what="refusal")
+    assert n2.exit_code == 2 and n2.stage is None
+    assert bad.read_bytes() == before
