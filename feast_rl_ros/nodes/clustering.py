@@ -215,8 +215,10 @@ class ClusteringNode(LearnerNode):
             self._reject(exc)
             return
         if key not in self.awaiting_td:
-            if key == self.last_td or (self.last_td is not None and key < self.last_td):
+            if key == self.last_td:
                 self.counters.duplicate += 1
+            elif self.seq.last is not None and key <= self.seq.last:
+                self.counters.late += 1  # clustered, but its episode or turn is already over
             else:
                 self.counters.rejected += 1
                 self.get_logger().warning(f"TD error for step {key}, which was not clustered",
