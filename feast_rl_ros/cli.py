@@ -83,6 +83,24 @@ def cmd_pipeline(args: argparse.Namespace) -> int:
     return run_pipeline_cli(args)
 
 
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from .experiments.suite import EXPERIMENTS, run_experiment
+
+    names = sorted(EXPERIMENTS) if args.name == "all" else [args.name]
+    for name in names:
+        md = run_experiment(name, Path(args.out), quick=args.quick)
+        print(f"wrote {md}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from .experiments.report import write_report
+
+    path = write_report(Path(args.results), Path(args.out))
+    print(f"wrote {path}")
+    return 0
+
+
 def cmd_presets(args: argparse.Namespace) -> int:
     for name in preset_names():
         print(name)
@@ -144,6 +162,17 @@ def build_parser() -> argparse.ArgumentParser:
                     help="rclpy executor of the nodes (default: the preset's, single_threaded)")
     pl.add_argument("--quiet", action="store_true", help="no progress bar; only warnings and errors")
     pl.set_defaults(func=cmd_pipeline)
+
+    e = sub.add_parser("experiment", help="run one of the paper's experiments (resumable)")
+    e.add_argument("name", help="curves, states, ablation_cart_pole, ablation_acrobot, toy, compute"
+                   " or all")
+    e.add_argument("--quick", action="store_true", help="few seeds and episodes (the test suite's)")
+    e.add_argument("--out", default="results")
+    e.set_defaults(func=cmd_experiment)
+    rp = sub.add_parser("report", help="assemble docs/results.md from the experiments' results")
+    rp.add_argument("--results", default="results")
+    rp.add_argument("--out", default="docs/results.md")
+    rp.set_defaults(func=cmd_report)
 
     p = sub.add_parser("presets", help="list the preset names")
     p.set_defaults(func=cmd_presets)

@@ -4,33 +4,43 @@ import pytest
 
 from feast_rl_ros.config import PresetError, load_preset, preset_names, to_yaml
 from feast_rl_ros.core.clustering import ClusteringConfig
+from feast_rl_ros.experiments.paper import TABLE_3
 
-PAPER = {  # Table 3: (eta, eta decay, theta_open, eta_td, layers, gamma, actor, critic, tau_a, tau_c)
-    "mountain_car": (1e-5, 0.1, 1e-2, 1e-3, [100], 0.99, 0.1, 0.1, 5, 5),
-    "cart_pole": (1e-3, 1e-3, 1e-3, 1e-1, [100], 0.95, 0.1, 0.1, 50, 10),
-    "acrobot": (1e-3, 0.1, 1e-2, 1e-2, [20, 20], 0.95, 0.1, 1e-2, 10, 10),
-    "acrobot_single_layer": (1e-3, 1e-2, 1e-1, 1e-2, [100], 0.99, 0.1, 0.1, 10, 10),
+TABLE_3_PRESETS = {"mountain_car": "mountain_car", "cart_pole": "cart_pole",
+                   "acrobot_table3": "acrobot", "acrobot_single_layer": "acrobot_single_layer"}
+TUNED = {  # config/acrobot.yaml departs from Table 3 (c) in these keys only (see its comments)
+    "acrobot": {"eta", "eta_td", "gamma", "actor_lr", "critic_lr", "tau_a", "tau_c",
+                "epsilon_decay_episodes"},
 }
 
 
-@pytest.mark.parametrize("name", sorted(PAPER))
-def test_presets_carry_table_3(name):
-    p = load_preset(name)
-    c, a = p.clustering, p.actor_critic
-    want = PAPER[name]
-    assert c.n_neurons == want[4]
-    got = (c.eta, c.eta_decay_factor, c.theta_open, c.eta_td, a.gamma, a.actor_lr, a.critic_lr,
-           a.tau_a, a.tau_c)
-    assert got == pytest.approx(want[:4] + want[5:])
-    assert a.epsilon_min == 0.01 and a.epsilon_decay_episodes == 500
+def table_3_values(preset):
+    p = load_preset(preset)
+    values = {**dataclasses.asdict(p.clustering), **dataclasses.asdict(p.actor_critic)}
+    return values
+
+
+@pytest.mark.parametrize("preset, column", sorted(TABLE_3_PRESETS.items()))
+def test_presets_carry_table_3(preset, column):
+    got = table_3_values(preset)
+    for key, want in TABLE_3[column].items():
+        assert got[key] == pytest.approx(want), key
+
+
+def test_tuned_acrobot_departs_only_where_documented():
+    got = table_3_values("acrobot")
+    differ = {k for k, v in TABLE_3["acrobot"].items() if got[k] != pytest.approx(v)}
+    assert differ == TUNED["acrobot"]
+    assert got["eta_td"] > 0  # TD modulation stays on
 
 
 def test_acrobot_first_layer_is_per_dimension():
     assert load_preset("acrobot").clustering.per_dimension
+    assert load_preset("acrobot_table3").clustering.per_dimension
 
 
 def test_all_presets_listed():
-    assert set(PAPER) <= set(preset_names())
+    assert set(TABLE_3_PRESETS) | {"acrobot", "tac_cart_pole", "ppo_acrobot"} <= set(preset_names())
 
 
 def write(tmp_path, body):

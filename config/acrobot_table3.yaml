@@ -1,0 +1,48 @@
+# Preset (c) of the paper's Table 3 exactly as printed: Acrobot-v1 with two clustering layers, 20
+# neurons per input dimension (6 WTA groups, 120 neurons) feeding a hidden layer of 20.  With these
+# values our implementation does not learn while TD modulation is on (see README); config/acrobot.yaml
+# is the tuned configuration (c).
+env_bridge:
+  ros__parameters:
+    env_id: Acrobot-v1
+    seed: 0
+    max_episode_steps: 0            # the env's own limit (500)
+    replace_terminal_reward: false
+    terminal_reward: 0.0
+clustering:
+  ros__parameters:
+    seed: 0
+    n_neurons: [20, 20]             # Table 3 (c): "20(c)" per input dimension, then 20
+    per_dimension: true
+    obs_low: [-1.0, -1.0, -1.0, -1.0, -12.566371, -28.274334]   # the env's bounds
+    obs_high: [1.0, 1.0, 1.0, 1.0, 12.566371, 28.274334]
+    clip_obs: true
+    eta: 1.0e-3                     # Table 3 (c)
+    eta_th: -1.0                    # reading: same as eta
+    eta_decay_factor: 0.1           # Table 3 (c)
+    eta_decay_episodes: 500.0       # Table 3 (c)
+    theta_open: 1.0e-2              # Table 3 (c)
+    theta_open_decay_factor: 0.1    # Table 3 (c)
+    theta_open_decay_episodes: 1000.0  # Table 3 (c)
+    decay_mode: linear              # reading
+    eta_td: 1.0e-2                  # Table 3 (c)
+    tau_i: 10.0                     # reading
+    trace_on: winner                # reading
+    td_input: stored                # reading
+    td_clip: true                   # reading
+    theta_init: 0.0                 # reading
+    w_init: uniform                 # reading
+    hidden_w_init: -1.0             # reading: hidden weights uniform in [0, 1/20]
+    learn: true
+actor_critic:
+  ros__parameters:
+    seed: 0
+    gamma: 0.95                     # Table 3 (c)
+    actor_lr: 0.1                   # Table 3 (c)
+    critic_lr: 1.0e-2               # Table 3 (c)
+    tau_a: 10.0                     # Table 3 (c)
+    tau_c: 10.0                     # Table 3 (c)
+    trace_gamma: false              # reading
+    epsilon_min: 0.01               # Table 3 (c)
+    epsilon_decay_episodes: 500.0   # Table 3 (c)
+    epsilon_decay_mode: linear      # reading
