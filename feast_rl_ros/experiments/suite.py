@@ -7,6 +7,7 @@ results folder, plus ``NAME.json`` with its settings and timing.  Finished runs 
 =================  ==========================================================================
 name               what (paper)
 =================  ==========================================================================
+``presets``        the four presets of Table 3, 10 seeds each, with the goal rate
 ``curves``         learning curves, proposed / TAC / PPO / random on the three envs (Figs. 8-10)
 ``states``         discrete states seen by the actor, proposed vs TAC (Table 4)
 ``ablation_cart_pole``  CartPole ablation, 30 runs, t-tests (Table 5, Fig. 11)
@@ -114,6 +115,29 @@ def exp_curves(out: Path, scale: Scale) -> str:
         learning_curves(curves, out / f"curves_{env}.png", f"{ENVS[env]}: average latency",
                         HIGHER_IS_BETTER[env])
     return "\n".join(lines) + "\n" + "".join(f"\n![{e}](curves_{e}.png)\n" for e in ENVS)
+
+
+PRESETS = {"mountain_car": "mountain_car", "cart_pole": "cart_pole", "acrobot": "acrobot",
+           "acrobot_single_layer": "acrobot"}
+
+
+def exp_presets(out: Path, scale: Scale) -> str:
+    """The four presets of Table 3, ``scale.seeds`` seeds each (shares the curves' runs)."""
+    lines = ["| preset | env | seeds | mean length, last 500 episodes | lowest seed | highest seed |"
+             " goal reached, last 500 |", "| --- | --- | --- | ---: | ---: | ---: | ---: |"]
+    for preset, env in PRESETS.items():
+        tag = None if preset == env else f"preset_{preset}_{scale.seeds}x{scale.episodes}"
+        r = run_algo(env, "proposed", scale, out, preset=preset, tag=tag)
+        m = r.matrix()
+        last = m[:, -500:]
+        per_seed = last.mean(axis=1)
+        limit = {"mountain_car": 200, "cart_pole": None, "acrobot": 500}[env]
+        goal = "" if limit is None else f"{(last < limit).mean():.0%}"
+        lines.append(f"| {preset} | {ENVS[env]} | {r.seeds[0]}-{r.seeds[-1]} | {per_seed.mean():.1f} |"
+                     f" {per_seed.min():.1f} | {per_seed.max():.1f} | {goal} |")
+        learning_curves({preset: m}, out / f"preset_{preset}.png", f"{ENVS[env]}, preset {preset}",
+                        HIGHER_IS_BETTER[env])
+    return "\n".join(lines) + "\n" + "".join(f"\n![{p}](preset_{p}.png)\n" for p in PRESETS)
 
 
 def exp_states(out: Path, scale: Scale) -> str:
@@ -236,6 +260,7 @@ def exp_compute(out: Path, scale: Scale) -> str:
 
 
 EXPERIMENTS: dict[str, Callable[[Path, Scale], str]] = {
+    "presets": exp_presets,
     "curves": exp_curves,
     "states": exp_states,
     "ablation_cart_pole": lambda out, s: exp_ablation("cart_pole", out, s),
