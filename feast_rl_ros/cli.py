@@ -96,7 +96,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from .experiments.report import write_report
 
-    path = write_report(Path(args.results), Path(args.out))
+    path = write_report(Path(args.results), Path(args.out),
+                        readme=Path(args.readme) if args.readme else None,
+                        readings=Path(args.readings))
     print(f"wrote {path}")
     return 0
 
@@ -172,6 +174,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("report", help="assemble docs/results.md from the experiments' results")
     rp.add_argument("--results", default="results")
     rp.add_argument("--out", default="docs/results.md")
+    rp.add_argument("--readme", default="README.md", help="update its generated blocks ('' = no)")
+    rp.add_argument("--readings", default="docs/readings", help="feast-rl readings' output folder")
     rp.set_defaults(func=cmd_report)
 
     p = sub.add_parser("presets", help="list the preset names")

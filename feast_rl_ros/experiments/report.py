@@ -17,7 +17,37 @@ where the paper gives them.  Missing sections have not been run yet.
 """
 
 
-def write_report(results: Path, out: Path) -> Path:
+def update_block(path: Path, name: str, text: str) -> bool:
+    """Replace the text between ``<!-- name:begin -->`` and ``<!-- name:end -->`` in ``path``."""
+    if not path.exists():
+        return False
+    doc = path.read_text()
+    begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+    if begin not in doc or end not in doc:
+        return False
+    head, rest = doc.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    path.write_text(f"{head}{begin}\n{text.strip()}\n{end}{tail}")
+    return True
+
+
+def readings_text(readings: Path) -> str:
+    tables = sorted(readings.glob("*.md"))
+    if not tables:
+        return "_not measured yet: `feast-rl readings --preset cart_pole` (and acrobot)_"
+    return "\n\n".join(t.read_text().strip() for t in tables)
+
+
+def write_report(results: Path, out: Path, readme: Path | None = None,
+                 readings: Path | None = None) -> Path:
+    """``out`` (docs/results.md) from the experiments in ``results``; with ``readme``, also the
+    README's generated blocks (the presets table and the readings tables)."""
+    if readme is not None:
+        if (results / "presets.md").exists():
+            body = (results / "presets.md").read_text().split("\n", 2)[2]
+            update_block(readme, "presets", body.split("\n![")[0])
+        if readings is not None:
+            update_block(readme, "readings", readings_text(readings))
     out.parent.mkdir(parents=True, exist_ok=True)
     figures = out.parent / "figures"
     figures.mkdir(exist_ok=True)

@@ -14,6 +14,17 @@ def test_quick_experiment_writes_its_table(tmp_path, name):
     text = (tmp_path / f"{name}.md").read_text()
     assert text.startswith(f"## {name}")
     assert "|" in text or "![" in text
-    assert main(["report", "--results", str(tmp_path), "--out", str(tmp_path / "docs" / "results.md")]) == 0
+    assert main(["report", "--results", str(tmp_path), "--out", str(tmp_path / "docs" / "results.md"),
+                 "--readme", ""]) == 0
     report = (tmp_path / "docs" / "results.md").read_text()
     assert f"## {name}" in report
+
+
+def test_report_fills_the_readme_blocks(tmp_path):
+    from feast_rl_ros.experiments.report import update_block
+
+    readme = tmp_path / "README.md"
+    readme.write_text("top\n<!-- readings:begin -->\nold\n<!-- readings:end -->\nbottom\n")
+    assert update_block(readme, "readings", "| new | table |")
+    want = "top\n<!-- readings:begin -->\n| new | table |\n<!-- readings:end -->\nbottom\n"
+    assert readme.read_text() == want
