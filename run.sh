@@ -53,6 +53,47 @@ ensure_baselines() {
   fi
 }
 
+# A PostgreSQL server for the test of several tuning workers sharing one study (Debian's package).
+ensure_postgres() {
+  if ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+      echo "run.sh: installing Debian's postgresql for the shared-study test" >&2
+      apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null
+    else
+      echo "run.sh: no PostgreSQL server (apt-get install postgresql); its test will be skipped" >&2
+    fi
+  fi
+}
+
+# Jazzy compatibility: the same code against the Jazzy wheels (rclpy 7.1) in a second venv
+# (.venv-jazzy; Kilted and Jazzy wheels install the same module names, so they cannot share one).
+JAZZY_VENV=${JAZZY_VENV:-.venv-jazzy}
+ensure_jazzy() {
+  if [ ! -x "$JAZZY_VENV/bin/python" ]; then
+    echo "run.sh: creating $JAZZY_VENV for the Jazzy compatibility tests" >&2
+    "$PY" -m venv "$JAZZY_VENV"
+  fi
+  local stamp
+  stamp="$JAZZY_VENV/.installed-$(cat requirements/core.txt requirements/test.txt requirements/ros-jazzy.txt setup.py | sha1sum | cut -c1-16)"
+  if [ ! -f "$stamp" ]; then
+    echo "run.sh: installing the pinned dependencies and the Jazzy wheels into $JAZZY_VENV" >&2
+    "$JAZZY_VENV/bin/python" -m pip install --quiet --upgrade pip
+    "$JAZZY_VENV/bin/python" -m pip install --quiet -r requirements/core.txt -r requirements/test.txt \
+      -r requirements/ros-jazzy.txt
+    "$JAZZY_VENV/bin/python" -m pip install --quiet --no-deps --no-build-isolation -e .
+    rm -f "$JAZZY_VENV"/.installed-*
+    touch "$stamp"
+  fi
+}
+
+# The Jazzy subset: node start-up and parameters (test/ros), the live parameter change and the
+# lock-step equivalence across three processes.  The ROS wheels' loader must not inherit the
+# Kilted venv's library path.
+jazzy_tests() {
+  env -u _ROS_WHEELS_BOOTSTRAP_COMPLETE -u LD_LIBRARY_PATH "$JAZZY_VENV/bin/python" -m pytest -q \
+    -p no:cacheprovider test/ros test/system/test_lockstep_equivalence.py test/system/test_live_params.py
+}
+
 cmd=${1:-help}
 shift || true
 case "$cmd" in
@@ -65,11 +106,18 @@ case "$cmd" in
     ensure_venv
     ensure_ros
     ensure_baselines
+    ensure_postgres
     "$VENV/bin/ruff" check .
     "$VENV/bin/python" -m pytest -q test "$@"
+    if [ "${FEAST_SKIP_JAZZY:-0}" != 1 ]; then
+      ensure_jazzy
+      echo "run.sh: the ROS tests again on Jazzy (rclpy 7.1.6, $JAZZY_VENV)" >&2
+      jazzy_tests
+    fi
     ;;
   bench)
     ensure_venv
+    ensure_ros
     for b in bench/*.py; do "$VENV/bin/python" "$b" "$@"; done
     ;;
   shell)

@@ -103,6 +103,20 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    from .experiments.tune import tune
+
+    out = Path(args.out)
+    st = tune(args.preset, args.trials, episodes=args.episodes, seeds=args.seeds,
+              storage=args.storage, study=args.study, out=out, prune=args.prune,
+              space_file=args.space, seed=args.seed, progress=not args.no_progress)
+    done = [t for t in st.trials if t.value is not None and t.state.name == "COMPLETE"]
+    if done:
+        print(f"study {st.study_name}: {len(st.trials)} trials, best {st.best_value:.1f}"
+              f" (trial {st.best_trial.number}); wrote {out}/best.yaml")
+    return 0
+
+
 def cmd_presets(args: argparse.Namespace) -> int:
     for name in preset_names():
         print(name)
@@ -177,6 +191,21 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--readme", default="README.md", help="update its generated blocks ('' = no)")
     rp.add_argument("--readings", default="docs/readings", help="feast-rl readings' output folder")
     rp.set_defaults(func=cmd_report)
+
+    tu = sub.add_parser("tune", help="Optuna TPE search over config/tune_<preset>.yaml")
+    tu.add_argument("--preset", default="cart_pole")
+    tu.add_argument("--trials", type=int, default=20, help="trials run by this process")
+    tu.add_argument("--episodes", type=int, default=1000)
+    tu.add_argument("--seeds", type=int, default=3, help="seeds per trial")
+    tu.add_argument("--seed", type=int, default=0, help="first seed of every trial")
+    tu.add_argument("--storage", default=None, help="Optuna storage URL (default: SQLite in --out;"
+                    " a PostgreSQL URL lets several processes share the study)")
+    tu.add_argument("--study", default=None, help="study name (default: feast_<preset>)")
+    tu.add_argument("--space", default=None, help="search-space YAML (default: config/tune_<preset>.yaml)")
+    tu.add_argument("--prune", action="store_true", help="median pruner on the running mean")
+    tu.add_argument("--no-progress", action="store_true")
+    tu.add_argument("--out", default="runs/tune")
+    tu.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("presets", help="list the preset names")
     p.set_defaults(func=cmd_presets)

@@ -175,6 +175,14 @@ def load_preset(name_or_path: str | os.PathLike, overrides: dict[str, dict[str, 
                          if k not in NODE_SECTIONS or len(v) > 1}, path=path)
 
 
+class _FlowListDumper(yaml.SafeDumper):
+    """Block mappings, one key a line, with lists in flow style ``[a, b]`` as in config/."""
+
+
+_FlowListDumper.add_representer(
+    list, lambda d, v: d.represent_sequence("tag:yaml.org,2002:seq", v, flow_style=True))
+
+
 def to_yaml(preset: Preset, header: str = "") -> str:
     """The preset as a ROS parameter file (what ``--params-file`` and ``--preset`` accept)."""
     doc: dict[str, Any] = {}
@@ -187,5 +195,5 @@ def to_yaml(preset: Preset, header: str = "") -> str:
         for obj in items:
             params.update(dataclasses.asdict(obj))
         doc[name] = {"ros__parameters": params}
-    text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
+    text = yaml.dump(doc, Dumper=_FlowListDumper, sort_keys=False, default_flow_style=False)
     return (header if header.endswith("\n") or not header else header + "\n") + text
