@@ -142,11 +142,12 @@ class Pipeline:
         stop.  Raises :class:`PipelineError` if a node exits early or nothing happens for
         ``stall_timeout`` seconds; KeyboardInterrupt stops the nodes and propagates."""
         import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Float64MultiArray
 
         from .nodes import protocol as P
-        from .nodes.common import EPISODE_QOS, LOOP_QOS
+        from .nodes.common import EPISODE_QOS
 
         # the monitor must discover the nodes the way they discover each other
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -171,11 +172,15 @@ class Pipeline:
             if on_episode is not None:
                 on_episode(len(seen) - 1, n, ret)
 
-        def on_td(msg: Any) -> None:
-            progress["t"] = time.monotonic()  # steps are being learned
+        def on_diag(msg: Any) -> None:
+            for st in msg.status:
+                if st.hardware_id.endswith("/env_bridge"):
+                    steps = next((kv.value for kv in st.values if kv.key == "steps"), None)
+                    if steps != progress.get("steps"):
+                        progress["t"], progress["steps"] = time.monotonic(), steps
 
         node.create_subscription(Float64MultiArray, "episode", on_ep, EPISODE_QOS)
-        node.create_subscription(Float64MultiArray, "td_error", on_td, LOOP_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
         t0 = time.monotonic()
         try:
             self.start()

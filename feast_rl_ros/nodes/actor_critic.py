@@ -56,8 +56,9 @@ class ActorCriticNode(LearnerNode):
         self.action_pub = self.create_publisher(Int64MultiArray, "action", LOOP_QOS)
         self.create_subscription(Float64MultiArray, "reward", self._on_reward, LOOP_QOS)
         self.create_subscription(Int64MultiArray, "spikes", self._on_spike, LOOP_QOS)
-        self.create_subscription(String, "env_info", self._on_env_info, LATCHED_QOS)
-        self.create_subscription(String, "clustering_info", self._on_clustering_info, LATCHED_QOS)
+        self._info_subs = [
+            self.create_subscription(String, "env_info", self._on_env_info, LATCHED_QOS),
+            self.create_subscription(String, "clustering_info", self._on_clustering_info, LATCHED_QOS)]
         self._lay_td = layout(P.TD_ERROR, 3)
         self._lay_act: Any = None
         self.start_common(self.settings)
@@ -91,6 +92,8 @@ class ActorCriticNode(LearnerNode):
                 return
             self.get_logger().info(f"restored {used} (episode {int(stage.episode[0])})")
         self.stage = stage
+        for sub in self._info_subs:  # read once: keep the executor's wait set small
+            self.destroy_subscription(sub)
         k = len(self.n_actions)
         self._lay_act = layout(P.ACTION.format(k), 2 + k)
         self.get_logger().info(f"{self.n_hidden} hidden states, actions {self.n_actions},"

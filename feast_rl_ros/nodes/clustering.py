@@ -59,7 +59,7 @@ class ClusteringNode(LearnerNode):
         self._Float64MultiArray = Float64MultiArray
         self.create_subscription(Float64MultiArray, "td_error", self._on_td, LOOP_QOS)
         self.create_subscription(Float64MultiArray, "observation", self._on_obs, LOOP_QOS)
-        self.create_subscription(String, "env_info", self._on_env_info, LATCHED_QOS)
+        self._info_sub = self.create_subscription(String, "env_info", self._on_env_info, LATCHED_QOS)
         self._lay_spike = layout(P.SPIKES, 3)
         self._lay_first: Any = None
         self.start_common(self.settings)
@@ -102,6 +102,7 @@ class ClusteringNode(LearnerNode):
                 return
             self.get_logger().info(f"restored {used} (episode {int(stage.episode[0])})")
         self.stage = stage
+        self.destroy_subscription(self._info_sub)  # read once: keep the executor's wait set small
         if len(stage.layers) > 1:
             self._lay_first = layout(P.FIRST_LAYER.format(stage.shapes[0][0]), 2 + stage.shapes[0][0])
         self.info_pub.publish(info_msg(json.dumps({

@@ -125,6 +125,7 @@ class LearnerNode(Node):
         self.finished = False
         self.exit_code: int | None = None
         self._outbox: dict[Any, list[Any]] = {}
+        self._matched: set[Any] = set()
 
     # -- parameters ---------------------------------------------------------------------------
     def declare_config(self, attr: str, cls: type) -> Any:
@@ -202,8 +203,12 @@ class LearnerNode(Node):
     def send(self, pub: Any, msg: Any, limit: int = 1000) -> None:
         """Publish ``msg`` once ``pub`` has matched a subscriber (a message published before the
         receiver is discovered would be lost); until then keep it, in order."""
+        if pub in self._matched:
+            pub.publish(msg)
+            return
         box = self._outbox.get(pub)
         if box is None and pub.get_subscription_count() > 0:
+            self._matched.add(pub)  # from now on publish directly (lock-step recovers losses)
             pub.publish(msg)
             return
         if box is None:
@@ -218,6 +223,10 @@ class LearnerNode(Node):
             if pub.get_subscription_count() > 0:
                 for m in self._outbox.pop(pub):
                     pub.publish(m)
+                self._matched.add(pub)
+        if not self._outbox:
+            self.destroy_timer(self._outbox_timer)
+            del self._outbox_timer
 
     # -- diagnostics, services ------------------------------------------------------------------
     def start_common(self, settings: Any) -> None:

@@ -57,7 +57,11 @@ class EnvBridge(LearnerNode):
         self.episode_pub = self.create_publisher(Float64MultiArray, "episode", EPISODE_QOS)
         self.info_pub = self.create_publisher(String, "env_info", LATCHED_QOS)
         self.create_subscription(Int64MultiArray, "action", self._on_action, LOOP_QOS)
-        self.td_sub = self.create_subscription(Float64MultiArray, "td_error", self._on_td, LOOP_QOS)
+        # The TD error tells when an episode's last step was learned; for all but the run's last
+        # episode the next action says so too, so the subscription exists only near the end
+        # (a subscription costs a message per step).
+        self.td_sub: Any = None
+        self._F64 = Float64MultiArray
         self.unlearned: dict[int, tuple[int, Any]] = {}  # lock-step: ended episodes -> (length, msg)
         self.env: Any = None
         self.robot: RobotSource | None = None
@@ -105,8 +109,14 @@ class EnvBridge(LearnerNode):
     # -- gym env -------------------------------------------------------------------------------
     def _ready(self) -> bool:
         return self.obs_pub.get_subscription_count() > 0 and \
-            self.reward_pub.get_subscription_count() > 0 and \
-            (not self.lock_step or self.td_sub.get_publisher_count() > 0)
+            self.reward_pub.get_subscription_count() > 0
+
+    def _watch_td(self) -> None:
+        """Subscribe to ``td_error`` for the run's last episode (lock-step with max_episodes)."""
+        if self.td_sub is None and self.lock_step and self.settings.max_episodes > 0 and \
+                self.episodes_done >= self.settings.max_episodes - 1:
+            self.td_sub = self.create_subscription(self._F64, "td_error", self._on_td, LOOP_QOS)
+            self._td_matched = False
 
     def _reset(self) -> list[float]:
         if self._resumed or self.started:
@@ -117,6 +127,7 @@ class EnvBridge(LearnerNode):
         return np.asarray(obs, dtype=np.float64).ravel().tolist()
 
     def _begin_episode(self) -> None:
+        self._watch_td()
         x = self._reset()
         self.step_t, self.ep_return, self.prev_ended = 0, 0.0, False
         self._publish_step(x, 0.0, False, False)
@@ -174,8 +185,13 @@ class EnvBridge(LearnerNode):
     def _tick(self) -> None:
         self.take_pending()
         if self._limit_reached():
-            if self.unlearned and self.lock_step and time.monotonic() > self.deadline:
-                self._resend()  # the final step's TD error did not come: ask again
+            if self.unlearned and self.lock_step:
+                if self.td_sub is not None and not self._td_matched and \
+                        self.td_sub.get_publisher_count() > 0:
+                    self._td_matched = True  # matched after the TD error went out: ask again now
+                    self._resend(quiet=True)
+                elif time.monotonic() > self.deadline:
+                    self._resend()  # the final step's TD error did not come: ask again
             return
         if not self.started:
             if self._ready():
@@ -215,18 +231,20 @@ class EnvBridge(LearnerNode):
             return
         self._learned(key)
 
-    def _resend(self) -> None:
+    def _resend(self, quiet: bool = False) -> None:
         assert self.last_sent is not None
-        what = f"the action for step {self.awaiting}" if self.awaiting is not None else \
-            f"the TD error of the last step of episode {max(self.unlearned)}"
-        self.get_logger().warning(
-            f"no {what} within {self.settings.action_timeout} s; sending the"
-            " observation again (are clustering and actor_critic running?)", throttle_duration_sec=5.0)
         om, rm = self.last_sent
         self.reward_pub.publish(rm)
         self.obs_pub.publish(om)
         self.counters.resent += 1
         self.deadline = time.monotonic() + self.settings.action_timeout
+        if quiet:
+            return
+        what = f"the action for step {self.awaiting}" if self.awaiting is not None else \
+            f"the TD error of the last step of episode {max(self.unlearned)}"
+        self.get_logger().warning(
+            f"no {what} within {self.settings.action_timeout} s; sending the"
+            " observation again (are clustering and actor_critic running?)", throttle_duration_sec=5.0)
 
     def _on_action(self, msg: Any) -> None:
         try:

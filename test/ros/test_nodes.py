@@ -41,7 +41,8 @@ class Peer:
                                           LOOP_QOS)
 
     def ready(self, *outputs: str) -> None:
-        self.ros.wait(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values())
+        self.ros.wait(lambda: all(p.get_subscription_count() > 0 for t, p in self.pubs.items()
+                                  if not t.endswith("info"))  # info: read once, then unsubscribed
                       and all(self.node.count_publishers(t) > 0 for t in outputs),
                       what="discovery")
 
@@ -194,3 +195,30 @@ def test_checkpoint_save_service_and_wrong_shape(ros, tmp_path):
     ros.wait(lambda: n2.finished, what="refusal")
     assert n2.exit_code == 2 and n2.stage is None
     assert bad.read_bytes() == before
+
+
+def test_layer_state_and_markers(ros):
+    from visualization_msgs.msg import MarkerArray
+
+    node = clustering(ros, state_period=0.05, marker_dims=[0, 2])
+    peer = Peer(ros, {"env_info": String, "observation": Float64MultiArray}, {})
+    got: dict[str, list] = {"state": [], "markers": []}
+    peer.node.create_subscription(String, "clustering_state",
+                                  lambda m: got["state"].append(json.loads(m.data)), LATCHED_QOS)
+    peer.node.create_subscription(MarkerArray, "markers", lambda m: got["markers"].append(m),
+                                  LATCHED_QOS)
+    peer.pub("env_info", env_info())
+    ros.wait(lambda: node.stage is not None, what="stage")
+    peer.ready()
+    peer.pub("observation", obs_msg((0, 0), [0.0, 0.0, 0.0, 0.0]))
+    ros.wait(lambda: node.counters.steps == 1, what="a step")
+    ros.wait(lambda: got["state"] and got["state"][-1]["step"] == 0 and got["markers"],
+             what="state and markers")
+    st = got["state"][-1]["layers"][0]
+    assert st["shape"] == [1, 100, 4] and sum(map(sum, st["wins"])) == 1
+    ma = got["markers"][-1]
+    assert len(ma.markers) == 100 and ma.markers[0].header.frame_id == "feast_input"
+    w = node.stage.layers[0].w[0, 0]
+    m0 = ma.markers[0]
+    assert (m0.pose.position.x, m0.pose.position.y) == (w[0, 0], w[0, 2])
+    assert all(0.0 <= m.pose.position.x <= 1.0 for m in ma.markers)
