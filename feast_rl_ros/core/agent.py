@@ -80,7 +80,7 @@ class ClusteringStage:
         ]
         self.episode = np.zeros(batch, dtype=np.int64)
         self.inputs = [np.zeros((batch, g, d)) for g, _, d in self.shapes]
-        self.rates = np.zeros((3, batch))  # eta, eta_th, theta_open of each agent (in place)
+        self.rates = np.zeros((4, batch))  # eta, eta_th, theta_open, eta_td of each agent (in place)
         self._update_rates()
 
     def _init_agent(self, seed: int) -> list[LayerState]:
@@ -102,7 +102,8 @@ class ClusteringStage:
         return self.shapes[-1][1]
 
     def _update_rates(self) -> None:
-        """Scheduled eta, eta_th and theta_open of every agent for its episode count (Table 3)."""
+        """Scheduled eta, eta_th, theta_open and eta_td of every agent for its episode count
+        (Table 3)."""
         c = self.cfg
         self.rates[0] = schedules.decayed(c.eta, c.eta_decay_factor, c.eta_decay_episodes,
                                           self.episode, c.decay_mode)
@@ -110,6 +111,8 @@ class ClusteringStage:
                                           c.eta_decay_episodes, self.episode, c.decay_mode)
         self.rates[2] = schedules.decayed(c.theta_open, c.theta_open_decay_factor,
                                           c.theta_open_decay_episodes, self.episode, c.decay_mode)
+        self.rates[3] = schedules.decayed(c.eta_td, c.eta_td_decay_factor, c.eta_td_decay_episodes,
+                                          self.episode, c.decay_mode)
 
     def scale(self, obs: np.ndarray) -> np.ndarray:
         """Observations (B, D) to the layer's [0, 1] input space."""
@@ -127,7 +130,7 @@ class ClusteringStage:
             raise ValueError("observation contains NaN or infinity")
         if active is None:
             active = np.ones(self.batch, dtype=np.bool_)
-        eta, eta_th, theta_open = self.rates
+        eta, eta_th, theta_open, _ = self.rates
         decay = 1.0 / self.cfg.tau_i
         all_eligible = self.cfg.trace_on == "eligible"
         x = self.scale(obs)
@@ -158,7 +161,7 @@ class ClusteringStage:
         first = len(self.layers) - 1 if self.cfg.td_layers == "last" else 0
         for layer, x in list(zip(self.layers, self.inputs, strict=True))[first:]:
             td_modulate(layer.w, layer.theta, layer.trace, layer.x_trace, x, delta,
-                        self.cfg.eta_td, stored, self.cfg.td_clip, active)
+                        self.rates[3], stored, self.cfg.td_clip, active)
 
     def end_episode(self, ended: np.ndarray) -> None:
         """Agents with ``ended[b]`` finished an episode: clear neuron traces, advance schedules."""
@@ -443,9 +446,9 @@ def fused_step(obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray, trun
             active, delta, action)
     if eta_td > 0.0 and learn:
         if n_layers == 1 or not td_last_only:
-            td_modulate(w0, th0, tr0, xt0, x0, delta, eta_td, use_stored, td_clip, active)
+            td_modulate(w0, th0, tr0, xt0, x0, delta, rates[3], use_stored, td_clip, active)
         if n_layers == 2:
-            td_modulate(w1, th1, tr1, xt1, x1, delta, eta_td, use_stored, td_clip, active)
+            td_modulate(w1, th1, tr1, xt1, x1, delta, rates[3], use_stored, td_clip, active)
     n_ended = 0
     for b in range(n_batch):
         if ended[b] and active[b]:

@@ -65,6 +65,9 @@ class ClusteringConfig:
                             " values", choices=("linear", "exponential"))
     eta_td: float = param(1e-2, "TD-modulation rate eta_td (eqs. 13-14); 0 disables TD modulation",
                           low=0.0, high=100.0)
+    eta_td_decay_factor: float = param(1.0, "eta_td reaches eta_td * factor after eta_td_decay_episodes"
+                                       " (not in Table 3; 1 = constant, the text)", low=0.0, high=1.0)
+    eta_td_decay_episodes: float = param(100.0, "eta_td decay time in episodes", low=0.0, high=1e9)
     tau_i: float = param(10.0, "neuron trace time constant tau_i (eqs. 13-14; not given in Table 3)",
                          low=1.0, high=1e9)
     winner_rule: str = param("eligible", "eq. 2: the nearest *eligible* neuron spikes (the text), or the"

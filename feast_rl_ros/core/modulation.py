@@ -26,17 +26,18 @@ TRACE_FLOOR = 1e-6
 
 @kernel
 def td_modulate(w: np.ndarray, theta: np.ndarray, trace: np.ndarray, x_trace: np.ndarray,
-                x: np.ndarray, delta: np.ndarray, eta_td: float, use_stored: bool, clip: bool,
+                x: np.ndarray, delta: np.ndarray, eta_td: np.ndarray, use_stored: bool, clip: bool,
                 active: np.ndarray) -> None:
     """Apply eqs. (13)-(14) in place to every neuron of every group of agents with ``active[b]``.
 
-    ``x``: (B, G, d) the latest input (used when ``use_stored`` is false); ``delta``: (B,) TD error.
+    ``x``: (B, G, d) the latest input (used when ``use_stored`` is false); ``delta``: (B,) TD error;
+    ``eta_td``: (B,) each agent's scheduled rate.
     """
     n_batch, n_groups, n_neurons, dim = w.shape
     for b in range(n_batch):
         if not active[b]:
             continue
-        s = eta_td * abs(delta[b])
+        s = eta_td[b] * abs(delta[b])
         if s == 0.0:
             continue
         for g in range(n_groups):

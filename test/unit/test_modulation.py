@@ -15,7 +15,8 @@ def state(theta=0.5, trace=0.5):
 
 
 def run(w, th, tr, xt, delta, eta_td=0.1, stored=True, clip=True, x=(0.0, 2.0)):
-    td_modulate(w, th, tr, xt, np.asarray(x, dtype=float).reshape(1, 1, 2), np.array([delta]), eta_td,
+    td_modulate(w, th, tr, xt, np.asarray(x, dtype=float).reshape(1, 1, 2), np.array([delta]),
+                np.array([eta_td]),
                 stored, clip, np.ones(1, dtype=np.bool_))
 
 
