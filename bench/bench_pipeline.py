@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -175,7 +176,8 @@ def bench_inprocess(episodes: int = 150) -> float:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=6.0)
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--executor", choices=("single_threaded", "events", "both"), default="both")
     ap.add_argument("--ring-member", choices=("A", "B", "C"), help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -190,13 +192,21 @@ def main() -> int:
     base = 1 + os.getpid() % 200
     inproc = bench_inprocess()
     kinds = ("single_threaded", "events") if args.executor == "both" else (args.executor,)
-    print(f"in-process (feast-rl train, 1 seed): {inproc:,.0f} steps/s")
-    for i, kind in enumerate(kinds):
-        ring = bench_ring(kind, args.seconds, base + 2 * i, log_dir)
-        pipe = bench_pipeline(kind, args.seconds, base + 2 * i + 1, log_dir)
+    load = os.getloadavg()[0]
+    print(f"in-process (feast-rl train, 1 seed): {inproc:,.0f} steps/s   (load average {load:.1f},"
+          f" {os.cpu_count()} cores; ring and pipeline alternate {args.rounds}x, medians)")
+    dom = base
+    for kind in kinds:
+        rings, pipes = [], []
+        for _ in range(args.rounds):
+            rings.append(bench_ring(kind, args.seconds, dom, log_dir))
+            pipes.append(bench_pipeline(kind, args.seconds, dom + 1, log_dir))
+            dom += 2
+        ring, pipe = statistics.median(rings), statistics.median(pipes)
+        ratios = ", ".join(f"{100 * p / r:.0f}%" for p, r in zip(pipes, rings, strict=True))
         print(f"{kind:>15}: bare 3-process ring {ring:,.0f} round trips/s; lock-step pipeline"
-              f" {pipe:,.0f} steps/s = {100 * pipe / ring:.0f}% of the ring"
-              f" ({100 * pipe / inproc:.1f}% of in-process)")
+              f" {pipe:,.0f} steps/s = {100 * pipe / ring:.0f}% of the ring (rounds: {ratios});"
+              f" {100 * pipe / inproc:.1f}% of in-process")
     return 0
 
 

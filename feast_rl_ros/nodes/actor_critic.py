@@ -28,7 +28,7 @@ from ..core.checkpoint import (
 )
 from ..core.params import ParamError
 from . import protocol as P
-from .common import LATCHED_QOS, LOOP_QOS, LearnerNode, floats, ints, layout, run
+from .common import LATCHED_QOS, LOOP_QOS, Codec, LearnerNode, run
 from .settings import ActorCriticNodeSettings
 
 MAX_BUFFER = 64
@@ -54,13 +54,16 @@ class ActorCriticNode(LearnerNode):
         self.returns: list[float] = []
         self.td_pub = self.create_publisher(Float64MultiArray, "td_error", LOOP_QOS)
         self.action_pub = self.create_publisher(Int64MultiArray, "action", LOOP_QOS)
-        self.create_subscription(Float64MultiArray, "reward", self._on_reward, LOOP_QOS)
-        self.create_subscription(Int64MultiArray, "spikes", self._on_spike, LOOP_QOS)
+        self.create_subscription(Float64MultiArray, "reward", self._on_reward, LOOP_QOS, raw=True)
+        self.create_subscription(Int64MultiArray, "spikes", self._on_spike, LOOP_QOS, raw=True)
+        self._c_reward = Codec(Float64MultiArray, P.REWARD, 5)
+        self._c_spike = Codec(Int64MultiArray, P.SPIKES, 3)
+        self._c_td = Codec(Float64MultiArray, P.TD_ERROR, 3)
+        self._c_act: Codec | None = None
+        self._Int64MultiArray = Int64MultiArray
         self._info_subs = [
             self.create_subscription(String, "env_info", self._on_env_info, LATCHED_QOS),
             self.create_subscription(String, "clustering_info", self._on_clustering_info, LATCHED_QOS)]
-        self._lay_td = layout(P.TD_ERROR, 3)
-        self._lay_act: Any = None
         self.start_common(self.settings)
 
     # -- set-up --------------------------------------------------------------------------------
@@ -95,7 +98,7 @@ class ActorCriticNode(LearnerNode):
         for sub in self._info_subs:  # read once: keep the executor's wait set small
             self.destroy_subscription(sub)
         k = len(self.n_actions)
-        self._lay_act = layout(P.ACTION.format(k), 2 + k)
+        self._c_act = Codec(self._Int64MultiArray, P.ACTION.format(k), 2 + k)
         self.get_logger().info(f"{self.n_hidden} hidden states, actions {self.n_actions},"
                                f" {self.settings.timing}")
         self._process()
@@ -112,7 +115,7 @@ class ActorCriticNode(LearnerNode):
 
     def _on_spike(self, msg: Any) -> None:
         try:
-            key, w = P.decode_spike(msg.data, self.n_hidden)
+            key, w = P.decode_spike(self._c_spike.decode(msg), self.n_hidden)
         except P.ProtocolError as exc:
             self._reject(exc)
             return
@@ -132,7 +135,7 @@ class ActorCriticNode(LearnerNode):
 
     def _on_reward(self, msg: Any) -> None:
         try:
-            r = P.decode_reward(msg.data)
+            r = P.decode_reward(self._c_reward.decode(msg))
         except P.ProtocolError as exc:
             self._reject(exc)
             return
@@ -172,9 +175,9 @@ class ActorCriticNode(LearnerNode):
         delta, action = self.stage.step(np.asarray([winner]), np.asarray([r.reward]),
                                         np.asarray([r.terminated]), np.asarray([r.truncated]))
         e, t = key
-        out = [(self.td_pub, floats(self._lay_td, [float(e), float(t), float(delta[0])]))]
+        out = [(self.td_pub, self._c_td.encode([float(e), float(t), float(delta[0])]))]
         if not r.ended:
-            out.append((self.action_pub, ints(self._lay_act, [e, t, *action[0].tolist()])))
+            out.append((self.action_pub, self._c_act.encode([e, t, *action[0].tolist()])))
         for pub, m in out:
             self.send(pub, m)
         self.last_out = out

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rclpy.serialization import deserialize_message
 
 from ..core.checkpoint import (
     CheckpointError,
@@ -31,7 +32,7 @@ from ..core.checkpoint import (
 from ..core.clustering import ClusteringConfig
 from ..core.params import ParamError
 from . import protocol as P
-from .common import LATCHED_QOS, LOOP_QOS, LearnerNode, info_msg, ints, layout, run
+from .common import LATCHED_QOS, LOOP_QOS, Codec, LearnerNode, info_msg, run
 from .settings import ClusteringNodeSettings
 
 MAX_BUFFER = 64
@@ -57,11 +58,14 @@ class ClusteringNode(LearnerNode):
         self.first_pub = self.create_publisher(Int64MultiArray, "first_layer_spikes", LOOP_QOS)
         self.info_pub = self.create_publisher(String, "clustering_info", LATCHED_QOS)
         self._Float64MultiArray = Float64MultiArray
-        self.create_subscription(Float64MultiArray, "td_error", self._on_td, LOOP_QOS)
-        self.create_subscription(Float64MultiArray, "observation", self._on_obs, LOOP_QOS)
+        self._Int64MultiArray = Int64MultiArray
+        self.create_subscription(Float64MultiArray, "td_error", self._on_td, LOOP_QOS, raw=True)
+        self.create_subscription(Float64MultiArray, "observation", self._on_obs, LOOP_QOS, raw=True)
+        self._c_td = Codec(Float64MultiArray, P.TD_ERROR, 3)
+        self._c_obs: Codec | None = None
+        self._c_first: Codec | None = None
         self._info_sub = self.create_subscription(String, "env_info", self._on_env_info, LATCHED_QOS)
-        self._lay_spike = layout(P.SPIKES, 3)
-        self._lay_first: Any = None
+        self._c_spike = Codec(Int64MultiArray, P.SPIKES, 3)
         self.start_common(self.settings)
         from .visual import StatePublisher
 
@@ -103,8 +107,10 @@ class ClusteringNode(LearnerNode):
             self.get_logger().info(f"restored {used} (episode {int(stage.episode[0])})")
         self.stage = stage
         self.destroy_subscription(self._info_sub)  # read once: keep the executor's wait set small
+        self._c_obs = Codec(self._Float64MultiArray, P.OBSERVATION.format(dim), 4 + dim)
         if len(stage.layers) > 1:
-            self._lay_first = layout(P.FIRST_LAYER.format(stage.shapes[0][0]), 2 + stage.shapes[0][0])
+            g = stage.shapes[0][0]
+            self._c_first = Codec(self._Int64MultiArray, P.FIRST_LAYER.format(g), 2 + g)
         self.info_pub.publish(info_msg(json.dumps({
             "n_hidden": stage.n_hidden, "obs_dim": dim, "layers": [list(s) for s in stage.shapes],
             "obs_low": list(cfg.obs_low), "obs_high": list(cfg.obs_high)})))
@@ -124,7 +130,9 @@ class ClusteringNode(LearnerNode):
 
     def _on_obs(self, msg: Any) -> None:
         try:
-            ob = P.decode_observation(msg.data, self.stage.obs_dim if self.stage is not None else None)
+            data = self._c_obs.decode(msg) if self._c_obs is not None else \
+                deserialize_message(msg, self._Float64MultiArray).data
+            ob = P.decode_observation(data, self.stage.obs_dim if self.stage is not None else None)
         except P.ProtocolError as exc:
             self._reject(exc)
             return
@@ -184,10 +192,10 @@ class ClusteringNode(LearnerNode):
             self._reject(exc)
             return
         e, t = ob.key
-        out = [(self.spike_pub, ints(self._lay_spike, [e, t, winner]))]
-        if self._lay_first is not None:
-            out.append((self.first_pub, ints(self._lay_first,
-                                             [e, t, *self.stage.first_layer_winners()[0].tolist()])))
+        out = [(self.spike_pub, self._c_spike.encode([e, t, winner]))]
+        if self._c_first is not None:
+            out.append((self.first_pub, self._c_first.encode(
+                [e, t, *self.stage.first_layer_winners()[0].tolist()])))
         for pub, m in out:
             self.send(pub, m)
         self.last_spike = out
@@ -211,7 +219,7 @@ class ClusteringNode(LearnerNode):
 
     def _on_td(self, msg: Any) -> None:
         try:
-            key, delta = P.decode_td(msg.data)
+            key, delta = P.decode_td(self._c_td.decode(msg))
         except P.ProtocolError as exc:
             self._reject(exc)
             return

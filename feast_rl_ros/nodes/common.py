@@ -62,6 +62,40 @@ EPISODE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
 SENSOR_QOS = qos_profile_sensor_data
 
 
+class Codec:
+    """Serialized (CDR) loop messages of a fixed length, without building Python messages.
+
+    A loop topic's messages differ only in their numbers, so the bytes of a template message (its
+    layout and length) are computed once and each message is ``prefix + numbers``: published as
+    bytes, and read back from a raw subscription by slicing.  A message that does not match the
+    template (another sender, another length) is deserialized the ordinary way.
+    """
+
+    def __init__(self, msg_type: type, label: str, n: int) -> None:
+        from rclpy.serialization import serialize_message
+
+        self.msg_type = msg_type
+        self.code = "d" if msg_type is Float64MultiArray else "q"
+        self.n = n
+        self.layout = layout(label, n)
+        tmpl = serialize_message(msg_type(layout=self.layout, data=array.array(self.code, [0] * n)))
+        self.size = len(tmpl)
+        self.prefix = tmpl[:self.size - 8 * n]
+
+    def encode(self, values: list) -> bytes:
+        return self.prefix + array.array(self.code, values).tobytes()
+
+    def decode(self, raw: bytes) -> Any:
+        """The message's numbers (an ``array.array``)."""
+        if len(raw) == self.size and raw.startswith(self.prefix):
+            out = array.array(self.code)
+            out.frombytes(raw[self.size - 8 * self.n:])
+            return out
+        from rclpy.serialization import deserialize_message
+
+        return deserialize_message(raw, self.msg_type).data
+
+
 def layout(label: str, n: int) -> MultiArrayLayout:
     """``layout.dim[0]`` names the fields of a loop message (shared by every message of a topic)."""
     return MultiArrayLayout(dim=[MultiArrayDimension(label=label, size=n, stride=n)], data_offset=0)
@@ -198,6 +232,21 @@ class LearnerNode(Node):
         for attr, obj in out.items():
             setattr(self, attr, obj)
         return out
+
+    # -- topics ------------------------------------------------------------------------------
+    def create_publisher(self, *args: Any, **kwargs: Any) -> Any:
+        """As Node's, without the default QoS-event handlers (two waitables per publisher in every
+        wait of the executor); pass ``event_callbacks`` to keep them."""
+        from rclpy.event_handler import PublisherEventCallbacks
+
+        kwargs.setdefault("event_callbacks", PublisherEventCallbacks(use_default_callbacks=False))
+        return super().create_publisher(*args, **kwargs)
+
+    def create_subscription(self, *args: Any, **kwargs: Any) -> Any:
+        from rclpy.event_handler import SubscriptionEventCallbacks
+
+        kwargs.setdefault("event_callbacks", SubscriptionEventCallbacks(use_default_callbacks=False))
+        return super().create_subscription(*args, **kwargs)
 
     # -- sending ------------------------------------------------------------------------------
     def send(self, pub: Any, msg: Any, limit: int = 1000) -> None:

@@ -33,6 +33,7 @@ from .common import (
     LATCHED_QOS,
     LOOP_QOS,
     SENSOR_QOS,
+    Codec,
     LearnerNode,
     floats,
     info_msg,
@@ -56,7 +57,7 @@ class EnvBridge(LearnerNode):
         self.reward_pub = self.create_publisher(Float64MultiArray, "reward", LOOP_QOS)
         self.episode_pub = self.create_publisher(Float64MultiArray, "episode", EPISODE_QOS)
         self.info_pub = self.create_publisher(String, "env_info", LATCHED_QOS)
-        self.create_subscription(Int64MultiArray, "action", self._on_action, LOOP_QOS)
+        self.create_subscription(Int64MultiArray, "action", self._on_action, LOOP_QOS, raw=True)
         # The TD error tells when an episode's last step was learned; for all but the run's last
         # episode the next action says so too, so the subscription exists only near the end
         # (a subscription costs a message per step).
@@ -89,8 +90,9 @@ class EnvBridge(LearnerNode):
         self._env_rng: dict | None = None  # env RNG state at the last episode boundary
         self._resumed = False
         self._boundary_episode = 0
-        self._lay_obs = layout(P.OBSERVATION.format(self.obs_dim), 4 + self.obs_dim)
-        self._lay_rew = layout(P.REWARD, 5)
+        self._c_obs = Codec(Float64MultiArray, P.OBSERVATION.format(self.obs_dim), 4 + self.obs_dim)
+        self._c_rew = Codec(Float64MultiArray, P.REWARD, 5)
+        self._c_act = Codec(Int64MultiArray, P.ACTION.format(len(self.n_actions)), 2 + len(self.n_actions))
         self._lay_ep = layout(P.EPISODE, 5)
         self._restore()
         info = {"env_id": self.env_cfg.env_id if self.env is not None else "topics",
@@ -134,8 +136,8 @@ class EnvBridge(LearnerNode):
 
     def _publish_step(self, x: list[float], reward: float, term: bool, trunc: bool) -> None:
         key = (self.episode, self.step_t)
-        om = floats(self._lay_obs, P.encode_observation(key, term, trunc, x))
-        rm = floats(self._lay_rew, P.encode_reward(key, reward, term, trunc))
+        om = self._c_obs.encode(P.encode_observation(key, term, trunc, x))
+        rm = self._c_rew.encode(P.encode_reward(key, reward, term, trunc))
         self.send(self.reward_pub, rm)
         self.send(self.obs_pub, om)
         self.counters.steps += 1
@@ -248,7 +250,7 @@ class EnvBridge(LearnerNode):
 
     def _on_action(self, msg: Any) -> None:
         try:
-            key, acts = P.decode_action(msg.data, self.n_actions)
+            key, acts = P.decode_action(self._c_act.decode(msg), self.n_actions)
         except P.ProtocolError as exc:
             self.counters.rejected += 1
             self.get_logger().warning(f"rejected: {exc}", throttle_duration_sec=2.0)
