@@ -26,6 +26,8 @@ clustering:
     theta_open_decay_episodes: 100.0  # Table 3 (b)
     decay_mode: linear              # reading
     eta_td: 0.1                     # Table 3 (b)
+    eta_td_decay_factor: 0.01       # reading: eta_td decays like eta (not in Table 3); measured:
+    eta_td_decay_episodes: 500.0    # seeds 10-19, last 500 of 1000 episodes: 448 vs 327 constant
     tau_i: 10.0                     # reading: not in Table 3
     trace_on: winner                # reading
     td_input: stored                # reading

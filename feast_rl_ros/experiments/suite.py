@@ -73,7 +73,7 @@ def run_algo(env: str, algo: str, scale: Scale, out: Path, seeds: int | None = N
     episodes = episodes or scale.episodes
     tag = tag or f"{env}_{algo}_{seeds}x{episodes}"
     if algo == "ppo":
-        return _cached(out, tag, lambda: _ppo(env, seeds, episodes))
+        return _cached(out, tag, lambda: _ppo(env, seeds, episodes, scale.workers))
     name = preset or {"proposed": env, "tac": f"tac_{env}", "random": env}[algo]
 
     def run() -> RunResult:
@@ -82,18 +82,31 @@ def run_algo(env: str, algo: str, scale: Scale, out: Path, seeds: int | None = N
     return _cached(out, tag, run)
 
 
-def _ppo(env: str, seeds: int, episodes: int) -> RunResult:
-    from .baselines.ppo import PPOConfig, train_ppo
+def _ppo_one(args: tuple[str, int, int]) -> tuple[list[int], list[float], int]:
+    from .baselines.ppo import train_ppo
 
+    env, episodes, seed = args
     preset = load_preset(f"ppo_{env}")
-    cfg: PPOConfig = preset.extra["ppo"][0]
+    r = train_ppo(preset.env, preset.extra["ppo"][0], episodes, seed)
+    return r.lengths, r.returns, r.steps
+
+
+def _ppo(env: str, seeds: int, episodes: int, workers: int = 2) -> RunResult:
+    """PPO runs, one process per seed at a time on ``workers`` cores."""
+    import multiprocessing as mp
+
     res = RunResult(seeds=list(range(seeds)))
     t0 = time.perf_counter()
-    for s in range(seeds):
-        r = train_ppo(preset.env, cfg, episodes, s)
-        res.lengths.append(r.lengths)
-        res.returns.append(r.returns)
-        res.steps += r.steps
+    jobs = [(env, episodes, s) for s in range(seeds)]
+    if workers > 1 and seeds > 1:
+        with mp.get_context("fork").Pool(min(workers, seeds)) as pool:
+            parts = pool.map(_ppo_one, jobs)
+    else:
+        parts = [_ppo_one(j) for j in jobs]
+    for lengths, returns, steps in parts:
+        res.lengths.append(lengths)
+        res.returns.append(returns)
+        res.steps += steps
     res.seconds = time.perf_counter() - t0
     return res
 
