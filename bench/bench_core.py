@@ -88,6 +88,30 @@ def main() -> None:
         rate = r.steps / (time.perf_counter() - t)
         print(f"{seeds} seeds x {args.episodes} episodes, {label}: {rate:10,.0f} steps/s"
               f" = {rate / rate_seq:.2f}x the single-seed calls")
+    cli_calls(args.episodes, seeds)
+
+
+def cli_calls(episodes: int, seeds: int) -> None:
+    """The same comparison as a user makes it: separate ``feast-rl train`` invocations (each pays
+    the interpreter start, imports and cached-kernel load) vs one invocation for all seeds."""
+    import subprocess
+    import sys
+    import tempfile
+
+    exe = [sys.executable, "-m", "feast_rl_ros.cli", "train", "--preset", "cart_pole",
+           "--episodes", str(episodes)]
+    with tempfile.TemporaryDirectory() as tmp:
+        t = time.perf_counter()
+        for s in range(seeds):
+            subprocess.run([*exe, "--seeds", "1", "--seed", str(s), "--out", f"{tmp}/s{s}"],
+                           check=True, capture_output=True)
+        t_single = time.perf_counter() - t
+        t = time.perf_counter()
+        subprocess.run([*exe, "--seeds", str(seeds), "--out", f"{tmp}/all"], check=True,
+                       capture_output=True)
+        t_batch = time.perf_counter() - t
+    print(f"{seeds} x `feast-rl train --seeds 1`: {t_single:.1f} s; one `feast-rl train --seeds"
+          f" {seeds}`: {t_batch:.1f} s; ratio {t_single / t_batch:.2f}x")
 
 
 if __name__ == "__main__":
