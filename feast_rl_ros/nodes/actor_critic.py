@@ -175,9 +175,9 @@ class ActorCriticNode(LearnerNode):
         delta, action = self.stage.step(np.asarray([winner]), np.asarray([r.reward]),
                                         np.asarray([r.terminated]), np.asarray([r.truncated]))
         e, t = key
-        out = [(self.td_pub, self._c_td.encode([float(e), float(t), float(delta[0])]))]
-        if not r.ended:
-            out.append((self.action_pub, self._c_act.encode([e, t, *action[0].tolist()])))
+        # the action first: the env step it triggers and the TD modulation run in parallel
+        out = [] if r.ended else [(self.action_pub, self._c_act.encode([e, t, *action[0].tolist()]))]
+        out.append((self.td_pub, self._c_td.encode([float(e), float(t), float(delta[0])])))
         for pub, m in out:
             self.send(pub, m)
         self.last_out = out

@@ -12,6 +12,7 @@ from __future__ import annotations
 import array
 import dataclasses
 import signal
+import struct
 import sys
 import threading
 import time
@@ -62,32 +63,55 @@ EPISODE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
 SENSOR_QOS = qos_profile_sensor_data
 
 
+def _cdr_prefix(label: str, n: int) -> bytes:
+    """The CDR (little-endian XCDR1) bytes of a one-dimension multi-array with ``n`` 8-byte
+    elements, up to its data, with zeroed padding (rclpy's serializer leaves padding bytes
+    unset, so its output differs between processes)."""
+    body = bytearray(struct.pack("<I", 1))  # one MultiArrayDimension
+    lab = label.encode() + b"\0"
+    body += struct.pack("<I", len(lab)) + lab
+    body += bytes(-len(body) % 4)
+    body += struct.pack("<III", n, n, 0)  # size, stride, data_offset
+    body += struct.pack("<I", n)  # data length
+    body += bytes(-len(body) % 8)
+    return b"\x00\x01\x00\x00" + bytes(body)
+
+
 class Codec:
     """Serialized (CDR) loop messages of a fixed length, without building Python messages.
 
-    A loop topic's messages differ only in their numbers, so the bytes of a template message (its
-    layout and length) are computed once and each message is ``prefix + numbers``: published as
-    bytes, and read back from a raw subscription by slicing.  A message that does not match the
-    template (another sender, another length) is deserialized the ordinary way.
+    A loop topic's messages differ only in their numbers, so the bytes up to the numbers are
+    computed once and each message is ``prefix + numbers``: published as bytes, and read back
+    from a raw subscription by slicing.  A message that does not match the prefix (another
+    sender's padding, another length or label) is deserialized the ordinary way.
     """
 
     def __init__(self, msg_type: type, label: str, n: int) -> None:
-        from rclpy.serialization import serialize_message
+        from rclpy.serialization import deserialize_message
 
         self.msg_type = msg_type
         self.code = "d" if msg_type is Float64MultiArray else "q"
         self.n = n
         self.layout = layout(label, n)
-        tmpl = serialize_message(msg_type(layout=self.layout, data=array.array(self.code, [0] * n)))
-        self.size = len(tmpl)
-        self.prefix = tmpl[:self.size - 8 * n]
+        self.prefix: bytes | None = _cdr_prefix(label, n)
+        self.size = len(self.prefix) + 8 * n
+        try:  # check the hand-made bytes against the real deserializer once
+            probe = deserialize_message(self.encode(list(range(n))), msg_type)
+            ok = (list(probe.data) == list(range(n)) and len(probe.layout.dim) == 1
+                  and probe.layout.dim[0].label == label and probe.layout.dim[0].size == n)
+        except Exception:
+            ok = False
+        if not ok:
+            self.prefix = None  # slow but safe: ordinary messages
 
-    def encode(self, values: list) -> bytes:
+    def encode(self, values: list) -> bytes | Any:
+        if self.prefix is None:
+            return self.msg_type(layout=self.layout, data=array.array(self.code, values))
         return self.prefix + array.array(self.code, values).tobytes()
 
     def decode(self, raw: bytes) -> Any:
         """The message's numbers (an ``array.array``)."""
-        if len(raw) == self.size and raw.startswith(self.prefix):
+        if self.prefix is not None and len(raw) == self.size and raw.startswith(self.prefix):
             out = array.array(self.code)
             out.frombytes(raw[self.size - 8 * self.n:])
             return out

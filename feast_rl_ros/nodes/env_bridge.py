@@ -138,8 +138,8 @@ class EnvBridge(LearnerNode):
         key = (self.episode, self.step_t)
         om = self._c_obs.encode(P.encode_observation(key, term, trunc, x))
         rm = self._c_rew.encode(P.encode_reward(key, reward, term, trunc))
+        self.send(self.obs_pub, om)  # the observation first: it starts the step's critical path
         self.send(self.reward_pub, rm)
-        self.send(self.obs_pub, om)
         self.counters.steps += 1
         self.last_sent = (om, rm)
         if term or trunc:
@@ -236,14 +236,14 @@ class EnvBridge(LearnerNode):
     def _resend(self, quiet: bool = False) -> None:
         assert self.last_sent is not None
         om, rm = self.last_sent
-        self.reward_pub.publish(rm)
         self.obs_pub.publish(om)
+        self.reward_pub.publish(rm)
         self.counters.resent += 1
         self.deadline = time.monotonic() + self.settings.action_timeout
         if quiet:
             return
-        what = f"the action for step {self.awaiting}" if self.awaiting is not None else \
-            f"the TD error of the last step of episode {max(self.unlearned)}"
+        what = f"action for step {self.awaiting}" if self.awaiting is not None else \
+            f"TD error for the last step of episode {max(self.unlearned)}"
         self.get_logger().warning(
             f"no {what} within {self.settings.action_timeout} s; sending the"
             " observation again (are clustering and actor_critic running?)", throttle_duration_sec=5.0)

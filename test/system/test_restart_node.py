@@ -1,0 +1,52 @@
+"""Kill and restart the clustering node in the middle of a lock-step run: it resumes from its
+checkpoint, the bridge's re-send recovers the steps lost meanwhile, and learning goes on."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray
+
+from test.rosutil import ROOT, node_proc, ros_env, stop
+
+pytestmark = pytest.mark.ros
+
+
+def test_restarted_clustering_node_resumes(ros, tmp_path):
+    env = ros_env(tmp_path, ros.ctx.get_domain_id())
+    preset = ROOT / "config" / "cart_pole.yaml"
+    ckpt = tmp_path / "clustering.npz"
+    common = {"diagnostics_period": 0.2}
+    bridge = node_proc("env_bridge", env, preset, {**common, "action_timeout": 0.3},
+                       tmp_path / "env_bridge.log")
+    actor = node_proc("actor_critic", env, preset, common, tmp_path / "actor_critic.log")
+    clus = node_proc("clustering", env, preset, {**common, "checkpoint_path": str(ckpt)},
+                     tmp_path / "clustering.log")
+    procs = [bridge, actor, clus]
+    status: dict[str, dict[str, str]] = {}
+
+    def on_diag(msg):
+        for st in msg.status:
+            status[st.hardware_id] = {kv.key: kv.value for kv in st.values}
+
+    def steps(node="/env_bridge"):
+        return float(status.get(node, {}).get("steps", 0))
+
+    me = ros.node("watcher")
+    me.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+    try:
+        ros.wait(lambda: steps() > 300, 60, what="300 steps")
+        assert stop([clus]) == [0]
+        assert ckpt.is_file()
+        before = steps()
+        clus = node_proc("clustering", env, preset, {**common, "checkpoint_path": str(ckpt)},
+                         tmp_path / "clustering2.log")
+        procs[2] = clus
+        ros.wait(lambda: steps() > before + 300, 60, what="300 more steps after the restart")
+        assert "restored" in (tmp_path / "clustering2.log").read_text()
+        assert float(status["/clustering"]["schedule_episode"]) > 0
+    finally:
+        codes = stop(procs)
+    assert codes == [0, 0, 0], [p.read_text()[-1500:] for p in sorted(tmp_path.glob("*.log"))]
