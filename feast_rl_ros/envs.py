@@ -74,17 +74,31 @@ class EnvBatch:
     """``B`` environments stepped together, with next-step autoreset.
 
     ``native=True`` uses the env's own vectorized implementation when gymnasium has one
-    (CartPole): much faster, but its episodes depend on the batch size, so seed ``s`` of a native
-    batch differs from a single run with seed ``s``.  Otherwise env ``b`` is its own gymnasium env
-    seeded ``seed + b`` at its first reset, exactly as a single run with that seed.
+    (CartPole), but its episodes depend on the batch size, so seed ``s`` of a native batch differs
+    from a single run with seed ``s``.  Otherwise env ``b`` is its own env seeded ``seed + b`` at
+    its first reset, exactly as a single run with that seed: a gymnasium env, or, for a batch of
+    CartPole-v1 (``compiled``), one slot of :class:`feast_rl_ros.compiled_envs.CompiledCartPole`,
+    which reproduces gymnasium's episodes exactly and steps the whole batch in one compiled call.
     """
 
-    def __init__(self, cfg: EnvConfig, batch: int, native: bool = False) -> None:
+    def __init__(self, cfg: EnvConfig, batch: int, native: bool = False,
+                 compiled: bool = True) -> None:
         self.cfg = cfg
         self.batch = batch
         self.native = False
+        self.compiled = None
         spec = gym.spec(cfg.env_id)
-        if native and spec.vector_entry_point is not None:
+        if compiled and not native and batch > 1 and cfg.env_id == "CartPole-v1":
+            from .compiled_envs import CompiledCartPole
+
+            # exact: the same episodes as one gymnasium env per seed (test_compiled_envs.py)
+            self.compiled = CompiledCartPole(batch, cfg.max_episode_steps)
+            probe = make_env(cfg)
+            self.observation_space, self.action_space = probe.observation_space, probe.action_space
+            probe.close()
+            self._stepping = np.zeros(batch, dtype=np.bool_)
+            self._acts = np.zeros(batch, dtype=np.int64)
+        elif native and spec.vector_entry_point is not None:
             kwargs = {"max_episode_steps": cfg.max_episode_steps} if cfg.max_episode_steps else {}
             self.venv = gym.make_vec(cfg.env_id, num_envs=batch, vectorization_mode="vector_entry_point",
                                      **kwargs)
@@ -119,7 +133,10 @@ class EnvBatch:
         self._reward[:] = 0.0
         self._term[:] = False
         self._trunc[:] = False
-        if self.native:
+        if self.compiled is not None:
+            for b in range(self.batch):
+                self.compiled.reset(b, None if resumed else self.cfg.seed + b, self._obs)
+        elif self.native:
             obs, _ = self.venv.reset(seed=None if resumed else self.cfg.seed)
             self._obs[:] = np.asarray(obs, dtype=np.float64).reshape(self.batch, -1)
         else:
@@ -136,9 +153,18 @@ class EnvBatch:
     def rng_state(self) -> list[dict]:
         """JSON-able states of the envs' RNGs (for resuming a run; one per env, or one for a
         native vector env)."""
+        if self.compiled is not None:
+            return [r.bit_generator.state if r is not None else None for r in self.compiled.rngs]
         return [e.np_random.bit_generator.state for e in self._generators()]
 
     def restore_rng(self, states: list[dict | None]) -> None:
+        if self.compiled is not None:
+            for b, st in enumerate(states):
+                if st is not None:
+                    rng = np.random.Generator(np.random.PCG64())
+                    rng.bit_generator.state = st
+                    self.compiled.rngs[b] = rng
+            return
         for e, st in zip(self._generators(), states, strict=False):
             if st is None:
                 continue
@@ -157,7 +183,26 @@ class EnvBatch:
         obs_out, rew_out, term_out, trunc_out = self._obs, self._reward, self._term, self._trunc
         prev_end, ep_len, ep_ret = self._prev_end, self.ep_len, self.ep_ret
         finished: list[tuple[int, int, float]] = []
-        if self.native:
+        if self.compiled is not None:
+            stepping, acts = self._stepping, self._acts
+            for b in range(self.batch):
+                stepping[b] = active[b] and not prev_end[b]
+                acts[b] = actions[b, 0]
+                if active[b] and prev_end[b]:
+                    self.compiled.reset(b, None, obs_out)
+                    rew_out[b], term_out[b], trunc_out[b] = 0.0, False, False
+                    prev_end[b] = False
+                    ep_len[b], ep_ret[b] = 0, 0.0
+            self.compiled.step(acts, stepping, obs_out, rew_out, term_out, trunc_out)
+            for b in range(self.batch):
+                if stepping[b]:
+                    ep_len[b] += 1
+                    ep_ret[b] += float(rew_out[b])
+                    self.steps += 1
+                    if term_out[b] or trunc_out[b]:
+                        prev_end[b] = True
+                        finished.append((b, ep_len[b], ep_ret[b]))
+        elif self.native:
             acts = actions[:, 0] if len(self.n_actions) == 1 else actions
             obs, rew, term, trunc, _ = self.venv.step(np.where(acts < 0, 0, acts))
             obs_out[:] = np.asarray(obs, dtype=np.float64).reshape(self.batch, -1)
@@ -205,6 +250,8 @@ class EnvBatch:
         return obs_out, rew_out, term_out, trunc_out
 
     def close(self) -> None:
+        if self.compiled is not None:
+            return
         if self.native:
             self.venv.close()
         else:
