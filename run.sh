@@ -27,31 +27,23 @@ ensure_venv() {
   fi
 }
 
-# The ROS 2 client library and message wheels (Kilted, requirements/ros.txt) go into the same venv,
-# so the three nodes, `feast-rl pipeline` and the ROS tests run without a ROS install.
-ensure_ros() {
-  local stamp
-  stamp="$VENV/.ros-$(sha1sum requirements/ros.txt | cut -c1-16)"
-  if [ ! -f "$stamp" ]; then
-    echo "run.sh: installing the ROS 2 wheels (requirements/ros.txt) into $VENV" >&2
-    "$VENV/bin/python" -m pip install --quiet -r requirements/ros.txt
-    rm -f "$VENV"/.ros-*
-    touch "$stamp"
-  fi
-}
-
-# The optional extras (PPO baseline: torch CPU wheel + Stable-Baselines3; the Optuna tuner), so that
+# Extra requirement files installed into the same venv once each (again when the file changes):
+# requirements/ros.txt, the ROS 2 client library and message wheels (Kilted), so the three nodes,
+# `feast-rl pipeline` and the ROS tests run without a ROS install; requirements/baselines.txt,
+# the optional extras (PPO: the torch CPU wheel and Stable-Baselines3; the Optuna tuner), so that
 # the test command tests them too.
-ensure_baselines() {
-  local stamp
-  stamp="$VENV/.baselines-$(sha1sum requirements/baselines.txt | cut -c1-16)"
+ensure_requirements() {
+  local name=$1 file=$2 stamp
+  stamp="$VENV/.$name-$(sha1sum "$file" | cut -c1-16)"
   if [ ! -f "$stamp" ]; then
-    echo "run.sh: installing the baselines' extras (requirements/baselines.txt) into $VENV" >&2
-    "$VENV/bin/python" -m pip install --quiet -r requirements/baselines.txt
-    rm -f "$VENV"/.baselines-*
+    echo "run.sh: installing $file into $VENV" >&2
+    "$VENV/bin/python" -m pip install --quiet -r "$file"
+    rm -f "$VENV"/."$name"-*
     touch "$stamp"
   fi
 }
+ensure_ros() { ensure_requirements ros requirements/ros.txt; }
+ensure_baselines() { ensure_requirements baselines requirements/baselines.txt; }
 
 # A PostgreSQL server for the test of several tuning workers sharing one study (Debian's package).
 ensure_postgres() {
