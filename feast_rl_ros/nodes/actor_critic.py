@@ -126,6 +126,15 @@ class ActorCriticNode(LearnerNode):
                 pub.publish(m)
             self.counters.resent += bool(self.last_out)
             return
+        if key in self.spikes and self.lock_step and kind == "ahead":
+            # The same later step again: clustering answers a re-sent observation, so the steps
+            # between (lost with a node that stopped) will never come.  Go on from this one.
+            self.counters.dropped += max(1, self.seq.skipped(key))
+            self.get_logger().warning(f"steps {self.seq.expected} to {key} are missing (a node was"
+                                      f" restarted?); going on from {key}")
+            self.seq = P.Sequencer()
+            self._process()
+            return
         if kind == "old" or key in self.spikes:
             self.counters.duplicate += 1
             return

@@ -163,7 +163,7 @@ class ClusteringNode(LearnerNode):
             self.counters.resent += 1
 
     def _process(self) -> None:
-        while self.stage is not None and self.buffer:
+        while self.stage is not None and self.buffer and not self.draining:
             if self.lock_step:
                 if self.awaiting_td:
                     return

@@ -182,6 +182,7 @@ class LearnerNode(Node):
         self._diag_time = time.monotonic()
         self.finished = False
         self.exit_code: int | None = None
+        self.draining = False  # shutting down: finish the current step, start no new one
         self._outbox: dict[Any, list[Any]] = {}
         self._matched: set[Any] = set()
 
@@ -401,6 +402,7 @@ def run(factory: Callable[[], LearnerNode], args: list[str] | None = None) -> in
         while not stop.is_set() and rclpy.ok() and not node.finished:
             executor.spin_once(timeout_sec=0.1)
         # before saving, handle what has arrived or is due (e.g. the TD error of the last step)
+        node.draining = True
         deadline = time.monotonic() + 2.0
         for i in range(1000):
             if not rclpy.ok() or (not node.busy() and i > 20) or time.monotonic() > deadline:

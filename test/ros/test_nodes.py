@@ -222,3 +222,50 @@ def test_layer_state_and_markers(ros):
     m0 = ma.markers[0]
     assert (m0.pose.position.x, m0.pose.position.y) == (w[0, 0], w[0, 2])
     assert all(0.0 <= m.pose.position.x <= 1.0 for m in ma.markers)
+
+
+def test_periodic_checkpoint_after_each_episode(ros, tmp_path):
+    path = tmp_path / "p.npz"
+    node = clustering(ros, checkpoint_path=str(path), checkpoint_every=1)
+    peer = Peer(ros, {"env_info": String, "observation": Float64MultiArray,
+                      "td_error": Float64MultiArray}, {"spikes": Int64MultiArray})
+    peer.pub("env_info", env_info())
+    ros.wait(lambda: node.stage is not None, what="stage")
+    peer.ready("spikes")
+    td = layout(P.TD_ERROR, 3)
+    peer.pub("observation", obs_msg((0, 0), [0.1, 0.0, 0.0, 0.0]))
+    ros.wait(lambda: len(peer.got["spikes"]) == 1, what="spike 1")
+    peer.pub("td_error", floats(td, [0, 0, 0.0]))
+    peer.pub("observation", obs_msg((0, 1), [0.2, 0.0, 0.0, 0.0], term=True))
+    ros.wait(lambda: len(peer.got["spikes"]) == 2, what="spike 2")
+    assert not path.exists()
+    peer.pub("td_error", floats(td, [0, 1, 1.0]))
+    ros.wait(lambda: path.exists(), what="the checkpoint after the episode")
+    assert int(load_arrays(path)[0]["episode"][0]) == 1
+
+
+def test_actor_critic_goes_on_when_a_step_is_lost_for_good(ros):
+    """A spike of a later step that comes twice means the expected step is gone (its clustering
+    node was restarted): the actor-critic goes on from the later step instead of waiting."""
+    node = ros.add(ActorCriticNode(context=ros.ctx))
+    peer = Peer(ros, {"env_info": String, "clustering_info": String, "spikes": Int64MultiArray,
+                      "reward": Float64MultiArray},
+                {"td_error": Float64MultiArray, "action": Int64MultiArray})
+    peer.pub("env_info", env_info())
+    peer.pub("clustering_info", String(data=json.dumps({"n_hidden": 10})))
+    ros.wait(lambda: node.stage is not None, what="stage")
+    peer.ready("td_error", "action")
+    sp, rw = layout(P.SPIKES, 3), layout(P.REWARD, 5)
+    peer.pub("reward", floats(rw, P.encode_reward((0, 0), 0.0, False, False)))
+    peer.pub("spikes", ints(sp, [0, 0, 1]))
+    ros.wait(lambda: len(peer.got["action"]) == 1, what="action (0, 0)")
+    # (0, 1) is the final step; its spike is lost; the next episode's spike comes twice
+    peer.pub("reward", floats(rw, P.encode_reward((0, 1), 1.0, True, False)))
+    peer.pub("reward", floats(rw, P.encode_reward((1, 0), 0.0, False, False)))
+    peer.pub("spikes", ints(sp, [1, 0, 2]))
+    for _ in range(20):
+        ros.spin()
+    assert len(peer.got["action"]) == 1
+    peer.pub("spikes", ints(sp, [1, 0, 2]))
+    ros.wait(lambda: len(peer.got["action"]) == 2, what="action (1, 0)")
+    assert peer.got["action"][1][:2] == [1, 0] and node.counters.dropped >= 1

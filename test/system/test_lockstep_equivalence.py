@@ -41,3 +41,10 @@ def test_two_layer_acrobot_equal_train(tmp_path):
     ros = _pipeline(tmp_path, "acrobot", 3, 2)
     ref = train(load_preset("acrobot").with_seed(2), 3, 1).lengths[0]
     assert ros == ref
+
+
+def test_events_executor_equal_train(tmp_path):
+    """The faster executor option gives the same episodes."""
+    ros = _pipeline(tmp_path, "cart_pole", 10, 8, "--executor", "events")
+    ref = train(load_preset("cart_pole").with_seed(8), 10, 1).lengths[0]
+    assert ros == ref

@@ -44,7 +44,10 @@ def test_restarted_clustering_node_resumes(ros, tmp_path):
         clus = node_proc("clustering", env, preset, {**common, "checkpoint_path": str(ckpt)},
                          tmp_path / "clustering2.log")
         procs[2] = clus
-        ros.wait(lambda: steps() > before + 300, 60, what="300 more steps after the restart")
+        try:
+            ros.wait(lambda: steps() > before + 300, 60, what="300 more steps after the restart")
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}; status {status}") from None
         assert "restored" in (tmp_path / "clustering2.log").read_text()
         assert float(status["/clustering"]["schedule_episode"]) > 0
     finally:
