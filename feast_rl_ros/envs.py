@@ -77,8 +77,8 @@ class EnvBatch:
     (CartPole), but its episodes depend on the batch size, so seed ``s`` of a native batch differs
     from a single run with seed ``s``.  Otherwise env ``b`` is its own env seeded ``seed + b`` at
     its first reset, exactly as a single run with that seed: a gymnasium env, or, for a batch of
-    CartPole-v1 (``compiled``), one slot of :class:`feast_rl_ros.compiled_envs.CompiledCartPole`,
-    which reproduces gymnasium's episodes exactly and steps the whole batch in one compiled call.
+    CartPole-v1 or Acrobot-v1 (``compiled``), one slot of a :mod:`feast_rl_ros.compiled_envs`
+    batch, which reproduces gymnasium's episodes exactly and steps the whole batch in one call.
     """
 
     def __init__(self, cfg: EnvConfig, batch: int, native: bool = False,
@@ -88,11 +88,11 @@ class EnvBatch:
         self.native = False
         self.compiled = None
         spec = gym.spec(cfg.env_id)
-        if compiled and not native and batch > 1 and cfg.env_id == "CartPole-v1":
-            from .compiled_envs import CompiledCartPole
+        from .compiled_envs import COMPILED
 
+        if compiled and not native and batch > 1 and cfg.env_id in COMPILED:
             # exact: the same episodes as one gymnasium env per seed (test_compiled_envs.py)
-            self.compiled = CompiledCartPole(batch, cfg.max_episode_steps)
+            self.compiled = COMPILED[cfg.env_id](batch, cfg.max_episode_steps)
             probe = make_env(cfg)
             self.observation_space, self.action_space = probe.observation_space, probe.action_space
             probe.close()

@@ -83,3 +83,11 @@ def test_static_clusters_keep_their_initial_weights():
     agent = train(p, episodes=5, seeds=1).agent
     fresh = Agent(p.clustering, p.actor_critic, 4, [2])
     np.testing.assert_array_equal(agent.clustering.layers[0].w, fresh.clustering.layers[0].w)
+
+
+def test_compiled_acrobot_batch_equals_single_gymnasium_runs():
+    p = load_preset("acrobot")
+    batch = train(p, episodes=4, seeds=2)  # a compiled Acrobot batch
+    for b in range(2):
+        single = train(p.with_seed(b), episodes=4, seeds=1)  # gymnasium's env
+        assert single.lengths[0] == batch.lengths[b]
