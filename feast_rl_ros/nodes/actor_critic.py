@@ -119,6 +119,7 @@ class ActorCriticNode(LearnerNode):
         except P.ProtocolError as exc:
             self._reject(exc)
             return
+        self._follow_restart(key)
         kind = self.seq.classify(key)
         if kind == "last":
             self.counters.duplicate += 1
@@ -148,12 +149,20 @@ class ActorCriticNode(LearnerNode):
         except P.ProtocolError as exc:
             self._reject(exc)
             return
+        self._follow_restart(r.key)
         if self.seq.classify(r.key) in ("last", "old") or r.key in self.rewards:
             self.counters.duplicate += 1
             return
         self.rewards[r.key] = r
         self._trim(self.rewards)
         self._process()
+
+    def _follow_restart(self, key: P.Key) -> None:
+        if self.seq.restarted(key):
+            self.get_logger().warning(f"step {key} after {self.seq.last}: the environment started"
+                                      " again (env_bridge restarted?); following it")
+            self.seq, self.spikes, self.rewards = P.Sequencer(), {}, {}
+            self.counters.extra["restarts"] = self.counters.extra.get("restarts", 0) + 1
 
     def _trim(self, d: dict) -> None:
         while len(d) > MAX_BUFFER:

@@ -136,6 +136,11 @@ class ClusteringNode(LearnerNode):
         except P.ProtocolError as exc:
             self._reject(exc)
             return
+        if self.seq.restarted(ob.key):
+            self.get_logger().warning(f"observation {ob.key} after {self.seq.last}: the environment"
+                                      " started again (env_bridge restarted?); following it")
+            self.seq, self.buffer, self.awaiting_td = P.Sequencer(), {}, {}
+            self.counters.extra["restarts"] = self.counters.extra.get("restarts", 0) + 1
         kind = self.seq.classify(ob.key)
         if kind == "last":
             self.counters.duplicate += 1

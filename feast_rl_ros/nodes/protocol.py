@@ -218,6 +218,11 @@ class Sequencer:
             return "old"
         return "next" if key == self.expected else "ahead"
 
+    def restarted(self, key: Key) -> bool:
+        """``key`` is the first step of an episode before the last one handled: the env side
+        started again (a restarted env_bridge; one sender's messages never come out of order)."""
+        return self.last is not None and key[1] == 0 and key < self.last
+
     def skipped(self, key: Key) -> int:
         """Steps between the expected one and ``key`` (within an episode; 1 across episodes)."""
         exp = self.expected

@@ -269,3 +269,27 @@ def test_actor_critic_goes_on_when_a_step_is_lost_for_good(ros):
     peer.pub("spikes", ints(sp, [1, 0, 2]))
     ros.wait(lambda: len(peer.got["action"]) == 2, what="action (1, 0)")
     assert peer.got["action"][1][:2] == [1, 0] and node.counters.dropped >= 1
+
+
+def test_learners_follow_a_restarted_env_bridge(ros):
+    cl = clustering(ros)
+    ac = ros.add(ActorCriticNode(context=ros.ctx))
+    peer = Peer(ros, {"env_info": String, "observation": Float64MultiArray,
+                      "reward": Float64MultiArray}, {"action": Int64MultiArray})
+    peer.pub("env_info", env_info())
+    ros.wait(lambda: cl.stage is not None and ac.stage is not None, what="stages")
+    peer.ready("action")
+    rw = layout(P.REWARD, 5)
+
+    def step(key):
+        n = len(peer.got["action"])
+        peer.pub("observation", obs_msg(key, [0.1 * key[1], 0.0, 0.0, 0.0]))
+        peer.pub("reward", floats(rw, P.encode_reward(key, 0.0, False, False)))
+        ros.wait(lambda: len(peer.got["action"]) > n, what=f"action {key}")
+        assert peer.got["action"][-1][:2] == list(key)
+
+    for key in [(4, 0), (4, 1), (4, 2)]:
+        step(key)
+    step((0, 0))  # a new env_bridge starts again at episode 0
+    step((0, 1))
+    assert cl.counters.extra["restarts"] == 1 and ac.counters.extra["restarts"] == 1

@@ -80,3 +80,11 @@ def test_presets_accept_node_settings(tmp_path):
     assert p.extra["env_bridge"][0].timing == "free_running"
     assert p.extra["clustering"][0].timing == "free_running"
     assert p.extra["env_bridge"][0].rate_hz == 20.0
+
+
+def test_sequencer_sees_a_restarted_environment():
+    s = P.Sequencer()
+    assert not s.restarted((0, 0))
+    s.advance((7, 4), False)
+    assert s.restarted((0, 0)) and s.restarted((7, 0)) and s.restarted((3, 0))
+    assert not s.restarted((7, 3)) and not s.restarted((8, 0)) and not s.restarted((7, 4))
