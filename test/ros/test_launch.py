@@ -38,6 +38,7 @@ def fake_launch(monkeypatch):
         for k, v in attrs.items():
             setattr(m, k, v)
         monkeypatch.setitem(sys.modules, name, m)
+    monkeypatch.delitem(sys.modules, "feast_rl_ros.launch_description", raising=False)
 
 
 @pytest.mark.parametrize("preset", PRESETS)

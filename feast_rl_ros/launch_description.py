@@ -1,0 +1,39 @@
+"""The launch description shared by ``launch/<preset>.launch.py`` (needs ``launch`` and
+``launch_ros`` from a ROS 2 install; nothing else in the package imports this module).
+
+The three nodes (node names = executable names) read the preset
+``share/feast_rl_ros/config/<preset>.yaml`` or ``params_file``; ``seed`` overrides every node's
+seed, and a ``namespace`` runs several agents side by side (all topics are relative).
+"""
+
+from __future__ import annotations
+
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
+from launch_ros.substitutions import FindPackageShare
+
+from launch import LaunchDescription
+
+NODES = ("env_bridge", "clustering", "actor_critic")
+
+
+def preset_launch_description(preset: str) -> LaunchDescription:
+    """``env_bridge``, ``clustering`` and ``actor_critic`` with the parameter file of ``preset``."""
+    default_params = PathJoinSubstitution([FindPackageShare("feast_rl_ros"), "config", preset + ".yaml"])
+    params_file = LaunchConfiguration("params_file")
+    seed = ParameterValue(LaunchConfiguration("seed"), value_type=int)
+    nodes = [
+        Node(package="feast_rl_ros", executable=name, name=name,
+             namespace=LaunchConfiguration("namespace"),
+             parameters=[params_file, {"seed": seed}], output="screen", emulate_tty=True)
+        for name in NODES
+    ]
+    return LaunchDescription([
+        DeclareLaunchArgument("params_file", default_value=default_params,
+                              description="ROS parameter file with env_bridge/clustering/actor_critic"),
+        DeclareLaunchArgument("seed", default_value="0", description="seed of every node"),
+        DeclareLaunchArgument("namespace", default_value="", description="namespace of the three nodes"),
+        *nodes,
+    ])
