@@ -42,8 +42,8 @@ SECTIONS: dict[str, list[type]] = {
     "clustering": [ClusteringConfig, NODE_SETTINGS["clustering"]],
     "actor_critic": [ActorCriticConfig, NODE_SETTINGS["actor_critic"]],
 }
-"""Node name -> the dataclasses whose fields are that node's parameters.  The ROS node modules
-append their own (non-learning) settings here."""
+"""Node name -> the dataclasses whose fields are that node's parameters: its learning settings
+and its node-only settings (feast_rl_ros/nodes/settings.py, no ROS import)."""
 NODE_SECTIONS = tuple(SECTIONS)
 SECTIONS.update({"tac": [TabularConfig], "ppo": [PPOConfig]})  # baselines' presets (no node)
 
