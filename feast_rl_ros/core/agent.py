@@ -222,6 +222,7 @@ class ActorCriticStage:
         self._noise = np.zeros((batch, NOISE_BLOCK, self.n_actions.size, 2))
         self._noise_pos = np.full(batch, NOISE_BLOCK, dtype=np.int64)  # next unused draw per agent
         self._aligned = True  # all agents at the same position (always, unless loaded otherwise)
+        self._pos = NOISE_BLOCK  # that position while aligned (``_noise_pos`` is synced on demand)
         self.eps = np.zeros(batch)  # epsilon of each agent (in place)
         self._update_epsilon()
         self._delta = np.zeros(batch)
@@ -236,17 +237,18 @@ class ActorCriticStage:
     def _draw(self, active: np.ndarray | None = None) -> np.ndarray:
         """(B, K, 2) uniform draws: agent ``b`` reads its own generator's stream in blocks, one
         draw per step in which it is active (so pausing an agent does not shift its stream)."""
-        pos = self._noise_pos
-        if active is not None:
-            self._aligned = False
         if self._aligned:
-            p = int(pos[0])
-            if p >= NOISE_BLOCK:
-                for b, rng in enumerate(self._rngs):
-                    self._noise[b] = rng.random((NOISE_BLOCK, self.n_actions.size, 2))
-                p = 0
-            pos[:] = p + 1
-            return self._noise[:, p]
+            if active is None:  # the hot path: one shared position, kept as a Python int
+                p = self._pos
+                if p >= NOISE_BLOCK:
+                    for b, rng in enumerate(self._rngs):
+                        self._noise[b] = rng.random((NOISE_BLOCK, self.n_actions.size, 2))
+                    p = 0
+                self._pos = p + 1
+                return self._noise[:, p]
+            self._noise_pos[:] = self._pos
+            self._aligned = False
+        pos = self._noise_pos
         for b in np.flatnonzero(pos >= NOISE_BLOCK):
             self._noise[b] = self._rngs[b].random((NOISE_BLOCK, self.n_actions.size, 2))
             pos[b] = 0
@@ -257,6 +259,7 @@ class ActorCriticStage:
             pos[active] += 1
         if pos.min() == pos.max():
             self._aligned = True
+            self._pos = int(pos[0])
         return u
 
     def step(self, winner: np.ndarray, reward: np.ndarray, terminated: np.ndarray,
@@ -303,6 +306,8 @@ class ActorCriticStage:
     def state_arrays(self) -> dict[str, np.ndarray]:
         out = {f"ac.{k}": v for k, v in self.state._asdict().items()}
         out["ac.episode"] = self.episode
+        if self._aligned:
+            self._noise_pos[:] = self._pos
         out["ac.noise"] = self._noise
         out["ac.noise_pos"] = self._noise_pos
         return out
@@ -319,6 +324,7 @@ class ActorCriticStage:
         for key, arr in targets.items():
             arr[...] = arrays[key]
         self._aligned = bool(np.all(self._noise_pos == self._noise_pos[0]))
+        self._pos = int(self._noise_pos[0])
         for rng, st in zip(self._rngs, rng_states, strict=True):
             rng.bit_generator.state = st
         self._update_epsilon()
@@ -524,12 +530,14 @@ class Agent:
                                      i["prev_a"], b["has_prev"], i["live"], i["n_live"], i["slot"])
         acs.eps, acs.episode, acs.n_actions = f["eps"], i["episode_a"], i["n_actions"]
         self._hyper_for: tuple[object, object] | None = None
+        self._active, self._paused = b["active"], False
+        self._out = (i["action"], f["delta"], i["winner"])
 
     def _hyper(self) -> None:
         """Pack the scalar settings for the kernel (again whenever a stage got a new config)."""
         c, a = self.clustering.cfg, self.actor_critic.cfg
-        if self._hyper_for == (c, a):
-            return
+        if self._hyper_for is not None and self._hyper_for[0] is c and self._hyper_for[1] is a:
+            return  # identity, not equality: comparing two dataclasses field by field costs more
         self._fa.views["hyper"][:] = (
             c.clip_obs, len(self.clustering.layers), self.clustering.shapes[0][1], 1.0 / c.tau_i,
             c.trace_on == "eligible", c.learn, c.eta_td, c.td_input == "stored", c.td_clip,
@@ -554,12 +562,22 @@ class Agent:
             obs = np.asarray(obs, dtype=np.float64)
             if obs.shape != self._dims:
                 raise ValueError(f"observation of shape {obs.shape}, expected {self._dims}")
-        B = self.batch
-        reward = np.asarray(reward, dtype=np.float64).reshape(B)
-        terminated = np.asarray(terminated, dtype=np.bool_).reshape(B)
-        truncated = np.asarray(truncated, dtype=np.bool_).reshape(B)
+        vec = (self.batch,)
+        if reward.__class__ is not np.ndarray or reward.shape != vec or reward.dtype != np.float64:
+            reward = np.asarray(reward, dtype=np.float64).reshape(vec)
+        if terminated.__class__ is not np.ndarray or terminated.shape != vec or \
+                terminated.dtype != np.bool_:
+            terminated = np.asarray(terminated, dtype=np.bool_).reshape(vec)
+        if truncated.__class__ is not np.ndarray or truncated.shape != vec or \
+                truncated.dtype != np.bool_:
+            truncated = np.asarray(truncated, dtype=np.bool_).reshape(vec)
         self._hyper()
-        self._ba.views["active"][:] = True if active is None else active
+        if active is not None:
+            self._active[:] = active
+            self._paused = True
+        elif self._paused:  # all active again
+            self._active[:] = True
+            self._paused = False
         fa, ia, ba = self._fa, self._ia, self._ba
         status = fused_step(obs, reward, terminated, truncated, self.actor_critic._draw(active),
                             fa.buf, fa.layout, ia.buf, ia.layout, ba.buf, ba.layout)
@@ -571,7 +589,7 @@ class Agent:
             self.clustering._update_rates()
             self.actor_critic.episode[ended] += 1
             self.actor_critic._update_epsilon()
-        return ia.views["action"], fa.views["delta"], ia.views["winner"]
+        return self._out
 
     def _step_stages(self, obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray,
                      truncated: np.ndarray, active: np.ndarray | None

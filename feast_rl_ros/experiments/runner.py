@@ -158,10 +158,22 @@ def _run_batch(preset: Preset, episodes: int, seeds: list[int], native: bool,
 def _worker(args: tuple, events: Any) -> RunResult:
     preset, episodes, seeds, native, resume, algo = args
 
+    pending: list[tuple[int, int, int, float]] = []
+    last = [time.perf_counter()]
+
     def report(seed: int, episode: int, length: int, ret: float) -> None:
-        events.put((seed, episode, length, ret))
+        # episodes travel to the parent in batches: one queue message each would cost more than
+        # a compiled batch spends learning them
+        pending.append((seed, episode, length, ret))
+        now = time.perf_counter()
+        if now - last[0] > 0.25:
+            events.put(list(pending))
+            pending.clear()
+            last[0] = now
 
     result = _run_batch(preset, episodes, seeds, native, report, resume, algo)
+    if pending:
+        events.put(list(pending))
     result.agent = None  # stays in the worker; its states travel back
     return result
 
@@ -196,14 +208,16 @@ def train(preset: Preset, episodes: int, seeds: int = 1, native: bool = False,
                                                algo), events)) for c in chunks]
         while not all(p.ready() for p in pending):
             try:
-                ev = events.get(timeout=0.2)
+                evs = events.get(timeout=0.2)
             except queue.Empty:
                 continue
             if on_episode is not None:
-                on_episode(*ev)
+                for ev in evs:
+                    on_episode(*ev)
         parts = [p.get() for p in pending]
     while on_episode is not None and not events.empty():
-        on_episode(*events.get())
+        for ev in events.get():
+            on_episode(*ev)
     out = RunResult(seeds=all_seeds, seconds=time.perf_counter() - t0)
     for part in parts:
         out.lengths += part.lengths
