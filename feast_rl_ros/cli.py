@@ -117,6 +117,13 @@ def cmd_tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_render(args: argparse.Namespace) -> int:
+    from .experiments.render import render
+
+    print(f"wrote {render(Path(args.source), Path(args.out), tuple(args.dims))}")
+    return 0
+
+
 def cmd_presets(args: argparse.Namespace) -> int:
     for name in preset_names():
         print(name)
@@ -206,6 +213,13 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--no-progress", action="store_true")
     tu.add_argument("--out", default="runs/tune")
     tu.set_defaults(func=cmd_tune)
+
+    rd = sub.add_parser("render", help="PNG of the first clustering layer from a checkpoint (.npz) or"
+                        " a clustering_state message (JSON)")
+    rd.add_argument("source")
+    rd.add_argument("--dims", type=int, nargs=2, default=[0, 2], help="two input dimensions to draw")
+    rd.add_argument("--out", default="clusters.png")
+    rd.set_defaults(func=cmd_render)
 
     p = sub.add_parser("presets", help="list the preset names")
     p.set_defaults(func=cmd_presets)
