@@ -9,7 +9,8 @@
   readings of the open points), ``section: {key: [choices]}``;
 * storage: SQLite in ``--out`` by default; with a PostgreSQL URL (``postgresql+psycopg2://...``)
   any number of ``feast-rl tune`` processes, on one machine or many, share one study;
-* ``--prune``: Optuna's median pruner on the running mean every 100 episodes;
+* ``--prune``: Optuna's median pruner on the running mean every 100 episodes, from half the
+  episodes on (``summary.json`` counts the episodes run against those without pruning);
 * the best parameters are written as a preset file (``--out``/best.yaml) that ``feast-rl train``
   and the nodes accept.
 """
@@ -111,8 +112,10 @@ def tune(preset: str, trials: int, episodes: int = 1000, seeds: int = 3, storage
     out.mkdir(parents=True, exist_ok=True)
     storage = storage or f"sqlite:///{(out / 'study.db').resolve()}"
     name = study or f"feast_{Path(preset).stem}"
-    pruner = optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=2) if prune else \
-        optuna.pruners.NopPruner()
+    # report steps are episode counts; no pruning before half the episodes (early CartPole lengths
+    # are ~20 for every setting and say nothing)
+    pruner = optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=episodes // 2) \
+        if prune else optuna.pruners.NopPruner()
     st = _open_study(optuna, name, storage, "maximize" if higher else "minimize", pruner)
     last = min(500, episodes)
 
