@@ -149,7 +149,7 @@ def tune(preset: str, trials: int, episodes: int = 1000, seeds: int = 3, storage
         best = st.best_trial
         header = (f"# Best of study '{name}' ({len(complete)} complete trials): mean length over the"
                   f" last {last} of {episodes} episodes = {best.value:.1f}\n"
-                  f"# seeds {seed}..{seed + seeds - 1}; base preset {base.path}; trial {best.number}\n")
+                  f"# seeds {seed}..{seed + seeds - 1}; base preset {preset}; trial {best.number}\n")
         (out / "best.yaml").write_text(to_yaml(load_preset(preset, decode(best.params)), header))
         summary = {"study": name, "storage": storage.split("@")[-1], "best_value": best.value,
                    "best_params": best.params, "complete": len(complete),

@@ -1,5 +1,5 @@
 # Best of study 'feast_cart_pole' (92 complete trials): mean length over the last 500 of 1000 episodes = 484.2
-# seeds 0..2; base preset config/cart_pole.yaml; trial 185
+# seeds 0..2; base preset cart_pole; trial 185
 env_bridge:
   ros__parameters:
     env_id: CartPole-v1
