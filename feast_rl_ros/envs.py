@@ -181,8 +181,8 @@ class EnvBatch:
         env's own rewards, before any terminal-reward replacement)."""
         cfg = self.cfg
         obs_out, rew_out, term_out, trunc_out = self._obs, self._reward, self._term, self._trunc
-        prev_end, ep_len, ep_ret = self._prev_end, self.ep_len, self.ep_ret
-        finished: list[tuple[int, int, float]] = []
+        prev_end = self._prev_end
+        self.finished = []
         if self.compiled is not None:
             stepping, acts = self._stepping, self._acts
             for b in range(self.batch):
@@ -190,18 +190,11 @@ class EnvBatch:
                 acts[b] = actions[b, 0]
                 if active[b] and prev_end[b]:
                     self.compiled.reset(b, None, obs_out)
-                    rew_out[b], term_out[b], trunc_out[b] = 0.0, False, False
-                    prev_end[b] = False
-                    ep_len[b], ep_ret[b] = 0, 0.0
+                    self._was_reset(b)
             self.compiled.step(acts, stepping, obs_out, rew_out, term_out, trunc_out)
             for b in range(self.batch):
                 if stepping[b]:
-                    ep_len[b] += 1
-                    ep_ret[b] += float(rew_out[b])
-                    self.steps += 1
-                    if term_out[b] or trunc_out[b]:
-                        prev_end[b] = True
-                        finished.append((b, ep_len[b], ep_ret[b]))
+                    self._stepped(b, float(rew_out[b]), bool(term_out[b] or trunc_out[b]))
         elif self.native:
             acts = actions[:, 0] if len(self.n_actions) == 1 else actions
             obs, rew, term, trunc, _ = self.venv.step(np.where(acts < 0, 0, acts))
@@ -210,19 +203,13 @@ class EnvBatch:
             term_out[:] = term
             trunc_out[:] = trunc
             for b in range(self.batch):
-                if prev_end[b]:
-                    rew_out[b], term_out[b], trunc_out[b] = 0.0, False, False
-                    prev_end[b] = False
-                    ep_len[b], ep_ret[b] = 0, 0.0
-                    continue
-                if active[b]:
-                    ep_len[b] += 1
-                    ep_ret[b] += float(rew_out[b])
-                    self.steps += 1
-                if term_out[b] or trunc_out[b]:
+                done = bool(term_out[b] or trunc_out[b])
+                if prev_end[b]:  # the vector env reset it in this call
+                    self._was_reset(b)
+                elif active[b]:
+                    self._stepped(b, float(rew_out[b]), done)
+                elif done:  # a paused agent's env still steps; its episode ends unrecorded
                     prev_end[b] = True
-                    if active[b]:
-                        finished.append((b, ep_len[b], ep_ret[b]))
         else:
             discrete = len(self.n_actions) == 1
             for b, env in enumerate(self.envs):
@@ -230,24 +217,32 @@ class EnvBatch:
                     continue
                 if prev_end[b]:
                     obs, _ = env.reset()
-                    r, te, tr = 0.0, False, False
-                    prev_end[b] = False
-                    ep_len[b], ep_ret[b] = 0, 0.0
+                    obs_out[b] = obs
+                    self._was_reset(b)
                 else:
                     a = int(actions[b, 0]) + self._start if discrete else actions[b] + self._start
                     obs, r, te, tr, _ = env.step(a)
-                    ep_len[b] += 1
-                    ep_ret[b] += float(r)
-                    self.steps += 1
-                    if te or tr:
-                        prev_end[b] = True
-                        finished.append((b, ep_len[b], ep_ret[b]))
-                obs_out[b] = obs
-                rew_out[b], term_out[b], trunc_out[b] = r, te, tr
+                    obs_out[b] = obs
+                    rew_out[b], term_out[b], trunc_out[b] = r, te, tr
+                    self._stepped(b, float(r), bool(te or tr))
         if cfg.replace_terminal_reward:
             rew_out[term_out] = cfg.terminal_reward
-        self.finished = finished
         return obs_out, rew_out, term_out, trunc_out
+
+    def _was_reset(self, b: int) -> None:
+        """Env ``b`` started a new episode in this step: reward 0, no flags, counters cleared."""
+        self._reward[b], self._term[b], self._trunc[b] = 0.0, False, False
+        self._prev_end[b] = False
+        self.ep_len[b], self.ep_ret[b] = 0, 0.0
+
+    def _stepped(self, b: int, reward: float, done: bool) -> None:
+        """Env ``b`` took a step: count it; record the episode if it ended."""
+        self.ep_len[b] += 1
+        self.ep_ret[b] += reward
+        self.steps += 1
+        if done:
+            self._prev_end[b] = True
+            self.finished.append((b, self.ep_len[b], self.ep_ret[b]))
 
     def close(self) -> None:
         if self.compiled is not None:
