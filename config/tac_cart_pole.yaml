@@ -15,5 +15,8 @@ actor_critic:
     tau_a: 1.0                      # Table 1
     tau_c: 20.0                     # Table 1
     trace_gamma: true
+    init_value: 20.0                # reading: critic starts at 1 / (1 - gamma), the value of never
+                                    # failing; from 0 every first action looks good (delta = +1) and the
+                                    # greedy actor locks in (4 seeds: 312.8 vs 16.9 over the last 100)
     epsilon_min: 0.05               # Table 1 (b)
     epsilon_decay_episodes: 200.0   # Table 1 (b)
