@@ -10,22 +10,27 @@ cd "$(dirname "$0")"
 PY=${PYTHON:-python3}
 VENV=${VENV:-.venv}
 
-ensure_venv() {
-  if [ ! -x "$VENV/bin/python" ]; then
-    echo "run.sh: creating $VENV with $($PY --version)" >&2
-    "$PY" -m venv "$VENV"
+# make_venv DIR [REQUIREMENTS...]: DIR with the pinned core and test dependencies, the extra
+# requirement files and this package (editable); reinstalled whenever one of the files changes.
+make_venv() {
+  local dir=$1 stamp reqs=(requirements/core.txt requirements/test.txt)
+  shift
+  reqs+=("$@")
+  if [ ! -x "$dir/bin/python" ]; then
+    echo "run.sh: creating $dir with $($PY --version)" >&2
+    "$PY" -m venv "$dir"
   fi
-  local stamp
-  stamp="$VENV/.installed-$(cat requirements/core.txt requirements/test.txt setup.py | sha1sum | cut -c1-16)"
+  stamp="$dir/.installed-$(cat "${reqs[@]}" setup.py | sha1sum | cut -c1-16)"
   if [ ! -f "$stamp" ]; then
-    echo "run.sh: installing pinned dependencies into $VENV" >&2
-    "$VENV/bin/python" -m pip install --quiet --upgrade pip
-    "$VENV/bin/python" -m pip install --quiet -r requirements/core.txt -r requirements/test.txt
-    "$VENV/bin/python" -m pip install --quiet --no-deps --no-build-isolation -e .
-    rm -f "$VENV"/.installed-*
+    echo "run.sh: installing ${reqs[*]} into $dir" >&2
+    "$dir/bin/python" -m pip install --quiet --upgrade pip
+    "$dir/bin/python" -m pip install --quiet "${reqs[@]/#/-r}"
+    "$dir/bin/python" -m pip install --quiet --no-deps --no-build-isolation -e .
+    rm -f "$dir"/.installed-*
     touch "$stamp"
   fi
 }
+ensure_venv() { make_venv "$VENV"; }
 
 # Extra requirement files installed into the same venv once each (again when the file changes):
 # requirements/ros.txt, the ROS 2 client library and message wheels (Kilted), so the three nodes,
@@ -60,23 +65,7 @@ ensure_postgres() {
 # Jazzy compatibility: the same code against the Jazzy wheels (rclpy 7.1) in a second venv
 # (.venv-jazzy; Kilted and Jazzy wheels install the same module names, so they cannot share one).
 JAZZY_VENV=${JAZZY_VENV:-.venv-jazzy}
-ensure_jazzy() {
-  if [ ! -x "$JAZZY_VENV/bin/python" ]; then
-    echo "run.sh: creating $JAZZY_VENV for the Jazzy compatibility tests" >&2
-    "$PY" -m venv "$JAZZY_VENV"
-  fi
-  local stamp
-  stamp="$JAZZY_VENV/.installed-$(cat requirements/core.txt requirements/test.txt requirements/ros-jazzy.txt setup.py | sha1sum | cut -c1-16)"
-  if [ ! -f "$stamp" ]; then
-    echo "run.sh: installing the pinned dependencies and the Jazzy wheels into $JAZZY_VENV" >&2
-    "$JAZZY_VENV/bin/python" -m pip install --quiet --upgrade pip
-    "$JAZZY_VENV/bin/python" -m pip install --quiet -r requirements/core.txt -r requirements/test.txt \
-      -r requirements/ros-jazzy.txt
-    "$JAZZY_VENV/bin/python" -m pip install --quiet --no-deps --no-build-isolation -e .
-    rm -f "$JAZZY_VENV"/.installed-*
-    touch "$stamp"
-  fi
-}
+ensure_jazzy() { make_venv "$JAZZY_VENV" requirements/ros-jazzy.txt; }
 
 # The Jazzy subset: node start-up and parameters (test/ros), the live parameter change and the
 # lock-step equivalence across three processes.  The ROS wheels' loader must not inherit the
