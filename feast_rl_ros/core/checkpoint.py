@@ -56,8 +56,7 @@ def save_arrays(path: str | os.PathLike, arrays: dict[str, np.ndarray], meta: di
             np.savez(fh, **payload)
             fh.flush()
             os.fsync(fh.fileno())
-        if path.exists():
-            os.replace(path, path.with_name(path.stem + ".prev.npz"))
+        _rotate(path)
         os.replace(tmp, path)
         dfd = os.open(path.parent, os.O_RDONLY)
         try:
@@ -69,6 +68,37 @@ def save_arrays(path: str | os.PathLike, arrays: dict[str, np.ndarray], meta: di
             os.unlink(tmp)
         raise
     return path
+
+
+def previous(path: str | os.PathLike) -> Path:
+    """Where the file before the last save of ``path`` is kept."""
+    path = Path(path)
+    return path.with_name(path.stem + ".prev.npz")
+
+
+def exists(path: str | os.PathLike) -> bool:
+    """A checkpoint (or its previous file) is there to resume from."""
+    return Path(path).is_file() or previous(path).is_file()
+
+
+def _rotate(path: Path) -> None:
+    """Keep the current file as the previous one, if it is a good checkpoint: a damaged file
+    never replaces the last good one.  Hard-linked, so ``path`` exists at every moment."""
+    if not path.is_file():
+        return
+    try:
+        load_arrays(path)
+    except CheckpointError:
+        return
+    prev = previous(path)
+    link = prev.with_name(f".{prev.name}.{os.getpid()}.tmp")
+    try:
+        os.link(path, link)
+    except OSError:  # no hard links on this file system: copy
+        import shutil
+
+        shutil.copy2(path, link)
+    os.replace(link, prev)
 
 
 def load_arrays(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -103,7 +133,7 @@ def load_with_fallback(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], 
     try:
         return (*load_arrays(path), path)
     except CheckpointError as first:
-        prev = path.with_name(path.stem + ".prev.npz")
+        prev = previous(path)
         if prev.is_file():
             try:
                 return (*load_arrays(prev), prev)

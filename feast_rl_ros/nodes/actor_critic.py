@@ -26,6 +26,7 @@ from ..core.checkpoint import (
     restore_actor_critic,
     save_arrays,
 )
+from ..core.checkpoint import exists as checkpoint_exists
 from ..core.params import ParamError
 from . import protocol as P
 from .common import LATCHED_QOS, LOOP_QOS, Codec, LearnerNode, run
@@ -35,8 +36,10 @@ MAX_BUFFER = 64
 
 
 class ActorCriticNode(LearnerNode):
+    NODE = "actor_critic"
+
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("actor_critic", **kwargs)
+        super().__init__(self.NODE, **kwargs)
         from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
 
         self.cfg: ActorCriticConfig = self.declare_config("cfg", ActorCriticConfig)
@@ -86,7 +89,7 @@ class ActorCriticNode(LearnerNode):
             self._fatal(f"cannot build the actor-critic: {exc}")
             return
         path = self.settings.checkpoint_path
-        if path and Path(path).exists():
+        if path and checkpoint_exists(path):
             try:
                 arrays, meta, used = load_with_fallback(path)
                 restore_actor_critic(stage, arrays, meta)
@@ -109,15 +112,11 @@ class ActorCriticNode(LearnerNode):
         self.finished = True
 
     # -- the loop ------------------------------------------------------------------------------
-    def _reject(self, exc: Exception) -> None:
-        self.counters.rejected += 1
-        self.get_logger().warning(f"rejected: {exc}", throttle_duration_sec=2.0)
-
     def _on_spike(self, msg: Any) -> None:
         try:
             key, w = P.decode_spike(self._c_spike.decode(msg), self.n_hidden)
         except P.ProtocolError as exc:
-            self._reject(exc)
+            self.reject(exc)
             return
         self._follow_restart(key)
         kind = self.seq.classify(key)
@@ -136,7 +135,10 @@ class ActorCriticNode(LearnerNode):
             self.seq = P.Sequencer()
             self._process()
             return
-        if kind == "old" or key in self.spikes:
+        if kind == "old":
+            self.counters.stale += 1
+            return
+        if key in self.spikes:
             self.counters.duplicate += 1
             return
         self.spikes[key] = w
@@ -147,10 +149,14 @@ class ActorCriticNode(LearnerNode):
         try:
             r = P.decode_reward(self._c_reward.decode(msg))
         except P.ProtocolError as exc:
-            self._reject(exc)
+            self.reject(exc)
             return
         self._follow_restart(r.key)
-        if self.seq.classify(r.key) in ("last", "old") or r.key in self.rewards:
+        kind = self.seq.classify(r.key)
+        if kind == "old":
+            self.counters.stale += 1
+            return
+        if kind == "last" or r.key in self.rewards:
             self.counters.duplicate += 1
             return
         self.rewards[r.key] = r

@@ -29,18 +29,21 @@ from ..core.checkpoint import (
     restore_clustering,
     save_arrays,
 )
+from ..core.checkpoint import exists as checkpoint_exists
 from ..core.clustering import ClusteringConfig
 from ..core.params import ParamError
 from . import protocol as P
-from .common import LATCHED_QOS, LOOP_QOS, Codec, LearnerNode, info_msg, run
+from .common import LATCHED_QOS, LOOP_QOS, Codec, LearnerNode, check_layout, info_msg, run
 from .settings import ClusteringNodeSettings
 
 MAX_BUFFER = 64
 
 
 class ClusteringNode(LearnerNode):
+    NODE = "clustering"
+
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("clustering", **kwargs)
+        super().__init__(self.NODE, **kwargs)
         from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
 
         self.cfg: ClusteringConfig = self.declare_config("cfg", ClusteringConfig)
@@ -49,6 +52,7 @@ class ClusteringNode(LearnerNode):
         self.lock_step = self.settings.timing == "lock_step"
         self.stage: Any = None
         self.bounds: tuple[list[float], list[float]] | None = None
+        self._bounds: tuple[Any, Any] = (None, None)  # effective obs_low/obs_high (arrays)
         self.seq = P.Sequencer()
         self.buffer: dict[P.Key, P.Observation] = {}
         self.awaiting_td: dict[P.Key, bool] = {}   # processed steps whose TD error is due -> ended
@@ -97,7 +101,7 @@ class ClusteringNode(LearnerNode):
             self._fatal(f"cannot build the clustering layers: {exc}")
             return
         path = self.settings.checkpoint_path
-        if path and Path(path).exists():
+        if path and checkpoint_exists(path):
             try:
                 arrays, meta, used = load_with_fallback(path)
                 restore_clustering(stage, arrays, meta)
@@ -106,6 +110,7 @@ class ClusteringNode(LearnerNode):
                 return
             self.get_logger().info(f"restored {used} (episode {int(stage.episode[0])})")
         self.stage = stage
+        self._set_bounds(cfg)
         self.destroy_subscription(self._info_sub)  # read once: keep the executor's wait set small
         self._c_obs = Codec(self._Float64MultiArray, P.OBSERVATION.format(dim), 4 + dim)
         if len(stage.layers) > 1:
@@ -124,17 +129,18 @@ class ClusteringNode(LearnerNode):
         self.finished = True
 
     # -- the loop ------------------------------------------------------------------------------
-    def _reject(self, exc: Exception) -> None:
-        self.counters.rejected += 1
-        self.get_logger().warning(f"rejected: {exc}", throttle_duration_sec=2.0)
-
     def _on_obs(self, msg: Any) -> None:
         try:
-            data = self._c_obs.decode(msg) if self._c_obs is not None else \
-                deserialize_message(msg, self._Float64MultiArray).data
+            if self._c_obs is not None:
+                data = self._c_obs.decode(msg)
+            else:
+                m = deserialize_message(msg, self._Float64MultiArray)
+                data = check_layout(m, P.OBSERVATION.format(len(m.data) - 4))
             ob = P.decode_observation(data, self.stage.obs_dim if self.stage is not None else None)
+            if self.stage is not None:
+                ob = self._check_range(ob)
         except P.ProtocolError as exc:
-            self._reject(exc)
+            self.reject(exc)
             return
         if self.seq.restarted(ob.key):
             self.get_logger().warning(f"observation {ob.key} after {self.seq.last}: the environment"
@@ -160,6 +166,29 @@ class ClusteringNode(LearnerNode):
             self.buffer.pop(min(self.buffer))
             self.counters.dropped += 1
         self._process()
+
+    def _check_range(self, ob: P.Observation) -> P.Observation:
+        """An observation more than ``out_of_range_margin`` range widths outside
+        [obs_low, obs_high] is counted ``out_of_range``, then clipped to the bounds or rejected
+        (``out_of_range``); values inside the margin go to the layers as they are (eq. 1 scales
+        and clips them)."""
+        lo, hi = self._bounds
+        if lo is None:
+            return ob
+        x = np.asarray(ob.x, dtype=np.float64)
+        m = self.settings.out_of_range_margin * (hi - lo)
+        far = (x < lo - m) | (x > hi + m)
+        if not far.any():
+            return ob
+        self.counters.extra["out_of_range"] = self.counters.extra.get("out_of_range", 0) + 1
+        i = int(np.flatnonzero(far)[0])
+        what = (f"observation {ob.key}: x[{i}] = {x[i]:.6g} is more than"
+                f" {self.settings.out_of_range_margin:g} range widths outside [{lo[i]:.6g},"
+                f" {hi[i]:.6g}]")
+        if self.settings.out_of_range == "reject":
+            raise P.ProtocolError(what + " (out_of_range: reject)")
+        self.warn(what + "; clipped to the bounds (out_of_range: clip)")
+        return dataclasses.replace(ob, x=np.clip(x, lo, hi).tolist())
 
     def _resend_spike(self) -> None:
         for pub, m in self.last_spike:
@@ -188,13 +217,18 @@ class ClusteringNode(LearnerNode):
         p = self.take_pending()
         if "cfg" in p and self.stage is not None:
             self.stage.reconfigure(self._effective(self.cfg))
+            self._set_bounds(self._effective(self.cfg))
+
+    def _set_bounds(self, cfg: ClusteringConfig) -> None:
+        self._bounds = (np.asarray(cfg.obs_low, dtype=np.float64),
+                        np.asarray(cfg.obs_high, dtype=np.float64)) if cfg.obs_low else (None, None)
 
     def _cluster(self, ob: P.Observation) -> None:
         self._apply_pending()
         try:
             winner = int(self.stage.step(np.asarray([ob.x]))[0])
         except ValueError as exc:
-            self._reject(exc)
+            self.reject(exc)
             return
         e, t = ob.key
         out = [(self.spike_pub, self._c_spike.encode([e, t, winner]))]
@@ -226,7 +260,7 @@ class ClusteringNode(LearnerNode):
         try:
             key, delta = P.decode_td(self._c_td.decode(msg))
         except P.ProtocolError as exc:
-            self._reject(exc)
+            self.reject(exc)
             return
         if key not in self.awaiting_td:
             if key == self.last_td:
@@ -234,9 +268,7 @@ class ClusteringNode(LearnerNode):
             elif self.seq.last is not None and key <= self.seq.last:
                 self.counters.late += 1  # clustered, but its episode or turn is already over
             else:
-                self.counters.rejected += 1
-                self.get_logger().warning(f"TD error for step {key}, which was not clustered",
-                                          throttle_duration_sec=2.0)
+                self.reject(f"TD error for step {key}, which was not clustered")
             return
         if self.lock_step and key != self.seq.last:
             self.counters.stale += 1

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import array
 import dataclasses
+import math
+import re
 import signal
 import struct
 import sys
@@ -50,7 +52,9 @@ from std_msgs.msg import (
 from std_srvs.srv import Trigger
 
 from ..core.params import ParamError, check_value, field_default, param_fields
-from .protocol import Counters
+from .protocol import Counters, ProtocolError
+
+_NUMBER = re.compile(r"-?\d+(\.\d*)?([eE][-+]?\d+)?")
 
 # REP 2003: reliable for the learning loop (a lost step would stall lock-step), a deep enough
 # queue for the few messages in flight; sensor-data QoS for robot observations.
@@ -90,6 +94,7 @@ class Codec:
         from rclpy.serialization import deserialize_message
 
         self.msg_type = msg_type
+        self.label = label
         self.code = "d" if msg_type is Float64MultiArray else "q"
         self.n = n
         self.layout = layout(label, n)
@@ -110,14 +115,28 @@ class Codec:
         return self.prefix + array.array(self.code, values).tobytes()
 
     def decode(self, raw: bytes) -> Any:
-        """The message's numbers (an ``array.array``)."""
+        """The message's numbers (an ``array.array``).
+
+        Raises :class:`~feast_rl_ros.nodes.protocol.ProtocolError` for a message whose layout
+        names other fields (another topic's message, or a two-dimensional array); an empty
+        layout (``ros2 topic pub`` without one) is accepted, the fields are then taken in the
+        documented order."""
         if self.prefix is not None and len(raw) == self.size and raw.startswith(self.prefix):
             out = array.array(self.code)
             out.frombytes(raw[self.size - 8 * self.n:])
             return out
         from rclpy.serialization import deserialize_message
 
-        return deserialize_message(raw, self.msg_type).data
+        return check_layout(deserialize_message(raw, self.msg_type), self.label)
+
+
+def check_layout(msg: Any, label: str) -> Any:
+    """``msg.data`` if ``msg.layout`` is empty or one dimension labelled ``label``."""
+    dims = msg.layout.dim
+    if dims and (len(dims) != 1 or dims[0].label != label):
+        got = ", ".join(f"'{d.label}' ({d.size})" for d in dims)
+        raise ProtocolError(f"layout {got} does not match this topic's '{label}'")
+    return msg.data
 
 
 def layout(label: str, n: int) -> MultiArrayLayout:
@@ -184,6 +203,7 @@ class LearnerNode(Node):
         self.exit_code: int | None = None
         self.draining = False  # shutting down: finish the current step, start no new one
         self._outbox: dict[Any, list[Any]] = {}
+        self._warned: dict[str, tuple[float, int]] = {}
         self._matched: set[Any] = set()
 
     # -- parameters ---------------------------------------------------------------------------
@@ -210,6 +230,16 @@ class LearnerNode(Node):
         return obj
 
     def start_params(self) -> None:
+        """Refuse overrides (``--params-file``, ``-p``) that name no parameter of the pipeline
+        (a typo would otherwise be ignored by rclpy), then accept live changes."""
+        from ..config import is_ros_builtin, known_keys
+
+        known = known_keys()
+        unknown = sorted(n for n in self._parameter_overrides
+                         if not self.has_parameter(n) and not is_ros_builtin(n) and n not in known)
+        if unknown:
+            raise ParamError(f"unknown parameter(s) {unknown} for node {self.get_name()} (from"
+                             f" --params-file or -p); its parameters: {sorted(self._owners)}")
         self.add_on_set_parameters_callback(self._on_set)
 
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
@@ -257,6 +287,28 @@ class LearnerNode(Node):
         for attr, obj in out.items():
             setattr(self, attr, obj)
         return out
+
+    # -- throttled warnings ----------------------------------------------------------------------
+    def warn(self, text: str, period: float = 2.0) -> None:
+        """Log ``text`` as a warning, at most once per ``period`` seconds for each kind of
+        problem (the text with its numbers taken out), so a burst of one fault does not hide
+        another; the next line of a kind says how many were not logged."""
+        kind = _NUMBER.sub("#", text)
+        now = time.monotonic()
+        last, quiet = self._warned.get(kind, (-math.inf, 0))
+        if now - last < period:
+            self._warned[kind] = (last, quiet + 1)
+            return
+        if len(self._warned) > 256:
+            self._warned.clear()
+        self._warned[kind] = (now, 0)
+        more = f" (and {quiet} more like it since the last such line)" if quiet else ""
+        self.get_logger().warning(text + more)
+
+    def reject(self, problem: object) -> None:
+        """A message that is not used: counted ``rejected`` and logged (throttled)."""
+        self.counters.rejected += 1
+        self.warn(f"rejected: {problem}")
 
     # -- topics ------------------------------------------------------------------------------
     def create_publisher(self, *args: Any, **kwargs: Any) -> Any:
@@ -377,6 +429,39 @@ def make_executor(kind: str, context: Any = None) -> Any:
     return SingleThreadedExecutor(context=context)
 
 
+def preflight(kind: str, args: list[str]) -> None:
+    """Check every ``--params-file`` of the command line against node ``kind``'s parameters
+    before the node exists: a bad file stops the start with an error naming key and file
+    (:func:`feast_rl_ros.config.check_params_file`).  Follows ``-r __node:=`` and ``__ns:=``."""
+    from ..config import check_params_file
+
+    files: list[str] = []
+    name, ns = kind, ""
+    in_ros = False
+    it = iter(args)
+    for a in it:
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif in_ros and a == "--params-file":
+            files.append(next(it, ""))
+        elif in_ros and a in ("-r", "--remap"):
+            rule = next(it, "")
+            target, sep, rest = rule.partition(":")
+            if sep and not rest.startswith("="):  # "node:rule" applies to that node only
+                if target != kind:
+                    continue
+                rule = rest
+            if rule.startswith(("__node:=", "__name:=")):
+                name = rule.split(":=", 1)[1]
+            elif rule.startswith("__ns:="):
+                ns = rule.split(":=", 1)[1].rstrip("/")
+    fqn = f"{ns if ns.startswith('/') or not ns else '/' + ns}/{name}"
+    for f in files:
+        check_params_file(f, kind, fqn)
+
+
 def run(factory: Callable[[], LearnerNode], args: list[str] | None = None) -> int:
     """A node's main: init, spin with ``spin_once`` until SIGINT/SIGTERM or the node is finished,
     save on the way out.  Returns the exit code (2 for a settings or checkpoint error)."""
@@ -393,6 +478,9 @@ def run(factory: Callable[[], LearnerNode], args: list[str] | None = None) -> in
     executor = None
     try:
         try:
+            kind = getattr(factory, "NODE", None)
+            if kind is not None:
+                preflight(kind, args)
             node = factory()
         except (ParamError, ValueError) as exc:
             print(f"[FATAL] {exc}", file=sys.stderr, flush=True)

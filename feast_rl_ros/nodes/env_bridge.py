@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..core.checkpoint import CheckpointError, load_with_fallback, save_arrays
+from ..core.checkpoint import exists as checkpoint_exists
 from ..envs import EnvConfig, action_sizes, finite_bounds, make_env, observation_dim, to_env_action
 from . import protocol as P
 from .common import (
@@ -44,8 +45,10 @@ from .settings import BridgeSettings
 
 
 class EnvBridge(LearnerNode):
+    NODE = "env_bridge"
+
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("env_bridge", **kwargs)
+        super().__init__(self.NODE, **kwargs)
         from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
 
         self.env_cfg: EnvConfig = self.declare_config("env_cfg", EnvConfig)
@@ -244,16 +247,14 @@ class EnvBridge(LearnerNode):
             return
         what = f"action for step {self.awaiting}" if self.awaiting is not None else \
             f"TD error for the last step of episode {max(self.unlearned)}"
-        self.get_logger().warning(
-            f"no {what} within {self.settings.action_timeout} s; sending the"
-            " observation again (are clustering and actor_critic running?)", throttle_duration_sec=5.0)
+        self.warn(f"no {what} within {self.settings.action_timeout} s; sending the"
+                  " observation again (are clustering and actor_critic running?)", period=5.0)
 
     def _on_action(self, msg: Any) -> None:
         try:
             key, acts = P.decode_action(self._c_act.decode(msg), self.n_actions)
         except P.ProtocolError as exc:
-            self.counters.rejected += 1
-            self.get_logger().warning(f"rejected: {exc}", throttle_duration_sec=2.0)
+            self.reject(exc)
             return
         if self.robot is not None:
             self.robot.act(key, acts)
@@ -266,9 +267,7 @@ class EnvBridge(LearnerNode):
             return
         if key != self.awaiting:
             if self.awaiting is not None and key > self.awaiting:
-                self.counters.rejected += 1
-                self.get_logger().warning(f"action for step {key} while waiting for {self.awaiting}",
-                                          throttle_duration_sec=2.0)
+                self.reject(f"action for step {key} while waiting for {self.awaiting}")
             else:
                 self.counters.duplicate += 1
             return
@@ -300,7 +299,7 @@ class EnvBridge(LearnerNode):
 
     def _restore(self) -> None:
         path = self.settings.checkpoint_path
-        if not path or not Path(path).exists() or self.env is None:
+        if not path or not checkpoint_exists(path) or self.env is None:
             return
         try:
             _, meta, used = load_with_fallback(path)
@@ -371,8 +370,7 @@ class RobotSource:
         try:
             self.pending_reward += self.reward_adapter(msg)
         except ValueError as exc:
-            self.node.counters.rejected += 1
-            self.node.get_logger().warning(f"reward rejected: {exc}", throttle_duration_sec=2.0)
+            self.node.reject(f"reward: {exc}")
 
     def _on_terminal(self, msg: Any) -> None:
         self.terminal = self.terminal or bool(msg.data)
@@ -381,8 +379,7 @@ class RobotSource:
         try:
             self.assembler.update(key, msg)
         except ValueError as exc:
-            self.node.counters.rejected += 1
-            self.node.get_logger().warning(f"{key}: {exc}", throttle_duration_sec=2.0)
+            self.node.reject(f"{key}: {exc}")
             return
         self.fresh = True
         if first and self.node.settings.rate_hz <= 0:

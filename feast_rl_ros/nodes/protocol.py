@@ -61,7 +61,8 @@ def _length(data: Sequence, n: int, what: str) -> None:
 
 def _finite(data: Sequence[float], what: str) -> None:
     if not all(math.isfinite(v) for v in data):
-        raise ProtocolError(f"{what}: contains NaN or infinity")
+        i = next(i for i, v in enumerate(data) if not math.isfinite(v))
+        raise ProtocolError(f"{what}: contains NaN or infinity (value {i} is {data[i]})")
 
 
 @dataclass

@@ -113,10 +113,21 @@ class ClusteringNodeSettings(NodeSettings):
                                 low=0.0, high=3600.0, live=False)
     marker_dims: list = param([0, 1], "two or three observation dimensions the neuron markers are"
                               " drawn over", low=0, high=10**6)
+    out_of_range: str = param("clip", "an observation more than out_of_range_margin range widths"
+                              " outside [obs_low, obs_high] (a sensor glitch): clip it to the bounds"
+                              " and learn from it, or reject it (nothing learned; free_running"
+                              " only: a lock-step step cannot be skipped); counted out_of_range",
+                              choices=("clip", "reject"))
+    out_of_range_margin: float = param(1.0, "how far outside [obs_low, obs_high], in range widths,"
+                                       " an observation counts as out of range (inside the margin"
+                                       " eq. 1's scaling clips it silently)", low=0.0, high=1e6)
 
     def validate(self) -> None:
         if len(self.marker_dims) not in (2, 3):
             raise ParamError(f"'marker_dims' needs 2 or 3 dimensions, got {self.marker_dims}")
+        if self.out_of_range == "reject" and self.timing == "lock_step":
+            raise ParamError("'out_of_range: reject' needs timing 'free_running' (in lock-step the"
+                             " bridge would send the rejected step again and again); use 'clip'")
 
 
 @dataclass

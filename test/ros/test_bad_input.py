@@ -1,0 +1,521 @@
+"""Every kind of bad input, for each node that reads it, in both timing modes.
+
+For each case the node must (1) log one clear line naming what was wrong, throttled, (2) count it
+on its counters and on ``/diagnostics``, (3) learn nothing from it, and (4) keep running: a good
+message afterwards is answered as usual.  The log line is read back from ``/rosout``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Log
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray, Int64MultiArray, MultiArrayDimension, String
+
+from feast_rl_ros.core.params import ParamError
+from feast_rl_ros.nodes import protocol as P
+from feast_rl_ros.nodes.actor_critic import ActorCriticNode
+from feast_rl_ros.nodes.clustering import ClusteringNode
+from feast_rl_ros.nodes.common import floats, ints, layout
+from feast_rl_ros.nodes.env_bridge import EnvBridge
+from test.ros.test_nodes import CP_HIGH, CP_LOW, Peer, clustering, env_info, obs_msg
+
+pytestmark = pytest.mark.ros
+MODES = ["lock_step", "free_running"]
+TD = layout(P.TD_ERROR, 3)
+SP = layout(P.SPIKES, 3)
+RW = layout(P.REWARD, 5)
+
+
+class Watch:
+    """``/rosout`` lines and the latest ``/diagnostics`` values of one node."""
+
+    def __init__(self, peer: Peer, name: str) -> None:
+        self.name = name
+        self.lines: list[str] = []
+        self.all: list[str] = []  # every level
+        self.diag: dict[str, str] = {}
+        # /rosout keeps its recent lines for late subscribers (transient local)
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.sub = peer.node.create_subscription(Log, "/rosout", self._log, qos)
+        peer.node.create_subscription(DiagnosticArray, "/diagnostics", self._diag, 10)
+        peer.ros.wait(lambda: self.sub.get_publisher_count() >= 2, what="/rosout matched")
+
+    def _log(self, m: Log) -> None:
+        if m.name == self.name:
+            self.all.append(m.msg)
+            if m.level >= Log.WARN:
+                self.lines.append(m.msg)
+
+    def _diag(self, m: DiagnosticArray) -> None:
+        for st in m.status:
+            if st.hardware_id.endswith("/" + self.name):
+                self.diag = {kv.key: kv.value for kv in st.values}
+
+    def count(self, fragment: str) -> int:
+        return sum(fragment in line for line in self.lines)
+
+
+def counter(node, name: str) -> float:
+    return node.counters.as_dict().get(name, 0)
+
+
+def check_case(ros, node, watch: Watch, send, name: str, fragment: str, state, repeat: int = 3,
+               new_kind: bool = True):
+    """Send a bad message ``repeat`` times: counted each time, logged once (throttled per kind
+    of problem: a kind logged in the last 2 s, ``new_kind=False``, is only counted), nothing
+    learned (``state()`` unchanged), and the count shows on /diagnostics."""
+    before, snap = counter(node, name), state()
+    logged = watch.count(fragment)
+    for _ in range(repeat):
+        send()
+    ros.wait(lambda: counter(node, name) >= before + repeat, what=f"{name} count ({fragment})")
+    if new_kind:
+        ros.wait(lambda: watch.count(fragment) > logged, what=f"log line {fragment!r}")
+    for _ in range(10):
+        ros.spin()
+    assert counter(node, name) == before + repeat
+    assert watch.count(fragment) == logged + new_kind, watch.lines  # one line for the burst
+    for a, b in zip(snap, state(), strict=True):
+        assert np.array_equal(a, b), f"learned from a bad message ({fragment})"
+    ros.wait(lambda: float(watch.diag.get(name, -1)) >= before + repeat, what=f"diagnostics {name}")
+
+
+# -- clustering: observations and TD errors -----------------------------------------------------
+def _clustering_peer(ros, timing, **params):
+    node = clustering(ros, timing=timing, diagnostics_period=0.05, **params)
+    peer = Peer(ros, {"env_info": String, "observation": Float64MultiArray,
+                      "td_error": Float64MultiArray}, {"spikes": Int64MultiArray})
+    watch = Watch(peer, "clustering")
+    peer.pub("env_info", env_info())
+    ros.wait(lambda: node.stage is not None, what="stage")
+    peer.ready("spikes")
+    return node, peer, watch
+
+
+def _layers(node):
+    return lambda: [a.copy() for layer in node.stage.layers for a in (layer.w, layer.theta)]
+
+
+def _raw(label_dims, data):
+    msg = Float64MultiArray(data=list(map(float, data)))
+    msg.layout.dim = [MultiArrayDimension(label=lab, size=n, stride=n) for lab, n in label_dims]
+    return msg
+
+
+@pytest.mark.parametrize("timing", MODES)
+def test_clustering_refuses_bad_observations(ros, timing):
+    node, peer, watch = _clustering_peer(ros, timing)
+    spikes = peer.got["spikes"]
+    pub = peer.pub
+    obs4 = P.OBSERVATION.format(4)
+    cases = [
+        ("nan", lambda: pub("observation", obs_msg((0, 0), [math.nan, 0, 0, 0])), "NaN or infinity"),
+        ("inf", lambda: pub("observation", obs_msg((0, 0), [0, -math.inf, 0, 0])), "NaN or infinity"),
+        ("short", lambda: pub("observation", _raw([(obs4, 8)], [0, 0, 0, 0, 0.1, 0.2])),
+         "6 values, expected 8"),
+        ("no layout, long", lambda: pub("observation", _raw([], [0, 0, 0, 0, 1, 2, 3, 4, 5])),
+         "values, expected 8", False),  # the same kind as the one before: counted, not logged
+        ("another topic's layout", lambda: pub("observation", _raw([(P.TD_ERROR, 8)], [0] * 8)),
+         "does not match this topic"),
+        ("two-dimensional", lambda: pub("observation", _raw([(obs4, 2), ("x", 4)], [0] * 8)),
+         "does not match this topic"),
+        ("bad flag", lambda: pub("observation", _raw([(obs4, 8)], [0, 0, 0.5, 0, 0, 0, 0, 0])),
+         "'terminated' must be 0 or 1"),
+        ("negative step", lambda: pub("observation", obs_msg((0, -1), [0, 0, 0, 0])),
+         "not non-negative integers"),
+    ]
+    for what, send, fragment, *new_kind in cases:
+        check_case(ros, node, watch, send, "rejected", fragment, _layers(node),
+                   new_kind=bool(new_kind[0]) if new_kind else True)
+        assert not spikes, what
+
+    # the node is alive and learns from the next good observation
+    pub("observation", obs_msg((0, 0), [0.1, 0.0, 0.0, 0.0]))
+    ros.wait(lambda: spikes, what="a spike for a good observation")
+    assert spikes[0][:2] == [0, 0] and node.counters.steps == 1
+
+
+@pytest.mark.parametrize("timing", MODES)
+def test_clustering_refuses_bad_td_errors(ros, timing):
+    node, peer, watch = _clustering_peer(ros, timing)
+    peer.pub("observation", obs_msg((0, 0), [0.1, 0.0, 0.0, 0.0]))
+    ros.wait(lambda: peer.got["spikes"], what="spike")
+    state = _layers(node)
+    for send, fragment in [
+        (lambda: peer.pub("td_error", floats(TD, [0, 0, math.nan])), "NaN or infinity"),
+        (lambda: peer.pub("td_error", floats(TD, [0, 0, math.inf])), "NaN or infinity"),
+        (lambda: peer.pub("td_error", _raw([(P.TD_ERROR, 3)], [0, 0])), "2 values, expected 3"),
+        (lambda: peer.pub("td_error", floats(TD, [0, 5, 0.5])), "which was not clustered"),
+    ]:
+        check_case(ros, node, watch, send, "rejected", fragment, state)
+    # the real TD error of (0, 0) is still applied, and the loop goes on
+    peer.pub("td_error", floats(TD, [0, 0, 2.0]))
+    ros.wait(lambda: node.last_td == (0, 0), what="the good TD error")
+    peer.pub("observation", obs_msg((0, 1), [0.2, 0.0, 0.0, 0.0]))
+    ros.wait(lambda: len(peer.got["spikes"]) == 2, what="the next spike")
+    assert node.counters.rejected == 12
+
+
+def test_far_out_of_range_observation_is_clipped_by_default(ros):
+    node, peer, watch = _clustering_peer(ros, "lock_step")
+    n = watch.count("range widths outside")
+    peer.pub("observation", obs_msg((0, 0), [1e6, 0.0, 0.0, 0.0]))  # 2.4 + 4.8 * 1.0 < 1e6
+    ros.wait(lambda: peer.got["spikes"], what="the spike of the clipped observation")
+    assert node.counters.extra["out_of_range"] == 1 and node.counters.rejected == 0
+    ros.wait(lambda: watch.count("range widths outside") > n, what="log line")
+    assert "clipped to the bounds" in watch.lines[-1] and "x[0] = 1e+06" in watch.lines[-1]
+    # clipped: the winner moved towards x = obs_high, as for an observation at the bound
+    w = node.stage.layers[0].w[0, 0, int(peer.got["spikes"][0][2])]
+    assert 0.0 < w[0] <= 1.0
+
+
+def test_far_out_of_range_observation_is_rejected_when_asked(ros):
+    node, peer, watch = _clustering_peer(ros, "free_running", out_of_range="reject",
+                                         out_of_range_margin=0.5)
+    near = [2.4 + 0.4 * 4.8, 0.0, 0.0, 0.0]  # inside the margin: eq. 1 clips it, no complaint
+    check_case(ros, node, watch, lambda: peer.pub("observation", obs_msg((0, 0), [0, 0, 0, 99.0])),
+               "rejected", "out_of_range: reject", _layers(node))
+    assert node.counters.extra["out_of_range"] == 3 and not peer.got["spikes"]
+    peer.pub("observation", obs_msg((0, 1), near))
+    ros.wait(lambda: peer.got["spikes"], what="the spike of an observation inside the margin")
+    assert node.counters.extra["out_of_range"] == 3
+
+
+def test_reject_needs_free_running(ros):
+    with pytest.raises(ParamError, match="needs timing 'free_running'"):
+        clustering(ros, out_of_range="reject")
+    node = ros.add(ClusteringNode(context=ros.ctx, namespace="c2", parameter_overrides=[
+        Parameter("timing", value="free_running")]))
+    peer = Peer(ros, {}, {})
+    r = peer.params("c2/clustering", out_of_range="drop")[0]
+    assert not r.successful and "must be one of" in r.reason
+    assert peer.params("c2/clustering", out_of_range="reject")[0].successful
+    assert node.settings.out_of_range == "clip"  # applied at the next step
+    node.take_pending()
+    assert node.settings.out_of_range == "reject"
+
+
+# -- actor_critic: spikes and rewards ----------------------------------------------------------
+def _ac_peer(ros, timing):
+    node = ros.add(ActorCriticNode(context=ros.ctx, parameter_overrides=[
+        Parameter("timing", value=timing), Parameter("diagnostics_period", value=0.05)]))
+    peer = Peer(ros, {"env_info": String, "clustering_info": String, "spikes": Int64MultiArray,
+                      "reward": Float64MultiArray},
+                {"td_error": Float64MultiArray, "action": Int64MultiArray})
+    watch = Watch(peer, "actor_critic")
+    peer.pub("env_info", env_info())
+    peer.pub("clustering_info", String(data=json.dumps({"n_hidden": 10})))
+    ros.wait(lambda: node.stage is not None, what="stage")
+    peer.ready("td_error", "action")
+    return node, peer, watch
+
+
+def _ac_state(node):
+    st = node.stage
+    return lambda: [np.array(getattr(st, k), copy=True) for k in vars(st)
+                    if isinstance(getattr(st, k), np.ndarray)]
+
+
+@pytest.mark.parametrize("timing", MODES)
+def test_actor_critic_refuses_bad_spikes_and_rewards(ros, timing):
+    node, peer, watch = _ac_peer(ros, timing)
+    state = _ac_state(node)
+    assert len(state()) >= 3  # values, preferences, traces...
+    pub = peer.pub
+    for send, fragment, *new_kind in [
+        (lambda: pub("reward", floats(RW, P.encode_reward((0, 0), math.nan, False, False))),
+         "NaN or infinity"),
+        (lambda: pub("reward", floats(RW, P.encode_reward((0, 0), -math.inf, False, False))),
+         "NaN or infinity"),
+        (lambda: pub("reward", _raw([(P.REWARD, 5)], [0, 0, 1.0])), "3 values, expected 5"),
+        (lambda: pub("spikes", ints(SP, [0, 0, 10])), "neuron 10 outside the hidden layer of 10"),
+        (lambda: pub("spikes", ints(SP, [0, 0, -1])), "neuron -1 outside", False),
+        (lambda: pub("spikes", ints(layout(P.SPIKES, 2), [0, 0])), "2 values, expected 3"),
+        (lambda: pub("spikes", ints(layout(P.ACTION.format(1), 3), [0, 0, 1])),
+         "does not match this topic"),
+    ]:
+        check_case(ros, node, watch, send, "rejected", fragment, state, new_kind=not new_kind or new_kind[0])
+    assert not peer.got["action"] and not peer.got["td_error"]
+    pub("reward", floats(RW, P.encode_reward((0, 0), 0.0, False, False)))
+    pub("spikes", ints(SP, [0, 0, 3]))
+    ros.wait(lambda: peer.got["action"], what="the action of a good step")
+    assert node.counters.steps == 1
+
+
+# -- env_bridge: actions --------------------------------------------------------------------------
+def _bridge(ros, timing, **params):
+    over = {"env_id": "CartPole-v1", "seed": 0, "timing": timing, "diagnostics_period": 0.05,
+            "action_timeout": 0.3, **params}
+    node = ros.add(EnvBridge(context=ros.ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in over.items()]))
+    peer = Peer(ros, {"action": Int64MultiArray},
+                {"observation": Float64MultiArray, "reward": Float64MultiArray})
+    watch = Watch(peer, "env_bridge")
+    peer.ready("observation", "reward")
+    ros.wait(lambda: peer.got["observation"], what="the first observation")
+    return node, peer, watch
+
+
+def act(key, a):
+    return ints(layout(P.ACTION.format(1), 3), [key[0], key[1], a])
+
+
+def test_bridge_refuses_bad_actions_and_resends_after_a_timeout(ros):
+    node, peer, watch = _bridge(ros, "lock_step")
+    obs = peer.got["observation"]
+    env_state = lambda: [np.array(node.env.unwrapped.state, copy=True)]  # noqa: E731
+    for send, name, fragment, *new_kind in [
+        (lambda: peer.pub("action", act((0, 0), 2)), "rejected", "action 2 of group 0 outside [0, 1]"),
+        (lambda: peer.pub("action", act((0, 0), -1)), "rejected", "action -1 of group 0", False),
+        (lambda: peer.pub("action", ints(layout(P.ACTION.format(2), 4), [0, 0, 1, 1])), "rejected",
+         "does not match this topic"),
+        (lambda: peer.pub("action", act((0, 7), 1)), "rejected", "action for step (0, 7) while"),
+    ]:
+        check_case(ros, node, watch, send, name, fragment, env_state,
+                   new_kind=not new_kind or new_kind[0])
+    assert node.step_t == 0
+    # no action at all: after action_timeout the observation goes out again, with a warning
+    n = len(obs)
+    ros.wait(lambda: node.counters.resent >= 2 and len(obs) >= n + 2, what="re-sent observations")
+    assert all(o[:2] == [0, 0] for o in obs) and watch.count("no action for step (0, 0) within 0.3 s")
+    assert watch.count("no action for step") == 1  # throttled
+    # the real action then steps the env; a duplicate of it is counted and ignored
+    peer.pub("action", act((0, 0), 1))
+    ros.wait(lambda: node.step_t == 1, what="the env step")
+    s1 = env_state()
+    peer.pub("action", act((0, 0), 1))
+    ros.wait(lambda: node.counters.duplicate >= 1, what="duplicate")
+    assert node.step_t == 1 and np.array_equal(s1[0], env_state()[0])
+
+
+def test_free_running_bridge_counts_late_and_stale_actions(ros):
+    node, peer, _ = _bridge(ros, "free_running", rate_hz=50.0)
+    ros.wait(lambda: node.counters.late >= 3, what="steps without an action (late)")
+    key = (node.episode, node.step_t)
+    peer.pub("action", act(key, 1))
+    ros.wait(lambda: node.latest_action is not None, what="the action")
+    peer.pub("action", act((key[0], max(key[1] - 1, 0)), 0))  # older than the one taken
+    peer.pub("action", act(key, 0))  # the same step again
+    ros.wait(lambda: node.counters.stale >= 2, what="stale actions")
+    assert node.latest_action == (key, [1])
+
+
+# -- parameters -------------------------------------------------------------------------------
+def test_unknown_override_is_refused_before_the_node_starts(ros):
+    with pytest.raises(ParamError, match=r"unknown parameter\(s\) \['etaa'\] for node clustering"):
+        ClusteringNode(context=ros.ctx, parameter_overrides=[
+            Parameter("etaa", value=1.0), Parameter("obs_low", value=CP_LOW),
+            Parameter("obs_high", value=CP_HIGH)])
+    # a key of another pipeline node (a '/**' section of a preset) is fine
+    ros.add(ActorCriticNode(context=ros.ctx, parameter_overrides=[Parameter("eta", value=0.1)]))
+
+
+def test_warnings_are_throttled_per_kind_and_count_the_quiet_ones(ros, monkeypatch):
+    import feast_rl_ros.nodes.common as common
+
+    node = clustering(ros)
+    peer = Peer(ros, {}, {})
+    watch = Watch(peer, "clustering")
+    now = [1000.0]
+    monkeypatch.setattr(common.time, "monotonic", lambda: now[0])
+    for n in (6, 9, 6):
+        node.reject(f"observation: {n} values, expected 8")
+    node.reject("observation: contains NaN or infinity (value 4 is nan)")  # another kind
+    now[0] += 2.5
+    node.reject("observation: 7 values, expected 8")
+    ros.wait(lambda: len(watch.lines) == 3, what="three lines")
+    assert watch.lines == ["rejected: observation: 6 values, expected 8",
+                           "rejected: observation: contains NaN or infinity (value 4 is nan)",
+                           "rejected: observation: 7 values, expected 8 (and 2 more like it since"
+                           " the last such line)"]
+    assert node.counters.rejected == 5
+
+
+# -- messages for the wrong step -----------------------------------------------------------------
+@pytest.mark.parametrize("timing", MODES)
+def test_clustering_wrong_step_observations_and_td_errors(ros, timing):
+    """Duplicated, stale, reordered and missing steps (lock-step holds a step until its turn;
+    free-running takes the newest and counts what it skipped)."""
+    node, peer, _ = _clustering_peer(ros, timing)
+    spikes = peer.got["spikes"]
+    lock = timing == "lock_step"
+
+    def obs(t, x=0.0):
+        peer.pub("observation", obs_msg((0, t), [x, 0.0, 0.0, 0.0]))
+
+    def td(t, d=0.1):
+        peer.pub("td_error", floats(TD, [0, t, d]))
+
+    def keys():
+        return [tuple(s[:2]) for s in spikes]
+
+    for t in range(3):
+        obs(t, 0.1 * (t + 1))
+        ros.wait(lambda t=t: len(spikes) == t + 1, what=f"spike (0, {t})")
+        if t < 2:
+            td(t)
+            ros.wait(lambda t=t: node.last_td == (0, t), what=f"TD (0, {t})")
+    state = _layers(node)
+    snap = state()
+    # duplicate: the same spike again, nothing learned
+    obs(2, 0.3)
+    ros.wait(lambda: len(spikes) == 4, what="the repeated spike")
+    assert spikes[3] == spikes[2] and node.counters.duplicate == 1
+    # stale: an older step is dropped (an older step 0 would mean a restarted env_bridge)
+    obs(1, 0.9)
+    ros.wait(lambda: node.counters.stale == 1, what="stale observation")
+    td(1)  # the TD error of a step already modulated: a duplicate
+    ros.wait(lambda: node.counters.duplicate == 2, what="duplicate TD error")
+    assert all(np.array_equal(a, b) for a, b in zip(snap, state(), strict=True))
+    td(2)
+    ros.wait(lambda: node.last_td == (0, 2), what="TD (0, 2)")
+    # reordered: (0, 4) before (0, 3)
+    obs(4, 0.5)
+    if lock:
+        for _ in range(20):
+            ros.spin()
+        assert keys()[-1] == (0, 2)  # held until (0, 3) is done
+        obs(3, 0.4)
+        ros.wait(lambda: keys()[-1] == (0, 3), what="spike (0, 3)")
+        td(3)
+        ros.wait(lambda: keys()[-1] == (0, 4), what="spike (0, 4) after the TD error of (0, 3)")
+    else:
+        ros.wait(lambda: keys()[-1] == (0, 4), what="spike (0, 4)")
+        assert node.counters.dropped == 1  # (0, 3) skipped
+        obs(3, 0.4)
+        ros.wait(lambda: node.counters.stale == 2, what="(0, 3) after (0, 4): stale")
+    td(4)
+    ros.wait(lambda: node.last_td == (0, 4), what="TD (0, 4)")
+    # missing: (0, 5) never comes
+    obs(6, 0.6)
+    if lock:
+        for _ in range(20):
+            ros.spin()
+        assert keys()[-1] == (0, 4) and (0, 6) in node.buffer  # waits (the bridge re-sends)
+    else:
+        ros.wait(lambda: keys()[-1] == (0, 6), what="spike (0, 6)")
+        assert node.counters.dropped == 2
+    assert node.counters.rejected == 0
+
+
+@pytest.mark.parametrize("timing", MODES)
+def test_actor_critic_wrong_step_spikes_and_rewards(ros, timing):
+    node, peer, _ = _ac_peer(ros, timing)
+    actions = peer.got["action"]
+    lock = timing == "lock_step"
+
+    def step(t, spike=True, reward=True, w=1):
+        if reward:
+            peer.pub("reward", floats(RW, P.encode_reward((0, t), 0.5, False, False)))
+        if spike:
+            peer.pub("spikes", ints(SP, [0, t, w]))
+
+    def keys():
+        return [tuple(a[:2]) for a in actions]
+
+    step(0)
+    ros.wait(lambda: len(actions) == 1, what="action (0, 0)")
+    state = _ac_state(node)
+    snap = state()
+    step(0, reward=False)  # duplicate spike: the step's answer again, nothing learned
+    ros.wait(lambda: len(actions) == 2, what="the repeated action")
+    assert actions[1] == actions[0] and node.counters.duplicate == 1 and node.counters.resent == 1
+    step(0, spike=False)  # duplicate reward
+    ros.wait(lambda: node.counters.duplicate == 2, what="duplicate reward")
+    assert all(np.array_equal(a, b) for a, b in zip(snap, state(), strict=True))
+    # reordered: (0, 2) before (0, 1)
+    step(2, w=3)
+    if lock:
+        for _ in range(20):
+            ros.spin()
+        assert keys() == [(0, 0), (0, 0)]  # held
+        step(1, w=2)
+        ros.wait(lambda: keys()[-2:] == [(0, 1), (0, 2)], what="actions (0, 1), (0, 2) in order")
+    else:
+        ros.wait(lambda: keys()[-1] == (0, 2), what="action (0, 2)")
+        assert node.counters.dropped == 1
+        step(1, w=2)
+        ros.wait(lambda: node.counters.stale == 2, what="(0, 1) after (0, 2): stale")
+    # missing: (0, 3) never comes
+    step(4, w=4)
+    if lock:
+        for _ in range(20):
+            ros.spin()
+        assert keys()[-1] == (0, 2)
+    else:
+        ros.wait(lambda: keys()[-1] == (0, 4), what="action (0, 4)")
+        assert node.counters.dropped == 2
+    assert node.counters.rejected == 0
+
+
+# -- parameter files and checkpoints --------------------------------------------------------------
+@pytest.mark.parametrize("node_name, body, fragment", [
+    ("clustering", "clustering:\n  ros__parameters:\n    etaa: 0.1\n", "unknown key(s) ['etaa']"),
+    ("actor_critic", "/**:\n  ros__parameters:\n    gamma: fast\n", "'gamma' must be a number"),
+    ("env_bridge", "env_bridge:\n  ros__parameters:\n    action_timeout: -1.0\n",
+     "'action_timeout' must be >= 0.01"),
+])
+def test_bad_parameter_file_stops_the_node_before_it_starts(tmp_path, node_name, body, fragment):
+    import subprocess
+    import sys
+
+    from test.rosutil import domain_id, ros_env
+
+    f = tmp_path / "bad.yaml"
+    f.write_text(body)
+    p = subprocess.run([sys.executable, "-m", f"feast_rl_ros.nodes.{node_name}", "--ros-args",
+                        "--params-file", str(f)], env=ros_env(tmp_path, domain_id()),
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2, p.stderr
+    assert fragment in p.stderr and str(f) in p.stderr, p.stderr
+
+
+def test_damaged_checkpoint_falls_back_to_the_previous_good_one(ros, tmp_path):
+    from feast_rl_ros.core.checkpoint import load_arrays, previous
+
+    path = tmp_path / "c.npz"
+    node = clustering(ros, checkpoint_path=str(path))
+    peer = Peer(ros, {"env_info": String}, {})
+    peer.pub("env_info", env_info())
+    ros.wait(lambda: node.stage is not None, what="stage")
+    node.stage.layers[0].w[0, 0, 0, 0] = 0.25
+    node.save_checkpoint()
+    node.stage.layers[0].w[0, 0, 0, 0] = 0.75
+    node.save_checkpoint()
+    path.write_bytes(path.read_bytes()[:200])  # truncated (a disk fault)
+    ros.ex.remove_node(node)
+    ros.nodes.remove(node)
+    node.destroy_node()
+
+    n2 = clustering(ros, checkpoint_path=str(path))
+    watch = Watch(peer, "clustering")  # /rosout keeps the lines logged before it matched
+    peer.pub("env_info", env_info())
+    ros.wait(lambda: n2.stage is not None, what="the restored stage")
+    assert n2.stage.layers[0].w[0, 0, 0, 0] == 0.25  # the previous good file
+    ros.wait(lambda: any("c.prev.npz" in line for line in watch.all), what="log of the fallback")
+    # the next save replaces the damaged file and keeps the good previous one
+    n2.save_checkpoint()
+    assert load_arrays(previous(path))[0]["layer0.w"][0, 0, 0, 0] == 0.25
+    assert load_arrays(path)[0]["layer0.w"][0, 0, 0, 0] == 0.25
+
+    # both damaged: a clear refusal, nothing overwritten
+    path.write_bytes(b"junk")
+    previous(path).write_bytes(b"junk")
+    ros.ex.remove_node(n2)
+    ros.nodes.remove(n2)
+    n2.destroy_node()
+    n3 = clustering(ros, checkpoint_path=str(path))
+    peer.pub("env_info", env_info())
+    ros.wait(lambda: n3.finished, what="refusal")
+    assert n3.exit_code == 2 and n3.stage is None and path.read_bytes() == b"junk"
