@@ -117,6 +117,16 @@ def cmd_tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_validate(args: argparse.Namespace) -> int:
+    from .experiments.validate import validate
+
+    r = validate(args.preset, Path(args.study_dir), top=args.top, seeds=args.seeds, seed=args.seed,
+                 test_seed=args.test_seed, episodes=args.episodes, study=args.study,
+                 storage=args.storage, workers=args.workers)
+    print(f"chosen: {r['chosen']}; {r['reason']}; wrote {args.study_dir}/validation.md")
+    return 0
+
+
 def cmd_render(args: argparse.Namespace) -> int:
     from .experiments.render import render
 
@@ -213,6 +223,20 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--no-progress", action="store_true")
     tu.add_argument("--out", default="runs/tune")
     tu.set_defaults(func=cmd_tune)
+
+    va = sub.add_parser("validate", help="re-run a study's best trials on unseen seeds and test the"
+                        " choice against the base preset (writes validated.yaml)")
+    va.add_argument("--preset", default="cart_pole")
+    va.add_argument("--study-dir", required=True, help="the tune --out folder (study.db)")
+    va.add_argument("--top", type=int, default=10, help="how many of the best trials to re-run")
+    va.add_argument("--seeds", type=int, default=10, help="seeds of validation and of test")
+    va.add_argument("--seed", type=int, default=10, help="first validation seed")
+    va.add_argument("--test-seed", type=int, default=20, help="first test seed")
+    va.add_argument("--episodes", type=int, default=1000)
+    va.add_argument("--study", default=None)
+    va.add_argument("--storage", default=None)
+    va.add_argument("--workers", type=int, default=2)
+    va.set_defaults(func=cmd_validate)
 
     rd = sub.add_parser("render", help="PNG of the first clustering layer from a checkpoint (.npz) or"
                         " a clustering_state message (JSON)")
