@@ -52,7 +52,8 @@ def write_report(results: Path, out: Path, readme: Path | None = None,
     figures = out.parent / "figures"
     figures.mkdir(exist_ok=True)
     parts = [INTRO.format(results=results)]
-    timing = ["| experiment | run | seconds |", "| --- | --- | ---: |"]
+    timing = ["| experiment | run | seconds (this call) | seconds to compute its runs |",
+              "| --- | --- | ---: | ---: |"]
     for name in EXPERIMENTS:
         md = results / f"{name}.md"
         if not md.exists():
@@ -66,7 +67,9 @@ def write_report(results: Path, out: Path, readme: Path | None = None,
                 text = text.replace(f"]({png.name})", f"]({rel})")
         parts.append(text)
         info = json.loads((results / f"{name}.json").read_text())
-        timing.append(f"| {name} | {'quick' if info['quick'] else 'full'} | {info['seconds']} |")
+        runs = info.get("run_seconds") or {}
+        timing.append(f"| {name} | {'quick' if info['quick'] else 'full'} | {info['seconds']} |"
+                      f" {round(sum(runs.values()), 1) if runs else ''} |")
     parts.append("## How long each experiment took here\n\n" + "\n".join(timing) + "\n")
     out.write_text("\n".join(parts))
     return out

@@ -55,13 +55,26 @@ ENVS = {"mountain_car": "MountainCar-v0", "cart_pole": "CartPole-v1", "acrobot":
 HIGHER_IS_BETTER = {"mountain_car": False, "cart_pole": True, "acrobot": False}
 
 
+_RUN_SECONDS: dict[str, float] = {}  # the runs an experiment used -> seconds they took to compute
+
+
 def _cached(out: Path, tag: str, run: Callable[[], RunResult]) -> RunResult:
+    """The run ``tag`` from ``out/runs/<tag>.csv``, or computed and stored there (with the
+    seconds it took in ``<tag>.json``, so an experiment built from stored runs still reports
+    what computing them cost)."""
     path = out / "runs" / f"{tag}.csv"
+    meta = path.with_suffix(".json")
     if path.exists():
-        return read_csv(path)
+        result = read_csv(path)
+        if meta.exists():
+            result.seconds = float(json.loads(meta.read_text())["seconds"])
+            _RUN_SECONDS[tag] = result.seconds
+        return result
     path.parent.mkdir(parents=True, exist_ok=True)
     result = run()
     write_csv(path, result)
+    meta.write_text(json.dumps({"seconds": round(result.seconds, 1), "steps": result.steps}) + "\n")
+    _RUN_SECONDS[tag] = result.seconds
     return result
 
 
@@ -290,12 +303,17 @@ def run_experiment(name: str, out: Path, quick: bool = False) -> Path:
     scale = QUICK if quick else FULL
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    _RUN_SECONDS.clear()
     body = EXPERIMENTS[name](out, scale)
     seconds = time.perf_counter() - t0
+    runs = dict(_RUN_SECONDS)
     md = out / f"{name}.md"
+    computed = f"; computing its {len(runs)} stored runs took {sum(runs.values()):.0f} s" \
+        if runs and sum(runs.values()) > seconds + 1 else ""
     md.write_text(f"## {name}\n\n{body}\n_{'quick' if quick else 'full'} run, {seconds:.0f} s on this"
-                  " machine._\n")
+                  f" machine{computed}._\n")
     info: dict[str, Any] = {"name": name, "quick": quick, "seconds": round(seconds, 1),
+                            "run_seconds": {k: round(v, 1) for k, v in runs.items()},
                             "scale": scale.__dict__}
     (out / f"{name}.json").write_text(json.dumps(info, indent=2) + "\n")
     return md
