@@ -33,11 +33,11 @@ def test_report_fills_the_readme_blocks(tmp_path):
 def test_stored_runs_keep_their_compute_time(tmp_path):
     import json
 
-    assert main(["experiment", "states", "--quick", "--out", str(tmp_path)]) == 0
-    first = json.loads((tmp_path / "states.json").read_text())
+    assert main(["experiment", "ablation_cart_pole", "--quick", "--out", str(tmp_path)]) == 0
+    first = json.loads((tmp_path / "ablation_cart_pole.json").read_text())
     assert first["run_seconds"] and all(v >= 0 for v in first["run_seconds"].values())
     assert sorted(p.stem for p in (tmp_path / "runs").glob("*.json")) == sorted(first["run_seconds"])
     # again from the stored runs: the same runs, with the seconds they took to compute
-    assert main(["experiment", "states", "--quick", "--out", str(tmp_path)]) == 0
-    again = json.loads((tmp_path / "states.json").read_text())
+    assert main(["experiment", "ablation_cart_pole", "--quick", "--out", str(tmp_path)]) == 0
+    again = json.loads((tmp_path / "ablation_cart_pole.json").read_text())
     assert again["run_seconds"] == first["run_seconds"]
