@@ -294,6 +294,18 @@ class ActorCriticStage:
             self._update_epsilon()
         return self._delta.copy(), self._action.copy()
 
+    def close_episodes(self, n: int = 1) -> None:
+        """``n`` episodes ended without their last step (free-running: skipped): clear the traces
+        (no TD error across the boundary) and advance the episode schedule by ``n``."""
+        s = self.state
+        s.c_c[:] = 0.0
+        s.c_a[:] = 0.0
+        s.slot[:] = -1
+        s.n_live[:] = 0
+        s.has_prev[:] = False
+        self.episode += n
+        self._update_epsilon()
+
     def reconfigure(self, cfg: ActorCriticConfig) -> None:
         """Take new live hyperparameters (effective at the next step)."""
         changed = _structural_change(self.cfg, cfg)

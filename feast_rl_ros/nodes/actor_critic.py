@@ -53,6 +53,7 @@ class ActorCriticNode(LearnerNode):
         self.seq = P.Sequencer()
         self.spikes: dict[P.Key, int] = {}
         self.rewards: dict[P.Key, P.Reward] = {}
+        self.pending_end: P.Reward | None = None  # free-running: the newest episode end not learned
         self.last_out: list[Any] = []
         self.returns: list[float] = []
         self.td_pub = self.create_publisher(Float64MultiArray, "td_error", LOOP_QOS)
@@ -85,6 +86,10 @@ class ActorCriticNode(LearnerNode):
 
         try:
             stage = ActorCriticStage(self.cfg, self.n_hidden, self.n_actions, 1)
+            # load the compiled kernels on a throwaway stage before the first message
+            ActorCriticStage(self.cfg, self.n_hidden, self.n_actions, 1).step(
+                np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros(1, dtype=np.bool_),
+                np.zeros(1, dtype=np.bool_))
         except (ParamError, ValueError) as exc:
             self._fatal(f"cannot build the actor-critic: {exc}")
             return
@@ -160,6 +165,8 @@ class ActorCriticNode(LearnerNode):
             self.counters.duplicate += 1
             return
         self.rewards[r.key] = r
+        if r.ended:
+            self.pending_end = r  # kept apart: the 64-entry buffer may trim it before its spike comes
         self._trim(self.rewards)
         self._process()
 
@@ -167,13 +174,14 @@ class ActorCriticNode(LearnerNode):
         if self.seq.restarted(key):
             self.get_logger().warning(f"step {key} after {self.seq.last}: the environment started"
                                       " again (env_bridge restarted?); following it")
-            self.seq, self.spikes, self.rewards = P.Sequencer(), {}, {}
+            self.seq, self.spikes, self.rewards, self.pending_end = P.Sequencer(), {}, {}, None
             self.counters.extra["restarts"] = self.counters.extra.get("restarts", 0) + 1
 
     def _trim(self, d: dict) -> None:
         while len(d) > MAX_BUFFER:
             d.pop(min(d))
-            self.counters.dropped += 1
+            if self.lock_step:  # free-running: counted when a later step skips over it
+                self.counters.dropped += 1
 
     def _process(self) -> None:
         while self.stage is not None:
@@ -185,12 +193,33 @@ class ActorCriticNode(LearnerNode):
                 if key not in common:
                     return
             else:
-                key = max(common)
+                key = self._skipped_end(max(common))
                 self.counters.dropped += self.seq.skipped(key)
             for d in (self.spikes, self.rewards):
                 for k in [k for k in d if k < key]:
                     del d[k]
             self._step(key, self.spikes.pop(key), self.rewards.pop(key))
+
+    def _skipped_end(self, key: P.Key) -> P.Key:
+        """Free-running, before step ``key``: the episode ends among the skipped steps.  The end of
+        the episode of the last step taken, if its reward came, is learned first (on the newest
+        spike before it; its own was dropped): returns its key.  Ends of episodes that were not
+        seen at all are closed without learning.  Otherwise the next episode's first step would
+        bootstrap across the boundary and the episode count (epsilon) would fall behind."""
+        last, end = self.seq.last, self.pending_end
+        if last is None or key[0] <= last[0]:
+            return key
+        n = key[0] - last[0] - int(self.seq.last_ended)
+        if n == 1 and end is not None and end.key[0] == last[0]:
+            older = [k for k in self.spikes if k < end.key]
+            self.spikes[end.key] = self.spikes[max(older)] if older else int(self.stage.state.prev_j[0])
+            self.rewards[end.key] = end
+            return end.key
+        if n > 0:
+            self.stage.close_episodes(n)
+            self.counters.episodes += n
+            self.counters.extra["ends_not_learned"] = self.counters.extra.get("ends_not_learned", 0) + n
+        return key
 
     def _step(self, key: P.Key, winner: int, r: P.Reward) -> None:
         p = self.take_pending()
@@ -208,6 +237,7 @@ class ActorCriticNode(LearnerNode):
         self.counters.steps += 1
         self.seq.advance(key, r.ended)
         if r.ended:
+            self.pending_end = None
             self.counters.episodes += 1
             self.maybe_periodic_save(self.counters.episodes)
 

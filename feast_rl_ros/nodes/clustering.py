@@ -97,6 +97,7 @@ class ClusteringNode(LearnerNode):
             return
         try:
             stage = ClusteringStage(cfg, dim, 1)
+            _warm_up_clustering(cfg, dim)
         except (ParamError, ValueError) as exc:
             self._fatal(f"cannot build the clustering layers: {exc}")
             return
@@ -211,6 +212,7 @@ class ClusteringNode(LearnerNode):
                 skipped = self.seq.skipped(key)
                 self.counters.dropped += skipped
                 self._end_stale_episodes(key)
+                self._close_unseen_episodes(key)
             self._cluster(ob)
 
     def _apply_pending(self) -> None:
@@ -251,6 +253,14 @@ class ClusteringNode(LearnerNode):
             self._episode_over()
             self.counters.late += 1
 
+    def _close_unseen_episodes(self, key: P.Key) -> None:
+        """Free-running: episodes between the last clustered step and ``key`` whose end was never
+        clustered (its observation was dropped) are over too."""
+        last = self.seq.last
+        if last is not None and key[0] > last[0]:
+            for _ in range(key[0] - last[0] - int(self.seq.last_ended)):
+                self._episode_over()
+
     def _episode_over(self) -> None:
         self.stage.end_episode(np.ones(1, dtype=np.bool_))
         self.counters.episodes += 1
@@ -277,7 +287,7 @@ class ClusteringNode(LearnerNode):
             self.counters.late += 1
         ended = self.awaiting_td.pop(key)
         for k in [k for k in self.awaiting_td if k < key]:  # older ones will never be applied
-            self.counters.dropped += 1
+            self.counters.extra["td_missed"] = self.counters.extra.get("td_missed", 0) + 1
             del self.awaiting_td[k]
         self.stage.modulate(np.asarray([delta]))
         self.last_td = key
@@ -303,6 +313,18 @@ class ClusteringNode(LearnerNode):
         arrays, meta = clustering_state(self.stage)
         return save_arrays(path, arrays, {**meta, "kind": "clustering_node",
                                           "last_step": list(self.seq.last or ())})
+
+
+def _warm_up_clustering(cfg: ClusteringConfig, dim: int) -> None:
+    """Load the compiled kernels (numba) on a throwaway stage before the first message, so the
+    first observations are not answered late."""
+    from ..core.agent import ClusteringStage
+
+    spare = ClusteringStage(cfg, dim, 1)
+    low = np.asarray(cfg.obs_low, dtype=np.float64) if cfg.obs_low else np.zeros(dim)
+    spare.step(low.reshape(1, dim))
+    spare.modulate(np.zeros(1))
+    spare.end_episode(np.ones(1, dtype=np.bool_))
 
 
 def main(args: list[str] | None = None) -> int:

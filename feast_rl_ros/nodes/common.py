@@ -371,6 +371,8 @@ class LearnerNode(Node):
         level, message, extra = self.status()
         values = {**self.counters.as_dict(), "steps_per_s": round(rate, 1),
                   "uptime_s": round(now - self._t0, 1), **extra}
+        if not isinstance(level, bytes):  # DiagnosticStatus.level is a byte: an int serializes garbage
+            level = bytes([int(level)])
         st = DiagnosticStatus(level=level, name=f"feast_rl_ros: {self.get_fully_qualified_name()}",
                               message=message, hardware_id=self.get_fully_qualified_name(),
                               values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])

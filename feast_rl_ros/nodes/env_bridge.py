@@ -354,9 +354,10 @@ class RobotSource:
                                  SENSOR_QOS)
         if s.terminal_topic:
             node.create_subscription(Bool, s.terminal_topic, self._on_terminal, SENSOR_QOS)
+        self._seq: dict[tuple[str, bytes], int] = {}  # (topic, publisher) -> last sequence number
         for i, key in enumerate(self.order):
             node.create_subscription(self.adapters[key].msg_type(), key,
-                                     lambda m, k=key, first=(i == 0): self._on_obs(k, m, first),
+                                     lambda m, info, k=key, first=(i == 0): self._on_obs(k, m, first, info),
                                      SENSOR_QOS)
         self.cmd_pub = node.create_publisher(self.action_adapter.msg_type(), s.action_topic, LOOP_QOS)
         self.reset_pub = node.create_publisher(Empty, s.reset_topic, LOOP_QOS) if s.reset_topic \
@@ -375,7 +376,21 @@ class RobotSource:
     def _on_terminal(self, msg: Any) -> None:
         self.terminal = self.terminal or bool(msg.data)
 
-    def _on_obs(self, key: str, msg: Any, first: bool) -> None:
+    def _count_lost(self, key: str, info: Any) -> None:
+        """Messages of ``key`` this node never got (overwritten in its sensor-data queue of depth 5
+        while it was busy, or lost): gaps in the publisher's sequence numbers, counted ``lost``."""
+        seq = info.get("publication_sequence_number") if info else None
+        if not seq:
+            return  # the middleware does not number its messages
+        gid = (info.get("publisher_gid") or {}).get("data", b"")
+        last = self._seq.get((key, gid))
+        if last is not None and seq > last + 1:
+            c = self.node.counters
+            c.extra["lost"] = c.extra.get("lost", 0) + seq - last - 1
+        self._seq[(key, gid)] = seq
+
+    def _on_obs(self, key: str, msg: Any, first: bool, info: Any = None) -> None:
+        self._count_lost(key, info)
         try:
             self.assembler.update(key, msg)
         except ValueError as exc:

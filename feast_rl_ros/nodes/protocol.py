@@ -225,11 +225,14 @@ class Sequencer:
         return self.last is not None and key[1] == 0 and key < self.last
 
     def skipped(self, key: Key) -> int:
-        """Steps between the expected one and ``key`` (within an episode; 1 across episodes)."""
+        """Steps between the expected one and ``key`` (within an episode; across an episode end a
+        lower bound)."""
         exp = self.expected
         if exp is None or key <= exp:
             return 0
-        return key[1] - exp[1] if key[0] == exp[0] else 1
+        # across an episode end: the new episode's steps before ``key`` and at least the old
+        # episode's end (its length is not known here)
+        return key[1] - exp[1] if key[0] == exp[0] else key[1] + 1
 
     def advance(self, key: Key, ended: bool) -> None:
         self.last = key

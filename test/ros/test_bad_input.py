@@ -519,3 +519,31 @@ def test_damaged_checkpoint_falls_back_to_the_previous_good_one(ros, tmp_path):
     peer.pub("env_info", env_info())
     ros.wait(lambda: n3.finished, what="refusal")
     assert n3.exit_code == 2 and n3.stage is None and path.read_bytes() == b"junk"
+
+
+def test_free_running_actor_critic_learns_an_episode_end_whose_spike_was_dropped(ros):
+    """Under load the spike of an episode's last step can be dropped: its reward is kept, learned
+    (on the newest spike before it) before the next episode's first step, so no TD error crosses
+    the episode boundary; an episode not seen at all is closed without learning."""
+    node, peer, _ = _ac_peer(ros, "free_running")
+    td = peer.got["td_error"]
+
+    def step(e, t, spike=True, ended=False, w=1):
+        peer.pub("reward", floats(RW, P.encode_reward((e, t), 1.0, ended, False)))
+        if spike:
+            peer.pub("spikes", ints(SP, [e, t, w]))
+
+    step(0, 0)
+    step(0, 1)
+    ros.wait(lambda: len(td) == 2, what="two steps")
+    step(0, 2, spike=False, ended=True)  # the final step's spike is lost
+    step(1, 0, w=5)
+    ros.wait(lambda: len(td) == 4, what="the end of episode 0, then (1, 0)")
+    assert [t[:2] for t in td[-2:]] == [[0.0, 2.0], [1.0, 0.0]]
+    assert td[-1][2] == 0.0  # the first step of an episode has no TD error
+    assert node.counters.episodes == 1 and int(node.stage.episode[0]) == 1
+    # episodes 1 (its end) and 2 entirely unseen: both closed, the schedule follows
+    step(3, 0, w=6)
+    ros.wait(lambda: len(td) == 5, what="(3, 0)")
+    assert td[-1][:3] == [3.0, 0.0, 0.0]
+    assert node.counters.extra["ends_not_learned"] == 2 and int(node.stage.episode[0]) == 3

@@ -55,7 +55,10 @@ def test_sequencer():
     s.advance((4, 3), True)
     assert s.expected == (5, 0)
     assert s.classify((5, 0)) == "next"
-    assert s.classify((5, 1)) == "ahead"
+    assert s.classify((5, 1)) == "ahead" and s.skipped((5, 1)) == 1
+    s.advance((5, 1), False)
+    # across an episode end: the new episode's earlier steps plus at least the old one's end
+    assert s.skipped((6, 3)) == 4
 
 
 def test_bridge_settings_validation():
