@@ -11,6 +11,8 @@
   any number of ``feast-rl tune`` processes, on one machine or many, share one study;
 * ``--prune``: Optuna's median pruner on the running mean every 100 episodes, from half the
   episodes on (``summary.json`` counts the episodes run against those without pruning);
+* a configuration proposed again (TPE does that in an all-categorical space) gets the stored
+  result of its first trial instead of a second training run;
 * the best parameters are written as a preset file (``--out``/best.yaml) that ``feast-rl train``
   and the nodes accept.
 """
@@ -121,6 +123,16 @@ def tune(preset: str, trials: int, episodes: int = 1000, seeds: int = 3, storage
 
     def objective(trial: Any) -> float:
         overrides = suggest(trial, space)
+        # an all-categorical space makes TPE propose a configuration again: reuse its result
+        # (a run is deterministic in its seeds) instead of training it a second time
+        for old in st.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,
+                                                          optuna.trial.TrialState.PRUNED)):
+            if old.number != trial.number and old.params == trial.params:
+                trial.set_user_attr("duplicate_of", old.number)
+                trial.set_user_attr("episodes", 0)
+                if old.state == optuna.trial.TrialState.PRUNED:
+                    raise optuna.TrialPruned(f"same configuration as trial {old.number} (pruned)")
+                return float(old.value)
         p = load_preset(preset, overrides).with_seed(seed)
         recent: dict[int, list[int]] = {}
         done = {"n": 0}

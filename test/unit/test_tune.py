@@ -77,3 +77,14 @@ def test_validate_picks_by_validation_and_adopts_only_a_significant_win(tmp_path
     monkeypatch.setattr(v, "_means", fake(0.5))  # better on validation, a tie on the test seeds
     r = v.validate("cart_pole", tmp_path, top=3, seeds=10, episodes=10, log=lambda *_: None)
     assert r["chosen"] == f"trial {ranked[1].number}" and not r["adopted"]
+
+
+def test_a_repeated_configuration_is_not_trained_again(tmp_path):
+    space = tmp_path / "one.yaml"
+    space.write_text("clustering:\n  eta: [0.001]\n")  # a single configuration
+    st = tune("cart_pole", trials=3, episodes=10, seeds=1, out=tmp_path, space_file=str(space),
+              progress=False)
+    values = [t.value for t in st.trials]
+    assert len(set(values)) == 1
+    assert [t.user_attrs.get("duplicate_of") for t in st.trials] == [None, 0, 0]
+    assert [t.user_attrs["episodes"] for t in st.trials] == [10, 0, 0]
