@@ -1,5 +1,5 @@
-# Best of study 'feast_acrobot' (62 complete trials): mean length over the last 500 of 1000 episodes = 164.7
-# seeds 0..2; base preset acrobot; trial 118
+# Best of study 'feast_acrobot' (106 complete trials): mean length over the last 500 of 1000 episodes = 141.1
+# seeds 0..2; base preset acrobot; trial 174
 env_bridge:
   ros__parameters:
     env_id: Acrobot-v1
@@ -30,18 +30,18 @@ clustering:
     obs_low: [-1.0, -1.0, -1.0, -1.0, -12.566371, -28.274334]
     obs_high: [1.0, 1.0, 1.0, 1.0, 12.566371, 28.274334]
     clip_obs: true
-    eta: 0.0003
+    eta: 0.0001
     eta_th: -1.0
     eta_decay_factor: 0.01
     eta_decay_episodes: 500.0
     theta_open: 0.003
-    theta_open_decay_factor: 0.1
-    theta_open_decay_episodes: 100.0
+    theta_open_decay_factor: 0.01
+    theta_open_decay_episodes: 1000.0
     decay_mode: linear
     eta_td: 0.0001
     eta_td_decay_factor: 1.0
     eta_td_decay_episodes: 100.0
-    tau_i: 20.0
+    tau_i: 5.0
     winner_rule: eligible
     trace_on: winner
     td_input: stored
@@ -67,8 +67,8 @@ actor_critic:
     tau_a: 1.0
     tau_c: 1.0
     trace_gamma: false
-    epsilon_min: 0.01
-    epsilon_decay_episodes: 100.0
+    epsilon_min: 0.05
+    epsilon_decay_episodes: 500.0
     epsilon_decay_mode: linear
     init_value: 0.0
     seed: 0
