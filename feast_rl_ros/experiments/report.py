@@ -38,6 +38,25 @@ def readings_text(readings: Path) -> str:
     return "\n\n".join(t.read_text().strip() for t in tables)
 
 
+def tuning_text(results: Path) -> str:
+    """The tuning studies (``feast-rl tune --out results/tune_<preset>``) and their validation
+    (``feast-rl validate``)."""
+    parts = ["## tuning\n"]
+    studies = sorted(d for d in results.glob("tune_*") if (d / "summary.json").exists())
+    if not studies:
+        return "## tuning\n\n_not run yet: `feast-rl tune --preset cart_pole --out results/tune_cart_pole`_\n"
+    for d in studies:
+        sm = json.loads((d / "summary.json").read_text())
+        n = sm["complete"] + sm["pruned"]
+        saved = 1 - sm["episodes_run"] / max(sm["episodes_without_pruning"], 1)
+        parts.append(f"### {sm['study']}\n\n{n} trials ({sm['complete']} complete, {sm['pruned']}"
+                     f" pruned; pruning and reused repeats saved {saved:.0%} of the episodes);"
+                     f" best value on the search seeds {sm['best_value']:.1f}.\n")
+        if (d / "validation.md").exists():
+            parts.append((d / "validation.md").read_text())
+    return "\n".join(parts)
+
+
 def write_report(results: Path, out: Path, readme: Path | None = None,
                  readings: Path | None = None) -> Path:
     """``out`` (docs/results.md) from the experiments in ``results``; with ``readme``, also the
@@ -70,6 +89,7 @@ def write_report(results: Path, out: Path, readme: Path | None = None,
         runs = info.get("run_seconds") or {}
         timing.append(f"| {name} | {'quick' if info['quick'] else 'full'} | {info['seconds']} |"
                       f" {round(sum(runs.values()), 1) if runs else ''} |")
+    parts.append(tuning_text(results))
     parts.append("## How long each experiment took here\n\n" + "\n".join(timing) + "\n")
     out.write_text("\n".join(parts))
     return out

@@ -9,6 +9,8 @@
   readings of the open points), ``section: {key: [choices]}``;
 * storage: SQLite in ``--out`` by default; with a PostgreSQL URL (``postgresql+psycopg2://...``)
   any number of ``feast-rl tune`` processes, on one machine or many, share one study;
+* resumable: the same command continues a study; a trial left running by a killed worker is
+  marked failed (heartbeats) and not counted;
 * ``--prune``: Optuna's median pruner on the running mean every 100 episodes, from half the
   episodes on (``summary.json`` counts the episodes run against those without pruning);
 * a configuration proposed again (TPE does that in an all-categorical space) gets the stored
@@ -20,6 +22,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +33,7 @@ from .runner import train
 
 HIGHER_IS_BETTER = {"CartPole-v1": True}
 REPORT_EVERY = 100
+HEARTBEAT = 30  # seconds
 
 
 def load_space(preset: str, path: str | None = None) -> dict[str, dict[str, list[Any]]]:
@@ -85,8 +89,14 @@ def _open_study(optuna: Any, name: str, storage: str, direction: str, pruner: An
     delay = 0.2
     for attempt in range(8):
         try:
+            # heartbeats: a trial whose worker was killed (a session ended) is marked failed
+            # when the next worker starts, instead of staying "running" for ever
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                rdb = optuna.storages.RDBStorage(storage, heartbeat_interval=HEARTBEAT,
+                                                 grace_period=3 * HEARTBEAT)
             return optuna.create_study(
-                study_name=name, storage=storage, load_if_exists=True, direction=direction,
+                study_name=name, storage=rdb, load_if_exists=True, direction=direction,
                 pruner=pruner, sampler=optuna.samplers.TPESampler(n_startup_trials=10))
         except Exception:  # sqlalchemy IntegrityError / ProgrammingError from the concurrent DDL
             if attempt == 7:

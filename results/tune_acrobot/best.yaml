@@ -1,4 +1,4 @@
-# Best of study 'feast_acrobot' (106 complete trials): mean length over the last 500 of 1000 episodes = 141.1
+# Best of study 'feast_acrobot' (107 complete trials): mean length over the last 500 of 1000 episodes = 141.1
 # seeds 0..2; base preset acrobot; trial 174
 env_bridge:
   ros__parameters:
@@ -59,6 +59,8 @@ clustering:
     executor: single_threaded
     state_period: 2.0
     marker_dims: [0, 1]
+    out_of_range: clip
+    out_of_range_margin: 1.0
 actor_critic:
   ros__parameters:
     gamma: 0.9
