@@ -41,3 +41,20 @@ def test_stored_runs_keep_their_compute_time(tmp_path):
     assert main(["experiment", "ablation_cart_pole", "--quick", "--out", str(tmp_path)]) == 0
     again = json.loads((tmp_path / "ablation_cart_pole.json").read_text())
     assert again["run_seconds"] == first["run_seconds"]
+
+
+def test_report_has_the_tuning_studies_and_their_validation(tmp_path):
+    import json
+
+    from feast_rl_ros.experiments.report import tuning_text
+
+    assert "not run yet" in tuning_text(tmp_path)
+    d = tmp_path / "tune_cart_pole"
+    d.mkdir()
+    (d / "summary.json").write_text(json.dumps({
+        "study": "feast_cart_pole", "complete": 3, "pruned": 1, "best_value": 480.0,
+        "episodes_run": 3500, "episodes_without_pruning": 4000}))
+    (d / "validation.md").write_text("| candidate | x |\n")
+    text = tuning_text(tmp_path)
+    assert "4 trials (3 complete, 1 pruned" in text and "saved 12%" in text
+    assert "| candidate | x |" in text
