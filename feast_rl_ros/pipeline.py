@@ -247,14 +247,24 @@ def run_pipeline_cli(args: Any) -> int:
     print(f"feast-rl pipeline: {preset.env.env_id}, preset {preset.path}, seed {args.seed}, ROS domain"
           f" {pipe.domain_id}; nodes: {', '.join(NODES)}", file=sys.stderr)
     code = 0
+    terminated: list[int] = []
+
+    def on_sigterm(signum: int, frame: Any) -> None:  # SIGTERM stops the run as Ctrl-C does
+        terminated.append(signum)
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, on_sigterm)
     try:
         run = pipe.run(on_episode)
     except KeyboardInterrupt:
-        print("feast-rl pipeline: interrupted; the nodes were stopped", file=sys.stderr)
-        code, run = 130, pipe.result
+        print("feast-rl pipeline: " + ("terminated" if terminated else "interrupted") +
+              "; the nodes were stopped", file=sys.stderr)
+        code, run = 128 + (signal.SIGTERM if terminated else signal.SIGINT), pipe.result
     except PipelineError as exc:
         print(f"feast-rl pipeline: error: {exc}", file=sys.stderr)
         code, run = 1, pipe.result
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     bar.close()
     result = RunResult(seeds=[args.seed], lengths=[run.lengths], returns=[run.returns],
                        steps=run.steps, seconds=run.seconds)

@@ -87,6 +87,8 @@ class EnvBridge(LearnerNode):
         self.awaiting: P.Key | None = None  # lock-step: the step whose action we wait for
         self.deadline = 0.0
         self.last_sent: tuple[Any, Any] | None = None
+        self.last_final: tuple[Any, Any] | None = None  # an episode's final step, until learned
+        self.awaiting_since = 0.0
         self.latest_action: tuple[P.Key, list[int]] | None = None
         self.episodes_done = 0
         self.lengths: list[int] = []
@@ -146,10 +148,12 @@ class EnvBridge(LearnerNode):
         self.counters.steps += 1
         self.last_sent = (om, rm)
         if term or trunc:
+            self.last_final = (om, rm)
             self.awaiting = None
         else:
             self.awaiting = key
-            self.deadline = time.monotonic() + self.settings.action_timeout
+            self.awaiting_since = time.monotonic()
+            self.deadline = self.awaiting_since + self.settings.action_timeout
 
     def _limit_reached(self) -> bool:
         m = self.settings.max_episodes
@@ -239,6 +243,11 @@ class EnvBridge(LearnerNode):
     def _resend(self, quiet: bool = False) -> None:
         assert self.last_sent is not None
         om, rm = self.last_sent
+        if self.unlearned and self.last_final is not None and self.last_final is not self.last_sent:
+            # the ended episode's final step may be what a restarted learner misses (its reward
+            # went to the process that was killed): send it again first
+            self.obs_pub.publish(self.last_final[0])
+            self.reward_pub.publish(self.last_final[1])
         self.obs_pub.publish(om)
         self.reward_pub.publish(rm)
         self.counters.resent += 1
@@ -280,7 +289,8 @@ class EnvBridge(LearnerNode):
     def status(self) -> tuple[int, str, dict[str, Any]]:
         level = 0
         msg = f"episode {self.episode}, step {self.step_t}"
-        if self.lock_step and self.awaiting is not None and time.monotonic() > self.deadline:
+        if self.lock_step and self.awaiting is not None and \
+                time.monotonic() - self.awaiting_since > self.settings.action_timeout:
             level, msg = 1, f"waiting for the action of step {self.awaiting}"
         if not self.started:
             level, msg = 1, "waiting for subscribers of observation and reward"

@@ -44,6 +44,7 @@ class Watch:
         self.lines: list[str] = []
         self.all: list[str] = []  # every level
         self.diag: dict[str, str] = {}
+        self.status: tuple[bytes, str] = (b"", "")
         # /rosout keeps its recent lines for late subscribers (transient local)
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -61,6 +62,7 @@ class Watch:
         for st in m.status:
             if st.hardware_id.endswith("/" + self.name):
                 self.diag = {kv.key: kv.value for kv in st.values}
+                self.status = (st.level, st.message)
 
     def count(self, fragment: str) -> int:
         return sum(fragment in line for line in self.lines)
@@ -290,6 +292,8 @@ def test_bridge_refuses_bad_actions_and_resends_after_a_timeout(ros):
     ros.wait(lambda: node.counters.resent >= 2 and len(obs) >= n + 2, what="re-sent observations")
     assert all(o[:2] == [0, 0] for o in obs) and watch.count("no action for step (0, 0) within 0.3 s")
     assert watch.count("no action for step") == 1  # throttled
+    ros.wait(lambda: watch.status == (b"\x01", "waiting for the action of step (0, 0)"),
+             what="WARN status on /diagnostics while waiting")
     # the real action then steps the env; a duplicate of it is counted and ignored
     peer.pub("action", act((0, 0), 1))
     ros.wait(lambda: node.step_t == 1, what="the env step")
