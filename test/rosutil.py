@@ -122,3 +122,46 @@ class Ros:
         for n in self.nodes:
             n.destroy_node()
         self.rclpy.try_shutdown(context=self.ctx)
+
+
+def _procs():
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            yield d
+
+
+def domain_node_pids(domain: int) -> list[int]:
+    """Pids of the node processes (``python -m feast_rl_ros.nodes.*``) on ROS domain ``domain``."""
+    pids = []
+    for d in _procs():
+        try:
+            cmd = (d / "cmdline").read_bytes()
+            env = (d / "environ").read_bytes()
+        except OSError:
+            continue
+        if b"feast_rl_ros.nodes." in cmd and f"ROS_DOMAIN_ID={domain}\0".encode() in env:
+            pids.append(int(d.name))
+    return pids
+
+
+def session_pids(sid: int) -> list[int]:
+    """Live (non-zombie) processes of session ``sid`` (a node is its own session leader)."""
+    out = []
+    for d in _procs():
+        try:
+            stat = (d / "stat").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2:].split()  # after "pid (comm) "
+        if fields[0] != "Z" and int(fields[3]) == sid:
+            out.append(int(d.name))
+    return out
+
+
+def alive(pid: int) -> bool:
+    """``pid`` exists and is not a zombie."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat[stat.rindex(")") + 2] != "Z"

@@ -23,7 +23,7 @@ from std_msgs.msg import Float64MultiArray
 from feast_rl_ros.core.checkpoint import load_arrays, load_with_fallback
 from feast_rl_ros.nodes.common import EPISODE_QOS
 from feast_rl_ros.pipeline import node_command
-from test.rosutil import ROOT, ros_env, stop, wait_for
+from test.rosutil import ROOT, alive, domain_node_pids, ros_env, session_pids, stop, wait_for
 
 pytestmark = pytest.mark.ros
 
@@ -119,46 +119,6 @@ class Nodes:
 
     def all_logs(self) -> str:
         return "\n".join(f"--- {p.name}\n{p.read_text()[-1500:]}" for p in sorted(self.tmp.glob("*.log")))
-
-
-def _session(sid: int) -> list[int]:
-    """Live (non-zombie) processes of session ``sid`` (a node is its own session leader)."""
-    out = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            stat = (d / "stat").read_text()
-        except OSError:
-            continue
-        fields = stat[stat.rindex(")") + 2:].split()  # after "pid (comm) "
-        if fields[0] != "Z" and int(fields[3]) == sid:
-            out.append(int(d.name))
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat[stat.rindex(")") + 2] != "Z"
-
-
-def _domain_nodes(domain: int) -> list[int]:
-    """Pids of the node processes on ROS domain ``domain`` (started by ``feast-rl pipeline``)."""
-    pids = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            cmd = (d / "cmdline").read_bytes()
-            env = (d / "environ").read_bytes()
-        except OSError:
-            continue
-        if b"feast_rl_ros.nodes." in cmd and f"ROS_DOMAIN_ID={domain}\0".encode() in env:
-            pids.append(int(d.name))
-    return pids
 
 
 def _saved_episodes(name: str, path: Path) -> int:
@@ -317,7 +277,7 @@ def _sigterm_and_restart(w: Watch, nodes: Nodes, victim: str) -> None:
     print(f"\nSIGTERM {victim}: exit code {p.returncode} after {time.monotonic() - t0:.2f} s;"
           f" its checkpoint has {saved} episode(s)")
     assert p.returncode == 0, nodes.log(victim)
-    assert _session(p.pid) == []
+    assert session_pids(p.pid) == []
     assert saved >= 1
     assert all(q.poll() is None for n, q in nodes.procs.items() if n != victim)
     nodes.start(victim)
@@ -358,7 +318,7 @@ def _pipeline(ros, tmp_path) -> tuple[subprocess.Popen, list[int], Path]:
     try:
         w.wait(lambda: len(w.episodes) >= 1 or p.poll() is not None, 60, "one episode")
         assert p.poll() is None, (tmp_path / "pipeline.err").read_text()
-        pids = _domain_nodes(d)
+        pids = domain_node_pids(d)
         assert len(pids) == 3, pids
     except BaseException:
         p.send_signal(signal.SIGINT)  # it stops its nodes
@@ -371,7 +331,7 @@ def _terminate(ros, p: subprocess.Popen, pids: list[int]) -> None:
     p.send_signal(signal.SIGTERM)
     try:
         wait_for(lambda: p.poll() is not None, 30, ros.spin, "the pipeline to exit on SIGTERM")
-        wait_for(lambda: not any(map(_alive, pids)), 30, ros.spin, "its nodes to exit")
+        wait_for(lambda: not any(map(alive, pids)), 30, ros.spin, "its nodes to exit")
     finally:
         if p.poll() is None:
             p.kill()
@@ -397,8 +357,8 @@ def terminated_pipeline(tmp_path_factory):
 
 def test_sigterm_of_pipeline_saves_every_node_and_leaves_no_process(terminated_pipeline):
     r = terminated_pipeline
-    assert [q for q in r.pids if _alive(q)] == []
-    assert [q for pid in r.pids for q in _session(pid)] == []
+    assert [q for q in r.pids if alive(q)] == []
+    assert [q for pid in r.pids for q in session_pids(pid)] == []
     for n in NODES:
         assert _saved_episodes(n, r.tmp / f"{n}.npz") >= 1, n
 

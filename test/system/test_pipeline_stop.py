@@ -8,30 +8,14 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
 pytest.importorskip("rclpy")
 
-from test.rosutil import ROOT, domain_id, ros_env
+from test.rosutil import ROOT, domain_id, domain_node_pids, ros_env
 
 pytestmark = pytest.mark.ros
-
-
-def _node_pids(domain: int) -> list[int]:
-    pids = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            cmd = (d / "cmdline").read_bytes()
-            env = (d / "environ").read_bytes()
-        except OSError:
-            continue
-        if b"feast_rl_ros.nodes." in cmd and f"ROS_DOMAIN_ID={domain}\0".encode() in env:
-            pids.append(int(d.name))
-    return pids
 
 
 def test_ctrl_c_stops_every_node(tmp_path):
@@ -48,11 +32,11 @@ def test_ctrl_c_stops_every_node(tmp_path):
         if "[env_bridge" in "".join(seen) and "[actor_critic] [INFO]" in line:
             break
         assert time.monotonic() < deadline, "".join(seen)
-    assert len(_node_pids(d)) == 3
+    assert len(domain_node_pids(d)) == 3
     p.send_signal(signal.SIGINT)
     rest = p.stderr.read()
     assert p.wait(timeout=30) == 130, rest
     assert "interrupted" in rest
-    assert _node_pids(d) == []
+    assert domain_node_pids(d) == []
     assert (out / "episodes.csv").read_text().startswith("seed,episode,length,return")
     assert os.path.isdir(out / "ros_log")
