@@ -70,7 +70,9 @@ def write_report(results: Path, out: Path, readme: Path | None = None,
     out.parent.mkdir(parents=True, exist_ok=True)
     figures = out.parent / "figures"
     figures.mkdir(exist_ok=True)
-    parts = [INTRO.format(results=results)]
+    from .claims import claims_text
+
+    parts = [INTRO.format(results=results), claims_text(results)]
     timing = ["| experiment | run | seconds (this call) | seconds to compute its runs |",
               "| --- | --- | ---: | ---: |"]
     for name in EXPERIMENTS:
