@@ -10,7 +10,7 @@ we measured, on which seeds, and whether the difference is significant:
 * the ablations' effects: is a variant significantly worse than the proposed model, in the paper
   (Student's t-test from its summary statistics, 30 runs each) and in ours (the same test
   between our runs); *reproduced* when both say the same;
-* Figs. 7-9 (learning curves, no numbers in the paper): the claims of the text about them,
+* Figs. 11-13 (learning curves, no numbers in the paper): the claims of the text about them,
   tested on the per-run mean of the last 100 of 1000 episodes.
 """
 
@@ -114,7 +114,7 @@ def ablation_claims(runs: Path) -> list[Claim]:
 
 
 def curve_claims(runs: Path) -> list[Claim]:
-    """The text's statements about Figs. 7-9 (section 4)."""
+    """The text's statements about Figs. 11-13 (section 4)."""
     out: list[Claim] = []
 
     def get(env: str, algo: str) -> np.ndarray | None:
@@ -134,13 +134,13 @@ def curve_claims(runs: Path) -> list[Claim]:
         out.append(Claim(fig, statement, claim if claim == "similar" else f"{a} better",
                          f"{a} {_fmt(x)} vs {b} {_fmt(y)}, {_seeds(x)}", p, verdict))
 
-    versus("Fig. 7", "mountain_car", "proposed", "tac",
+    versus("Fig. 11", "mountain_car", "proposed", "tac",
            "MountainCar: proposed and TAC reach similar final latency", "similar")
-    versus("Fig. 8", "cart_pole", "proposed", "tac",
+    versus("Fig. 12", "cart_pole", "proposed", "tac",
            "CartPole: proposed better than TAC on average", "better")
-    versus("Fig. 9", "acrobot", "proposed", "tac",
+    versus("Fig. 13", "acrobot", "proposed", "tac",
            "Acrobot: proposed significantly better than TAC", "better")
-    for fig, env in (("Fig. 7", "mountain_car"), ("Fig. 8", "cart_pole")):
+    for fig, env in (("Fig. 11", "mountain_car"), ("Fig. 12", "cart_pole")):
         x, y = get(env, "proposed"), get(env, "tac")
         if x is None or y is None:
             continue
@@ -154,7 +154,7 @@ def curve_claims(runs: Path) -> list[Claim]:
     if x is not None and all(v is not None for v in others.values()):
         stds = {a: float(v.std(ddof=1)) for a, v in others.items()}
         stable = all(x.std(ddof=1) < s for s in stds.values())
-        out.append(Claim("Fig. 8", "CartPole: PPO gives the most stable control over the 10 runs",
+        out.append(Claim("Fig. 12", "CartPole: PPO gives the most stable control over the 10 runs",
                          "PPO smallest spread", f"std over runs: PPO {x.std(ddof=1):.1f}, " +
                          ", ".join(f"{a} {s:.1f}" for a, s in stds.items()), None,
                          "reproduced" if stable else "not reproduced"))

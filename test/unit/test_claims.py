@@ -35,5 +35,5 @@ def test_curve_claims(tmp_path):
     _store(runs, "acrobot_proposed_10x1000", np.linspace(120, 140, 10), 100)
     _store(runs, "acrobot_tac_10x1000", np.full(10, 480.0), 100)
     c = curve_claims(runs)
-    assert [x.verdict for x in c] == ["reproduced"] and c[0].where == "Fig. 9"
-    assert "| Fig. 9 |" in markdown(c)
+    assert [x.verdict for x in c] == ["reproduced"] and c[0].where == "Fig. 13"
+    assert "| Fig. 13 |" in markdown(c)
