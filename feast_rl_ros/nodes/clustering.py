@@ -37,6 +37,7 @@ from .common import LATCHED_QOS, LOOP_QOS, Codec, LearnerNode, check_layout, inf
 from .settings import ClusteringNodeSettings
 
 MAX_BUFFER = 64
+MAX_AWAITING = 1024  # clustered steps awaiting their TD error (free-running: ~1 s at 1 kHz)
 
 
 class ClusteringNode(LearnerNode):
@@ -243,8 +244,9 @@ class ClusteringNode(LearnerNode):
         self.counters.steps += 1
         self.seq.advance(ob.key, ob.ended)
         self.awaiting_td[ob.key] = ob.ended
-        if len(self.awaiting_td) > MAX_BUFFER:
+        if len(self.awaiting_td) > MAX_AWAITING:  # given up on: counted as any TD error missed
             self.awaiting_td.pop(min(self.awaiting_td))
+            self.counters.extra["td_missed"] = self.counters.extra.get("td_missed", 0) + 1
 
     def _end_stale_episodes(self, key: P.Key) -> None:
         """Free-running: a new episode began before the TD error of the old one's end came."""

@@ -293,7 +293,8 @@ class EnvBridge(LearnerNode):
                 time.monotonic() - self.awaiting_since > self.settings.action_timeout:
             level, msg = 1, f"waiting for the action of step {self.awaiting}"
         if not self.started:
-            level, msg = 1, "waiting for subscribers of observation and reward"
+            level, msg = 1, ("waiting for the first sensor message" if self.robot is not None
+                             and self._ready() else "waiting for subscribers of observation and reward")
         return level, msg, {"episode": self.episode, "mean_length_last_100":
                             round(float(np.mean(self.lengths[-100:])), 2) if self.lengths else 0.0}
 
