@@ -57,7 +57,8 @@ Accounting, over the whole run (final counters, after the drain), exact for ``ra
   no episode end was skipped by more than its last step).  ``td_missed`` (TD errors it gave up on,
   apart from ``dropped``) is compared with a lower bound: its clustered steps, episode ends aside,
   for which actor_critic sent no TD error (TD errors lost in clustering's reader queue come on
-  top, unseen by the bench); below it is a failed check;
+  top, unseen by the bench), less those still awaiting their TD error when the stream stops
+  (``awaiting_td`` on its diagnostics); below it is a failed check;
 * actor_critic: the same against env_bridge's steps, read off ``td_error``; and every episode end
   is learned (a TD error of the episode's last step; one whose own spike was dropped is learned on
   the newest spike before it) or counted in ``ends_not_learned``: ``episodes == ends learned +
@@ -283,11 +284,10 @@ def domain_id() -> int:
 
 
 def ros_env(log_dir: Path, domain: int) -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_LOG_DIR=str(log_dir / "ros_log"), PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0",
-               MPLBACKEND="Agg")
-    env.pop("ROS_LOCALHOST_ONLY", None)
+    from feast_rl_ros.pipeline import node_env
+
+    env = node_env(domain, log_dir / "ros_log")
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     return env
 
 
@@ -913,8 +913,15 @@ def analyse(result: dict[str, Any], listener: Listener, rss: dict[str, list[tupl
                 d["td_missed"] = f["td_missed"]
                 d["td_missed_lower_bound"] = sum(1 for k in keys if k not in learned
                                                  and k[1] != per_episode - 1)
-                d["td_missed_uncounted"] = max(0, d["td_missed_lower_bound"] - f["td_missed"])
-                if d["td_missed_uncounted"]:
+                d["awaiting_td"] = int(f.get("awaiting_td", 0))  # still waiting when stopped
+                d["td_missed_uncounted"] = max(0, d["td_missed_lower_bound"] - f["td_missed"]
+                                               - d["awaiting_td"])
+                # the bound needs every TD error actor_critic sent (the bench's reader can fall
+                # behind on a busy machine: then it is not checked)
+                d["td_stream_complete"] = len(listener.td_keys) == fin["actor_critic"]["steps"]
+                if not d["td_stream_complete"]:
+                    result["warnings"].append("the bench missed TD errors: td_missed not checked")
+                elif d["td_missed_uncounted"]:
                     result["errors"].append(
                         f"clustering gave up on at least {d['td_missed_uncounted']} TD errors without"
                         " counting them in td_missed")

@@ -84,9 +84,10 @@ def ring_member(role: str, executor: str, seconds: float) -> int:
 
 
 def _env(domain: int, log_dir: str) -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_LOG_DIR=log_dir, PYTHONUNBUFFERED="1")
+    from feast_rl_ros.pipeline import node_env
+
+    env = node_env(domain, Path(log_dir))
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     return env
 
 

@@ -38,6 +38,21 @@ def _set_pdeathsig() -> None:  # runs in the child before exec: die with the par
         pass
 
 
+def node_env(domain_id: int, log_dir: Path | None = None) -> dict[str, str]:
+    """The environment of a node process: its ROS domain, localhost discovery unless the caller
+    set a range (``ROS_LOCALHOST_ONLY`` is deprecated and conflicts with it: removed), unbuffered
+    and uncoloured output, headless matplotlib, and its ROS logs in ``log_dir``."""
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env.update(PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0", MPLBACKEND="Agg")
+    if log_dir is not None:
+        Path(log_dir).mkdir(parents=True, exist_ok=True)
+        env["ROS_LOG_DIR"] = str(log_dir)
+    return env
+
+
 def node_command(name: str, params_file: Path, params: dict[str, Any]) -> list[str]:
     cmd = [sys.executable, "-m", f"feast_rl_ros.nodes.{name}", "--ros-args",
            "--params-file", str(params_file)]
@@ -89,15 +104,7 @@ class Pipeline:
         self._threads: list[threading.Thread] = []
 
     def env(self) -> dict[str, str]:
-        env = dict(os.environ)
-        env["ROS_DOMAIN_ID"] = str(self.domain_id)
-        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        env["PYTHONUNBUFFERED"] = "1"
-        env["RCUTILS_COLORIZED_OUTPUT"] = "0"
-        if self.log_dir is not None:
-            self.log_dir.mkdir(parents=True, exist_ok=True)
-            env["ROS_LOG_DIR"] = str(self.log_dir)
-        return env
+        return node_env(self.domain_id, self.log_dir)
 
     def start(self) -> None:
         env = self.env()

@@ -28,11 +28,10 @@ def domain_id() -> int:
 
 def ros_env(tmp: Path, domain: int) -> dict[str, str]:
     """Environment for a child ROS process: its own domain, localhost discovery, logs in ``tmp``."""
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_LOG_DIR=str(tmp / "ros_log"), PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0",
-               MPLBACKEND="Agg")
-    env.pop("ROS_LOCALHOST_ONLY", None)
+    from feast_rl_ros.pipeline import node_env
+
+    env = node_env(domain, tmp / "ros_log")
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     return env
 
 

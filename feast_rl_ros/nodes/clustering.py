@@ -306,7 +306,10 @@ class ClusteringNode(LearnerNode):
         r = self.stage.rates[:, 0]
         return 0, f"step {self.seq.last}", {"eta": float(r[0]), "eta_th": float(r[1]),
                                             "theta_open": float(r[2]),
-                                            "schedule_episode": int(self.stage.episode[0])}
+                                            "schedule_episode": int(self.stage.episode[0]),
+                                            # clustered steps (not an episode's last) whose TD
+                                            # error has not come (yet): not counted td_missed
+                                            "awaiting_td": sum(not e for e in self.awaiting_td.values())}
 
     # -- checkpoint ------------------------------------------------------------------------------
     def _save(self, path: Path) -> Path | None:
