@@ -98,6 +98,12 @@ class Ros:
         self.ex.add_node(node)
         return node
 
+    def remove(self, node) -> None:
+        """Stop and destroy ``node`` (a node "process" that ends within the test)."""
+        self.ex.remove_node(node)
+        self.nodes.remove(node)
+        node.destroy_node()
+
     def node(self, name: str):
         return self.add(self.rclpy.create_node(name, context=self.ctx))
 

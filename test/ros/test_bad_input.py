@@ -498,9 +498,7 @@ def test_damaged_checkpoint_falls_back_to_the_previous_good_one(ros, tmp_path):
     node.stage.layers[0].w[0, 0, 0, 0] = 0.75
     node.save_checkpoint()
     path.write_bytes(path.read_bytes()[:200])  # truncated (a disk fault)
-    ros.ex.remove_node(node)
-    ros.nodes.remove(node)
-    node.destroy_node()
+    ros.remove(node)
 
     n2 = clustering(ros, checkpoint_path=str(path))
     watch = Watch(peer, "clustering")  # /rosout keeps the lines logged before it matched
@@ -516,9 +514,7 @@ def test_damaged_checkpoint_falls_back_to_the_previous_good_one(ros, tmp_path):
     # both damaged: a clear refusal, nothing overwritten
     path.write_bytes(b"junk")
     previous(path).write_bytes(b"junk")
-    ros.ex.remove_node(n2)
-    ros.nodes.remove(n2)
-    n2.destroy_node()
+    ros.remove(n2)
     n3 = clustering(ros, checkpoint_path=str(path))
     peer.pub("env_info", env_info())
     ros.wait(lambda: n3.finished, what="refusal")

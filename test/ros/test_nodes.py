@@ -187,9 +187,7 @@ def test_checkpoint_save_service_and_wrong_shape(ros, tmp_path):
     bad = tmp_path / "bad.npz"
     save_arrays(bad, *clustering_state(other))
     before = bad.read_bytes()
-    ros.ex.remove_node(node)
-    ros.nodes.remove(node)
-    node.destroy_node()
+    ros.remove(node)
     n2 = clustering(ros, checkpoint_path=str(bad))
     peer.pub("env_info", env_info())
     ros.wait(lambda: n2.finished, what="refusal")
