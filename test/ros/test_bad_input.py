@@ -7,7 +7,6 @@ message afterwards is answered as usual.  The log line is read back from ``/roso
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
@@ -19,7 +18,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Log
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64MultiArray, Int64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Float64MultiArray, Int64MultiArray, MultiArrayDimension
 
 from feast_rl_ros.core.params import ParamError
 from feast_rl_ros.nodes import protocol as P
@@ -27,7 +26,16 @@ from feast_rl_ros.nodes.actor_critic import ActorCriticNode
 from feast_rl_ros.nodes.clustering import ClusteringNode
 from feast_rl_ros.nodes.common import floats, ints, layout
 from feast_rl_ros.nodes.env_bridge import EnvBridge
-from test.ros.test_nodes import CP_HIGH, CP_LOW, Peer, clustering, env_info, obs_msg
+from test.ros.test_nodes import (
+    CP_HIGH,
+    CP_LOW,
+    Peer,
+    actor_critic_loop,
+    clustering,
+    clustering_loop,
+    env_info,
+    obs_msg,
+)
 
 pytestmark = pytest.mark.ros
 MODES = ["lock_step", "free_running"]
@@ -95,14 +103,8 @@ def check_case(ros, node, watch: Watch, send, name: str, fragment: str, state, r
 
 # -- clustering: observations and TD errors -----------------------------------------------------
 def _clustering_peer(ros, timing, **params):
-    node = clustering(ros, timing=timing, diagnostics_period=0.05, **params)
-    peer = Peer(ros, {"env_info": String, "observation": Float64MultiArray,
-                      "td_error": Float64MultiArray}, {"spikes": Int64MultiArray})
-    watch = Watch(peer, "clustering")
-    peer.pub("env_info", env_info())
-    ros.wait(lambda: node.stage is not None, what="stage")
-    peer.ready("spikes")
-    return node, peer, watch
+    node, peer = clustering_loop(ros, timing=timing, diagnostics_period=0.05, **params)
+    return node, peer, Watch(peer, "clustering")  # /rosout keeps the lines logged before
 
 
 def _layers(node):
@@ -210,17 +212,8 @@ def test_reject_needs_free_running(ros):
 
 # -- actor_critic: spikes and rewards ----------------------------------------------------------
 def _ac_peer(ros, timing):
-    node = ros.add(ActorCriticNode(context=ros.ctx, parameter_overrides=[
-        Parameter("timing", value=timing), Parameter("diagnostics_period", value=0.05)]))
-    peer = Peer(ros, {"env_info": String, "clustering_info": String, "spikes": Int64MultiArray,
-                      "reward": Float64MultiArray},
-                {"td_error": Float64MultiArray, "action": Int64MultiArray})
-    watch = Watch(peer, "actor_critic")
-    peer.pub("env_info", env_info())
-    peer.pub("clustering_info", String(data=json.dumps({"n_hidden": 10})))
-    ros.wait(lambda: node.stage is not None, what="stage")
-    peer.ready("td_error", "action")
-    return node, peer, watch
+    node, peer = actor_critic_loop(ros, timing=timing, diagnostics_period=0.05)
+    return node, peer, Watch(peer, "actor_critic")
 
 
 def _ac_state(node):
@@ -489,10 +482,7 @@ def test_damaged_checkpoint_falls_back_to_the_previous_good_one(ros, tmp_path):
     from feast_rl_ros.core.checkpoint import load_arrays, previous
 
     path = tmp_path / "c.npz"
-    node = clustering(ros, checkpoint_path=str(path))
-    peer = Peer(ros, {"env_info": String}, {})
-    peer.pub("env_info", env_info())
-    ros.wait(lambda: node.stage is not None, what="stage")
+    node, peer = clustering_loop(ros, checkpoint_path=str(path))
     node.stage.layers[0].w[0, 0, 0, 0] = 0.25
     node.save_checkpoint()
     node.stage.layers[0].w[0, 0, 0, 0] = 0.75

@@ -72,6 +72,31 @@ def clustering(ros, **params):
     return ros.add(ClusteringNode(context=ros.ctx, parameter_overrides=over))
 
 
+def clustering_loop(ros, **params):
+    """A clustering node that knows the env, and a peer with its loop topics, discovered."""
+    node = clustering(ros, **params)
+    peer = Peer(ros, {"env_info": String, "observation": Float64MultiArray,
+                      "td_error": Float64MultiArray}, {"spikes": Int64MultiArray})
+    peer.pub("env_info", env_info())
+    ros.wait(lambda: node.stage is not None, what="stage")
+    peer.ready("spikes")
+    return node, peer
+
+
+def actor_critic_loop(ros, n_actions=(2,), **params):
+    """An actor-critic node that knows the env and the hidden layer (10), and its peer."""
+    node = ros.add(ActorCriticNode(context=ros.ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()]))
+    peer = Peer(ros, {"env_info": String, "clustering_info": String, "spikes": Int64MultiArray,
+                      "reward": Float64MultiArray},
+                {"td_error": Float64MultiArray, "action": Int64MultiArray})
+    peer.pub("env_info", env_info(n_actions=n_actions))
+    peer.pub("clustering_info", String(data=json.dumps({"n_hidden": 10})))
+    ros.wait(lambda: node.stage is not None, what="stage")
+    peer.ready("td_error", "action")
+    return node, peer
+
+
 def test_parameters_have_descriptors_and_reject_bad_values(ros):
     node = clustering(ros, theta_open=0.005)
     peer = Peer(ros, {}, {})
@@ -109,12 +134,7 @@ def test_parameters_have_descriptors_and_reject_bad_values(ros):
 
 
 def test_clustering_lock_step_order_and_rejections(ros):
-    node = clustering(ros)
-    peer = Peer(ros, {"env_info": String, "observation": Float64MultiArray,
-                      "td_error": Float64MultiArray}, {"spikes": Int64MultiArray})
-    peer.pub("env_info", env_info())
-    ros.wait(lambda: node.stage is not None, what="stage")
-    peer.ready("spikes")
+    node, peer = clustering_loop(ros)
     td = layout(P.TD_ERROR, 3)
     peer.pub("observation", obs_msg((0, 0), [0.1, 0.0, 0.0, 0.0]))
     peer.pub("observation", obs_msg((0, 1), [0.2, 0.0, 0.0, 0.0]))  # held until TD of (0, 0)
@@ -141,14 +161,7 @@ def test_clustering_lock_step_order_and_rejections(ros):
 
 
 def test_actor_critic_joins_spikes_and_rewards(ros):
-    node = ros.add(ActorCriticNode(context=ros.ctx))
-    peer = Peer(ros, {"env_info": String, "clustering_info": String, "spikes": Int64MultiArray,
-                      "reward": Float64MultiArray},
-                {"td_error": Float64MultiArray, "action": Int64MultiArray})
-    peer.pub("env_info", env_info(n_actions=(2, 3)))
-    peer.pub("clustering_info", String(data=json.dumps({"n_hidden": 10})))
-    ros.wait(lambda: node.stage is not None, what="stage")
-    peer.ready("td_error", "action")
+    node, peer = actor_critic_loop(ros, n_actions=(2, 3))
     sp, rw = layout(P.SPIKES, 3), layout(P.REWARD, 5)
     peer.pub("spikes", ints(sp, [0, 0, 4]))
     for _ in range(10):
@@ -172,10 +185,7 @@ def test_actor_critic_joins_spikes_and_rewards(ros):
 
 def test_checkpoint_save_service_and_wrong_shape(ros, tmp_path):
     path = tmp_path / "c.npz"
-    node = clustering(ros, checkpoint_path=str(path))
-    peer = Peer(ros, {"env_info": String}, {})
-    peer.pub("env_info", env_info())
-    ros.wait(lambda: node.stage is not None, what="stage")
+    node, peer = clustering_loop(ros, checkpoint_path=str(path))
     node.stage.layers[0].w[0, 0, 0, 0] = 0.123
     cli = peer.node.create_client(Trigger, "/clustering/save")
     res = ros.call(cli, Trigger.Request())
@@ -224,12 +234,7 @@ def test_layer_state_and_markers(ros):
 
 def test_periodic_checkpoint_after_each_episode(ros, tmp_path):
     path = tmp_path / "p.npz"
-    node = clustering(ros, checkpoint_path=str(path), checkpoint_every=1)
-    peer = Peer(ros, {"env_info": String, "observation": Float64MultiArray,
-                      "td_error": Float64MultiArray}, {"spikes": Int64MultiArray})
-    peer.pub("env_info", env_info())
-    ros.wait(lambda: node.stage is not None, what="stage")
-    peer.ready("spikes")
+    _, peer = clustering_loop(ros, checkpoint_path=str(path), checkpoint_every=1)
     td = layout(P.TD_ERROR, 3)
     peer.pub("observation", obs_msg((0, 0), [0.1, 0.0, 0.0, 0.0]))
     ros.wait(lambda: len(peer.got["spikes"]) == 1, what="spike 1")
@@ -245,14 +250,7 @@ def test_periodic_checkpoint_after_each_episode(ros, tmp_path):
 def test_actor_critic_goes_on_when_a_step_is_lost_for_good(ros):
     """A spike of a later step that comes twice means the expected step is gone (its clustering
     node was restarted): the actor-critic goes on from the later step instead of waiting."""
-    node = ros.add(ActorCriticNode(context=ros.ctx))
-    peer = Peer(ros, {"env_info": String, "clustering_info": String, "spikes": Int64MultiArray,
-                      "reward": Float64MultiArray},
-                {"td_error": Float64MultiArray, "action": Int64MultiArray})
-    peer.pub("env_info", env_info())
-    peer.pub("clustering_info", String(data=json.dumps({"n_hidden": 10})))
-    ros.wait(lambda: node.stage is not None, what="stage")
-    peer.ready("td_error", "action")
+    node, peer = actor_critic_loop(ros)
     sp, rw = layout(P.SPIKES, 3), layout(P.REWARD, 5)
     peer.pub("reward", floats(rw, P.encode_reward((0, 0), 0.0, False, False)))
     peer.pub("spikes", ints(sp, [0, 0, 1]))
