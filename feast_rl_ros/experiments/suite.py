@@ -227,6 +227,44 @@ def exp_ablation(env: str, out: Path, scale: Scale) -> str:
             + f"\n\n![ablation](ablation_{env}.png)\n")
 
 
+TD_SWEEP = {  # eta_td variants under the ablation protocol; reference: eta_td = 0
+    "cart_pole": {
+        "eta_td 0 (no_td)": ("no_td", {"clustering": {"eta_td": 0.0}}),
+        "eta_td 0.01, decaying": ("td_0.01", {"clustering": {"eta_td": 0.01}}),
+        "eta_td 0.1, decaying (preset)": ("proposed", {}),
+        "eta_td 0.1, constant (Table 3 as printed)": (
+            "td_0.1_constant", {"clustering": {"eta_td_decay_factor": 1.0}}),
+    },
+    "acrobot": {
+        "eta_td 0 (no_td)": ("no_td", {"clustering": {"eta_td": 0.0}}),
+        "eta_td 1e-4 (preset)": ("proposed", {}),
+        "eta_td 1e-3": ("td_0.001", {"clustering": {"eta_td": 1e-3}}),
+        "eta_td 1e-2 (Table 3)": ("td_0.01", {"clustering": {"eta_td": 1e-2}}),
+    },
+}
+
+
+def exp_td_modulation(out: Path, scale: Scale) -> str:
+    """Does TD modulation (eqs. 13-14) help at any rate?  eta_td variants of the CartPole and
+    Acrobot presets, 30 runs x 2000 episodes each (the ablations' protocol; the runs of eta_td =
+    0 and of the preset are the ablations' own), each tested against eta_td = 0."""
+    parts = ["Average latency over the last"
+             f" {scale.ablation_last} of {scale.ablation_episodes} episodes, {scale.ablation_seeds}"
+             " runs each (seeds from 0); Student's unpaired t-test of each eta_td against eta_td ="
+             " 0 at 95 % (higher is better for CartPole, lower for Acrobot)."]
+    for env, variants in TD_SWEEP.items():
+        runs = {}
+        for label, (name, ov) in variants.items():
+            r = run_algo(env, "proposed", scale, out, seeds=scale.ablation_seeds,
+                         episodes=scale.ablation_episodes, overrides=ov, preset=env,
+                         tag=f"ablation_{env}_{name}_{scale.ablation_seeds}x{scale.ablation_episodes}")
+            runs[label] = run_means(r.matrix(), scale.ablation_last)
+        ref, *others = runs
+        rows = compare(runs[ref], {k: runs[k] for k in others}, reference_name=ref)
+        parts.append(f"### {env}\n\n" + markdown(rows))
+    return "\n\n".join(parts) + "\n"
+
+
 def exp_toy(out: Path, scale: Scale) -> str:
     import matplotlib
 
@@ -291,6 +329,7 @@ EXPERIMENTS: dict[str, Callable[[Path, Scale], str]] = {
     "states": exp_states,
     "ablation_cart_pole": lambda out, s: exp_ablation("cart_pole", out, s),
     "ablation_acrobot": lambda out, s: exp_ablation("acrobot", out, s),
+    "td_modulation": exp_td_modulation,
     "toy": exp_toy,
     "compute": exp_compute,
 }
