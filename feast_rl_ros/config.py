@@ -65,10 +65,6 @@ def known_keys() -> set[str]:
     return {k for name in NODE_SECTIONS for c in SECTIONS[name] for k in param_fields(c)}
 
 
-def _known_anywhere(key: str) -> bool:
-    return is_ros_builtin(key) or key in known_keys()
-
-
 @dataclass
 class Preset:
     """A validated preset: the settings of each node, plus where they came from."""
@@ -155,55 +151,6 @@ def read_sections(path: Path) -> dict[str, dict[str, Any]]:
     if stray:
         raise PresetError(f"{path}: unknown key(s) {stray} in section '/**'")
     return out
-
-
-def _section_matches(key: str, fqn: str) -> bool:
-    """Whether the parameter-file section ``key`` applies to the node ``fqn`` (``/ns/name``):
-    ``name``, ``/ns/name``, or a pattern with ``*`` (one name) and ``**`` (any names)."""
-    import re
-
-    key = key if key.startswith("/") else "/" + key
-    if "*" not in key:
-        return key == fqn or key == "/" + fqn.rsplit("/", 1)[-1]
-    pat = "".join("(/[^/]+)*" if part == "/**" else "[^/]*" if part == "*" else re.escape(part)
-                  for part in re.split(r"(/\*\*|\*)", key))
-    return re.fullmatch(pat, fqn) is not None
-
-
-def check_params_file(path: str | os.PathLike, kind: str, fqn: str) -> dict[str, Any]:
-    """Validate the sections of a ROS parameter file that apply to node ``fqn`` (one of the
-    pipeline's nodes, ``kind``), before the node starts: unknown keys, wrong types and
-    out-of-range values raise :class:`PresetError` naming the key and the file.  Sections for
-    other nodes are left alone (a robot's parameter file configures many nodes); keys of a
-    wildcard section need only be known to one of the pipeline's nodes.  Returns the merged
-    values for this node."""
-    p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text())
-    except OSError as exc:
-        raise PresetError(f"{p}: cannot read the parameter file: {exc}") from None
-    except yaml.YAMLError as exc:
-        raise PresetError(f"{p}: not valid YAML: {exc}") from None
-    if not isinstance(data, dict):
-        raise PresetError(f"{p}: expected a mapping of node names to 'ros__parameters'")
-    values: dict[str, Any] = {}
-    mine = {k for c in SECTIONS[kind] for k in param_fields(c)}
-    for node, body in data.items():
-        if not _section_matches(str(node), fqn):
-            continue
-        if not isinstance(body, dict) or "ros__parameters" not in body or \
-                not isinstance(body["ros__parameters"] or {}, dict):
-            raise PresetError(f"{p}: section '{node}' must contain a 'ros__parameters' mapping")
-        params = body["ros__parameters"] or {}
-        wild = "*" in str(node)
-        bad = sorted(k for k in params if not (_known_anywhere(k) if wild else
-                                               (k in mine or is_ros_builtin(k))))
-        if bad:
-            raise PresetError(f"{p}: unknown key(s) {bad} in section '{node}' for node {fqn};"
-                              f" known keys: {sorted(mine)}")
-        values.update({k: v for k, v in params.items() if k in mine})
-    build_section(kind, values, str(p))
-    return values
 
 
 def build_section(name: str, values: dict[str, Any], where: str) -> list[Any]:

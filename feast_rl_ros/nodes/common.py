@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import array
 import dataclasses
+import itertools
 import math
 import re
 import signal
@@ -431,37 +432,9 @@ def make_executor(kind: str, context: Any = None) -> Any:
     return SingleThreadedExecutor(context=context)
 
 
-def preflight(kind: str, args: list[str]) -> None:
-    """Check every ``--params-file`` of the command line against node ``kind``'s parameters
-    before the node exists: a bad file stops the start with an error naming key and file
-    (:func:`feast_rl_ros.config.check_params_file`).  Follows ``-r __node:=`` and ``__ns:=``."""
-    from ..config import check_params_file
-
-    files: list[str] = []
-    name, ns = kind, ""
-    in_ros = False
-    it = iter(args)
-    for a in it:
-        if a == "--ros-args":
-            in_ros = True
-        elif a == "--":
-            in_ros = False
-        elif in_ros and a == "--params-file":
-            files.append(next(it, ""))
-        elif in_ros and a in ("-r", "--remap"):
-            rule = next(it, "")
-            target, sep, rest = rule.partition(":")
-            if sep and not rest.startswith("="):  # "node:rule" applies to that node only
-                if target != kind:
-                    continue
-                rule = rest
-            if rule.startswith(("__node:=", "__name:=")):
-                name = rule.split(":=", 1)[1]
-            elif rule.startswith("__ns:="):
-                ns = rule.split(":=", 1)[1].rstrip("/")
-    fqn = f"{ns if ns.startswith('/') or not ns else '/' + ns}/{name}"
-    for f in files:
-        check_params_file(f, kind, fqn)
+def params_files(args: list[str]) -> list[str]:
+    """The ``--params-file`` paths of a ROS command line (for error messages)."""
+    return [b for a, b in itertools.pairwise(args) if a == "--params-file"]
 
 
 def run(factory: Callable[[], LearnerNode], args: list[str] | None = None) -> int:
@@ -480,12 +453,12 @@ def run(factory: Callable[[], LearnerNode], args: list[str] | None = None) -> in
     executor = None
     try:
         try:
-            kind = getattr(factory, "NODE", None)
-            if kind is not None:
-                preflight(kind, args)
             node = factory()
-        except (ParamError, ValueError) as exc:
-            print(f"[FATAL] {exc}", file=sys.stderr, flush=True)
+        except (ParamError, ValueError) as exc:  # before any learning: name the files too
+            files = params_files(args)
+            where = f" (parameter file{'s' if len(files) > 1 else ''}: {', '.join(files)})" \
+                if files else ""
+            print(f"[FATAL] {exc}{where}", file=sys.stderr, flush=True)
             return 2
         executor = make_executor(node.settings.executor)
         executor.add_node(node)

@@ -458,10 +458,15 @@ def test_actor_critic_wrong_step_spikes_and_rewards(ros, timing):
 
 # -- parameter files and checkpoints --------------------------------------------------------------
 @pytest.mark.parametrize("node_name, body, fragment", [
-    ("clustering", "clustering:\n  ros__parameters:\n    etaa: 0.1\n", "unknown key(s) ['etaa']"),
-    ("actor_critic", "/**:\n  ros__parameters:\n    gamma: fast\n", "'gamma' must be a number"),
+    ("clustering", "clustering:\n  ros__parameters:\n    etaa: 0.1\n",
+     "unknown parameter(s) ['etaa'] for node clustering"),
+    ("actor_critic", "/**:\n  ros__parameters:\n    gamma: fast\n",
+     "parameter 'gamma' of actor_critic: Trying to set parameter 'gamma' to 'fast'"),
     ("env_bridge", "env_bridge:\n  ros__parameters:\n    action_timeout: -1.0\n",
-     "'action_timeout' must be >= 0.01"),
+     "Parameter action_timeout out of range Min: 0.01"),
+    # the checks see every file and -p together (a file's setting may need another's)
+    ("clustering", "clustering:\n  ros__parameters:\n    out_of_range: reject\n",
+     "'out_of_range: reject' needs timing 'free_running'"),
 ])
 def test_bad_parameter_file_stops_the_node_before_it_starts(tmp_path, node_name, body, fragment):
     import subprocess
@@ -475,7 +480,27 @@ def test_bad_parameter_file_stops_the_node_before_it_starts(tmp_path, node_name,
                         "--params-file", str(f)], env=ros_env(tmp_path, domain_id()),
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2, p.stderr
-    assert fragment in p.stderr and str(f) in p.stderr, p.stderr
+    assert "[FATAL]" in p.stderr and fragment in p.stderr, p.stderr
+    assert f"(parameter file: {f})" in p.stderr, p.stderr
+
+
+def test_settings_from_several_parameter_files_and_overrides_are_checked_together(tmp_path):
+    """out_of_range: reject is valid with timing free_running set in another file or by -p."""
+    import subprocess
+    import sys
+
+    from test.rosutil import domain_id, ros_env
+
+    a, b = tmp_path / "a.yaml", tmp_path / "b.yaml"
+    a.write_text("clustering:\n  ros__parameters:\n    out_of_range: reject\n")
+    b.write_text("/**:\n  ros__parameters:\n    timing: free_running\n    etaa: 1.0\n")
+    for extra in (["--params-file", str(b)], ["-p", "timing:=free_running", "-p", "etaa:=1.0"]):
+        p = subprocess.run([sys.executable, "-m", "feast_rl_ros.nodes.clustering", "--ros-args",
+                            "--params-file", str(a), *extra], env=ros_env(tmp_path, domain_id()),
+                           capture_output=True, text=True, timeout=60)
+        # the combination is accepted; the typo 'etaa' (in either place) is what stops the node
+        assert p.returncode == 2 and "unknown parameter(s) ['etaa']" in p.stderr, p.stderr
+        assert "needs timing" not in p.stderr, p.stderr
 
 
 def test_damaged_checkpoint_falls_back_to_the_previous_good_one(ros, tmp_path):
