@@ -68,6 +68,8 @@ class ClusteringStage:
                              " observation")
         self._low = np.asarray(cfg.obs_low, dtype=np.float64) if cfg.obs_low else None
         self._high = np.asarray(cfg.obs_high, dtype=np.float64) if cfg.obs_high else None
+        self.bounds = (self._low, self._high) if self._low is not None else None
+        """(obs_low, obs_high) as arrays, the range eq. 1 maps to [0, 1]; None: no scaling."""
         self.shapes: list[tuple[int, int, int]] = []  # (groups, neurons, input dim) per layer
         groups, dim = (obs_dim, 1) if cfg.per_dimension else (1, obs_dim)
         for n in cfg.n_neurons:

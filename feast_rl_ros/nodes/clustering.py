@@ -53,7 +53,7 @@ class ClusteringNode(LearnerNode):
         self.lock_step = self.settings.timing == "lock_step"
         self.stage: Any = None
         self.bounds: tuple[list[float], list[float]] | None = None
-        self._bounds: tuple[Any, Any] = (None, None)  # effective obs_low/obs_high (arrays)
+        self._range: tuple[Any, Any] | None = None  # observation values beyond: out of range
         self.seq = P.Sequencer()
         self.buffer: dict[P.Key, P.Observation] = {}
         self.awaiting_td: dict[P.Key, bool] = {}   # processed steps whose TD error is due -> ended
@@ -112,7 +112,6 @@ class ClusteringNode(LearnerNode):
                 return
             self.get_logger().info(f"restored {used} (episode {int(stage.episode[0])})")
         self.stage = stage
-        self._set_bounds(cfg)
         self.destroy_subscription(self._info_sub)  # read once: keep the executor's wait set small
         self._c_obs = Codec(self._Float64MultiArray, P.OBSERVATION.format(dim), 4 + dim)
         if len(stage.layers) > 1:
@@ -139,8 +138,6 @@ class ClusteringNode(LearnerNode):
                 m = deserialize_message(msg, self._Float64MultiArray)
                 data = check_layout(m, P.OBSERVATION.format(len(m.data) - 4))
             ob = P.decode_observation(data, self.stage.obs_dim if self.stage is not None else None)
-            if self.stage is not None:
-                ob = self._check_range(ob)
         except P.ProtocolError as exc:
             self.reject(exc)
             return
@@ -174,14 +171,17 @@ class ClusteringNode(LearnerNode):
         [obs_low, obs_high] is counted ``out_of_range``, then clipped to the bounds or rejected
         (``out_of_range``); values inside the margin go to the layers as they are (eq. 1 scales
         and clips them)."""
-        lo, hi = self._bounds
-        if lo is None:
+        if self.stage.bounds is None:
             return ob
+        if self._range is None:
+            lo, hi = self.stage.bounds
+            m = self.settings.out_of_range_margin * (hi - lo)
+            self._range = (lo - m, hi + m)
         x = np.asarray(ob.x, dtype=np.float64)
-        m = self.settings.out_of_range_margin * (hi - lo)
-        far = (x < lo - m) | (x > hi + m)
+        far = (x < self._range[0]) | (x > self._range[1])
         if not far.any():
             return ob
+        lo, hi = self.stage.bounds
         self.counters.extra["out_of_range"] = self.counters.extra.get("out_of_range", 0) + 1
         i = int(np.flatnonzero(far)[0])
         what = (f"observation {ob.key}: x[{i}] = {x[i]:.6g} is more than"
@@ -220,17 +220,15 @@ class ClusteringNode(LearnerNode):
         p = self.take_pending()
         if "cfg" in p and self.stage is not None:
             self.stage.reconfigure(self._effective(self.cfg))
-            self._set_bounds(self._effective(self.cfg))
-
-    def _set_bounds(self, cfg: ClusteringConfig) -> None:
-        self._bounds = (np.asarray(cfg.obs_low, dtype=np.float64),
-                        np.asarray(cfg.obs_high, dtype=np.float64)) if cfg.obs_low else (None, None)
+        if "settings" in p:
+            self._range = None  # out_of_range_margin may have changed
 
     def _cluster(self, ob: P.Observation) -> None:
         self._apply_pending()
         try:
+            ob = self._check_range(ob)  # once per step taken (not per re-sent copy)
             winner = int(self.stage.step(np.asarray([ob.x]))[0])
-        except ValueError as exc:
+        except ValueError as exc:  # ProtocolError is one
             self.reject(exc)
             return
         e, t = ob.key

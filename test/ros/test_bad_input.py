@@ -177,6 +177,9 @@ def test_far_out_of_range_observation_is_clipped_by_default(ros):
     peer.pub("observation", obs_msg((0, 0), [1e6, 0.0, 0.0, 0.0]))  # 2.4 + 4.8 * 1.0 < 1e6
     ros.wait(lambda: peer.got["spikes"], what="the spike of the clipped observation")
     assert node.counters.extra["out_of_range"] == 1 and node.counters.rejected == 0
+    peer.pub("observation", obs_msg((0, 0), [1e6, 0.0, 0.0, 0.0]))  # re-sent after a timeout
+    ros.wait(lambda: node.counters.duplicate == 1, what="the re-sent copy")
+    assert node.counters.extra["out_of_range"] == 1  # counted once per step, not per copy
     ros.wait(lambda: watch.count("range widths outside") > n, what="log line")
     assert "clipped to the bounds" in watch.lines[-1] and "x[0] = 1e+06" in watch.lines[-1]
     # clipped: the winner moved towards x = obs_high, as for an observation at the bound
