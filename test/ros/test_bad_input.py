@@ -321,14 +321,12 @@ def test_unknown_override_is_refused_before_the_node_starts(ros):
     ros.add(ActorCriticNode(context=ros.ctx, parameter_overrides=[Parameter("eta", value=0.1)]))
 
 
-def test_warnings_are_throttled_per_kind_and_count_the_quiet_ones(ros, monkeypatch):
-    import feast_rl_ros.nodes.common as common
-
+def test_warnings_are_throttled_per_kind_and_count_the_quiet_ones(ros):
     node = clustering(ros)
     peer = Peer(ros, {}, {})
     watch = Watch(peer, "clustering")
     now = [1000.0]
-    monkeypatch.setattr(common.time, "monotonic", lambda: now[0])
+    node._clock = lambda: now[0]  # the throttle's clock only: the test's waits keep real time
     for n in (6, 9, 6):
         node.reject(f"observation: {n} values, expected 8")
     node.reject("observation: contains NaN or infinity (value 4 is nan)")  # another kind
