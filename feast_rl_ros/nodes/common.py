@@ -205,7 +205,7 @@ class LearnerNode(Node):
         self.draining = False  # shutting down: finish the current step, start no new one
         self._outbox: dict[Any, list[Any]] = {}
         self._warned: dict[str, tuple[float, int]] = {}
-        self._clock: Callable[[], float] = time.monotonic  # of the warning throttle (tests set it)
+        self._warn_clock: Callable[[], float] = time.monotonic  # of the warning throttle (tests set it)
         self._matched: set[Any] = set()
 
     # -- parameters ---------------------------------------------------------------------------
@@ -296,7 +296,7 @@ class LearnerNode(Node):
         problem (the text with its numbers taken out), so a burst of one fault does not hide
         another; the next line of a kind says how many were not logged."""
         kind = _NUMBER.sub("#", text)
-        now = self._clock()
+        now = self._warn_clock()
         last, quiet = self._warned.get(kind, (-math.inf, 0))
         if now - last < period:
             self._warned[kind] = (last, quiet + 1)

@@ -326,7 +326,7 @@ def test_warnings_are_throttled_per_kind_and_count_the_quiet_ones(ros):
     peer = Peer(ros, {}, {})
     watch = Watch(peer, "clustering")
     now = [1000.0]
-    node._clock = lambda: now[0]  # the throttle's clock only: the test's waits keep real time
+    node._warn_clock = lambda: now[0]  # the throttle's clock only: the test's waits keep real time
     for n in (6, 9, 6):
         node.reject(f"observation: {n} values, expected 8")
     node.reject("observation: contains NaN or infinity (value 4 is nan)")  # another kind
