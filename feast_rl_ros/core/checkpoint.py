@@ -58,6 +58,7 @@ def save_arrays(path: str | os.PathLike, arrays: dict[str, np.ndarray], meta: di
             os.fsync(fh.fileno())
         _rotate(path)
         os.replace(tmp, path)
+        _GOOD[str(path)] = _identity(path)
         dfd = os.open(path.parent, os.O_RDONLY)
         try:
             os.fsync(dfd)
@@ -81,15 +82,25 @@ def exists(path: str | os.PathLike) -> bool:
     return Path(path).is_file() or previous(path).is_file()
 
 
+_GOOD: dict[str, tuple[int, int, int]] = {}  # path -> (inode, mtime, size) of a file known good
+
+
+def _identity(path: Path) -> tuple[int, int, int]:
+    st = path.stat()
+    return st.st_ino, st.st_mtime_ns, st.st_size
+
+
 def _rotate(path: Path) -> None:
     """Keep the current file as the previous one, if it is a good checkpoint: a damaged file
-    never replaces the last good one.  Hard-linked, so ``path`` exists at every moment."""
+    never replaces the last good one.  Hard-linked, so ``path`` exists at every moment.  A file
+    this process wrote (and nobody changed since) is known good; any other is verified."""
     if not path.is_file():
         return
-    try:
-        load_arrays(path)
-    except CheckpointError:
-        return
+    if _GOOD.get(str(path)) != _identity(path):
+        try:
+            load_arrays(path)
+        except CheckpointError:
+            return
     prev = previous(path)
     link = prev.with_name(f".{prev.name}.{os.getpid()}.tmp")
     try:
