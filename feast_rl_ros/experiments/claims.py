@@ -23,9 +23,10 @@ import numpy as np
 
 from . import paper
 from .runner import read_csv
+from .stats import run_means
+from .suite import HIGHER_IS_BETTER as HIGHER
 
 ALPHA = 0.05
-HIGHER = {"cart_pole": True, "acrobot": False, "mountain_car": False}
 
 
 @dataclass
@@ -42,7 +43,7 @@ def _means(runs: Path, tag: str, last: int) -> np.ndarray | None:
     path = runs / f"{tag}.csv"
     if not path.exists():
         return None
-    return read_csv(path).matrix()[:, -last:].mean(axis=1)
+    return run_means(read_csv(path).matrix(), last)
 
 
 def _fmt(x: np.ndarray) -> str:

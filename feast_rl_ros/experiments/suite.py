@@ -227,17 +227,18 @@ def exp_ablation(env: str, out: Path, scale: Scale) -> str:
             + f"\n\n![ablation](ablation_{env}.png)\n")
 
 
-TD_SWEEP = {  # eta_td variants under the ablation protocol; reference: eta_td = 0
+TD_SWEEP = {  # eta_td variants under the ablation protocol; reference: eta_td = 0 (the
+    # ablations' own no_td and proposed runs, the same settings under the same cache tags)
     "cart_pole": {
-        "eta_td 0 (no_td)": ("no_td", {"clustering": {"eta_td": 0.0}}),
+        "eta_td 0 (no_td)": ("no_td", ABLATIONS["cart_pole"]["no_td"][1]),
         "eta_td 0.01, decaying": ("td_0.01", {"clustering": {"eta_td": 0.01}}),
-        "eta_td 0.1, decaying (preset)": ("proposed", {}),
+        "eta_td 0.1, decaying (preset)": ("proposed", ABLATIONS["cart_pole"]["proposed"][1]),
         "eta_td 0.1, constant (Table 3 as printed)": (
             "td_0.1_constant", {"clustering": {"eta_td_decay_factor": 1.0}}),
     },
     "acrobot": {
-        "eta_td 0 (no_td)": ("no_td", {"clustering": {"eta_td": 0.0}}),
-        "eta_td 1e-4 (preset)": ("proposed", {}),
+        "eta_td 0 (no_td)": ("no_td", ABLATIONS["acrobot"]["no_td"][1]),
+        "eta_td 1e-4 (preset)": ("proposed", ABLATIONS["acrobot"]["proposed"][1]),
         "eta_td 1e-3": ("td_0.001", {"clustering": {"eta_td": 1e-3}}),
         "eta_td 1e-2 (Table 3)": ("td_0.01", {"clustering": {"eta_td": 1e-2}}),
     },

@@ -5,10 +5,11 @@ search never saw, then test the choice against the base preset on yet other seed
 
 A trial's value is the mean of 3 seeds, so the study's best trial is mostly the luckiest one
 (the winner's curse: CartPole's best trial scored 484 on seeds 0-2 and 189 on seeds 10-19).
-Here the ``top`` trials of the study and the base preset are each run on ``seeds`` validation
-seeds (10-19 by default); the best of them on validation is then run, with the base preset, on
-``seeds`` test seeds (20-29) that neither the search nor the choice used, and compared with
-Student's unpaired t-test at 95 % (as the ablation tables).  The chosen configuration is written
+Here the ``top`` trials of the study (each configuration once: TPE proposes its favourites
+again) and the base preset are each run on ``seeds`` validation seeds (10-19 by default); the
+best of them on validation is then run, with the base preset, on ``seeds`` test seeds (20-29)
+that neither the search nor the choice used, and compared with Student's unpaired t-test at
+95 % (as the ablation tables).  The chosen configuration is written
 to ``<study-dir>/validated.yaml`` with a header that says whether it beat the base preset, and
 everything measured to ``validation.json`` / ``validation.md``.
 """
@@ -24,14 +25,13 @@ import numpy as np
 
 from ..config import load_preset, to_yaml
 from .runner import train
-from .stats import compare
+from .stats import compare, run_means
 from .tune import HIGHER_IS_BETTER, decode
 
 
 def _means(preset: Any, seed: int, seeds: int, episodes: int, last: int, workers: int
            ) -> np.ndarray:
-    r = train(preset.with_seed(seed), episodes, seeds, workers=workers)
-    return np.asarray([float(np.mean(x[-last:])) for x in r.lengths])
+    return run_means(train(preset.with_seed(seed), episodes, seeds, workers=workers).matrix(), last)
 
 
 def validate(preset: str, study_dir: Path, top: int = 10, seeds: int = 10, seed: int = 10,
@@ -50,6 +50,14 @@ def validate(preset: str, study_dir: Path, top: int = 10, seeds: int = 10, seed:
     if not complete:
         raise ValueError(f"study '{name}' in {storage} has no complete trial")
     complete.sort(key=lambda t: -t.value if higher else t.value)
+    seen: set[tuple] = set()  # TPE repeats its favourites: each configuration once, best first
+    unique = []
+    for t in complete:
+        key = tuple(sorted(t.params.items()))
+        if key not in seen:
+            seen.add(key)
+            unique.append(t)
+    complete = unique
     last = min(500, episodes)
     t0 = time.perf_counter()
     rows: list[dict[str, Any]] = []
