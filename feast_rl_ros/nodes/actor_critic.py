@@ -175,7 +175,7 @@ class ActorCriticNode(LearnerNode):
             self.get_logger().warning(f"step {key} after {self.seq.last}: the environment started"
                                       " again (env_bridge restarted?); following it")
             self.seq, self.spikes, self.rewards, self.pending_end = P.Sequencer(), {}, {}, None
-            self.counters.extra["restarts"] = self.counters.extra.get("restarts", 0) + 1
+            self.counters.add("restarts")
 
     def _trim(self, d: dict) -> None:
         while len(d) > MAX_BUFFER:
@@ -207,9 +207,7 @@ class ActorCriticNode(LearnerNode):
         seen at all are closed without learning.  Otherwise the next episode's first step would
         bootstrap across the boundary and the episode count (epsilon) would fall behind."""
         last, end = self.seq.last, self.pending_end
-        if last is None or key[0] <= last[0]:
-            return key
-        n = key[0] - last[0] - int(self.seq.last_ended)
+        n = self.seq.episodes_skipped(key)
         if n == 1 and end is not None and end.key[0] == last[0]:
             older = [k for k in self.spikes if k < end.key]
             self.spikes[end.key] = self.spikes[max(older)] if older else int(self.stage.state.prev_j[0])
@@ -218,7 +216,7 @@ class ActorCriticNode(LearnerNode):
         if n > 0:
             self.stage.close_episodes(n)
             self.counters.episodes += n
-            self.counters.extra["ends_not_learned"] = self.counters.extra.get("ends_not_learned", 0) + n
+            self.counters.add("ends_not_learned", n)
         return key
 
     def _step(self, key: P.Key, winner: int, r: P.Reward) -> None:

@@ -145,7 +145,7 @@ class ClusteringNode(LearnerNode):
             self.get_logger().warning(f"observation {ob.key} after {self.seq.last}: the environment"
                                       " started again (env_bridge restarted?); following it")
             self.seq, self.buffer, self.awaiting_td = P.Sequencer(), {}, {}
-            self.counters.extra["restarts"] = self.counters.extra.get("restarts", 0) + 1
+            self.counters.add("restarts")
         kind = self.seq.classify(ob.key)
         if kind == "last":
             self.counters.duplicate += 1
@@ -182,7 +182,7 @@ class ClusteringNode(LearnerNode):
         if not far.any():
             return ob
         lo, hi = self.stage.bounds
-        self.counters.extra["out_of_range"] = self.counters.extra.get("out_of_range", 0) + 1
+        self.counters.add("out_of_range")
         i = int(np.flatnonzero(far)[0])
         what = (f"observation {ob.key}: x[{i}] = {x[i]:.6g} is more than"
                 f" {self.settings.out_of_range_margin:g} range widths outside [{lo[i]:.6g},"
@@ -212,8 +212,8 @@ class ClusteringNode(LearnerNode):
                 ob = self.buffer.pop(key)
                 skipped = self.seq.skipped(key)
                 self.counters.dropped += skipped
-                self._end_stale_episodes(key)
-                self._close_unseen_episodes(key)
+                if self.seq.last is not None and key[0] > self.seq.last[0]:
+                    self._cross_episodes(key)
             self._cluster(ob)
 
     def _apply_pending(self) -> None:
@@ -244,22 +244,18 @@ class ClusteringNode(LearnerNode):
         self.awaiting_td[ob.key] = ob.ended
         if len(self.awaiting_td) > MAX_AWAITING:  # given up on: counted as any TD error missed
             self.awaiting_td.pop(min(self.awaiting_td))
-            self.counters.extra["td_missed"] = self.counters.extra.get("td_missed", 0) + 1
+            self.counters.add("td_missed")
 
-    def _end_stale_episodes(self, key: P.Key) -> None:
-        """Free-running: a new episode began before the TD error of the old one's end came."""
+    def _cross_episodes(self, key: P.Key) -> None:
+        """Free-running, a step ``key`` of a later episode: an episode whose end was clustered
+        but whose TD error has not come is over (counted ``late``), and so is every episode whose
+        end was never clustered (its observation was dropped)."""
         for k in [k for k, ended in self.awaiting_td.items() if ended and k[0] < key[0]]:
             del self.awaiting_td[k]
             self._episode_over()
             self.counters.late += 1
-
-    def _close_unseen_episodes(self, key: P.Key) -> None:
-        """Free-running: episodes between the last clustered step and ``key`` whose end was never
-        clustered (its observation was dropped) are over too."""
-        last = self.seq.last
-        if last is not None and key[0] > last[0]:
-            for _ in range(key[0] - last[0] - int(self.seq.last_ended)):
-                self._episode_over()
+        for _ in range(self.seq.episodes_skipped(key)):
+            self._episode_over()
 
     def _episode_over(self) -> None:
         self.stage.end_episode(np.ones(1, dtype=np.bool_))
@@ -286,9 +282,12 @@ class ClusteringNode(LearnerNode):
         if key != self.seq.last:
             self.counters.late += 1
         ended = self.awaiting_td.pop(key)
-        for k in [k for k in self.awaiting_td if k < key]:  # older ones will never be applied
-            self.counters.extra["td_missed"] = self.counters.extra.get("td_missed", 0) + 1
+        while self.awaiting_td:  # older ones will never be applied (keys come in step order)
+            k = next(iter(self.awaiting_td))
+            if k > key:
+                break
             del self.awaiting_td[k]
+            self.counters.add("td_missed")
         self.stage.modulate(np.asarray([delta]))
         self.last_td = key
         if ended:

@@ -397,7 +397,7 @@ class RobotSource:
         last = self._seq.get((key, gid))
         if last is not None and seq > last + 1:
             c = self.node.counters
-            c.extra["lost"] = c.extra.get("lost", 0) + seq - last - 1
+            c.add("lost", seq - last - 1)
         self._seq[(key, gid)] = seq
 
     def _on_obs(self, key: str, msg: Any, first: bool, info: Any = None) -> None:

@@ -186,6 +186,10 @@ class Counters:
     resent: int = 0        # messages this node sent again (lock-step recovery)
     extra: dict[str, float] = field(default_factory=dict)
 
+    def add(self, name: str, n: float = 1) -> None:
+        """Count ``n`` more of ``name``, a counter of one node only (kept in ``extra``)."""
+        self.extra[name] = self.extra.get(name, 0) + n
+
     def as_dict(self) -> dict[str, float]:
         d = {k: getattr(self, k) for k in ("steps", "episodes", "rejected", "duplicate", "stale",
                                            "late", "dropped", "resent")}
@@ -233,6 +237,13 @@ class Sequencer:
         # across an episode end: the new episode's steps before ``key`` and at least the old
         # episode's end (its length is not known here)
         return key[1] - exp[1] if key[0] == exp[0] else key[1] + 1
+
+    def episodes_skipped(self, key: Key) -> int:
+        """Episodes that ended between the last step handled and ``key`` without their final
+        step being handled (0 within an episode)."""
+        if self.last is None or key[0] <= self.last[0]:
+            return 0
+        return key[0] - self.last[0] - int(self.last_ended)
 
     def advance(self, key: Key, ended: bool) -> None:
         self.last = key
