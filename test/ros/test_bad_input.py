@@ -381,8 +381,7 @@ def test_clustering_wrong_step_observations_and_td_errors(ros, timing):
     # reordered: (0, 4) before (0, 3)
     obs(4, 0.5)
     if lock:
-        for _ in range(20):
-            ros.spin()
+        ros.wait(lambda: (0, 4) in node.buffer, what="(0, 4) arrived")
         assert keys()[-1] == (0, 2)  # held until (0, 3) is done
         obs(3, 0.4)
         ros.wait(lambda: keys()[-1] == (0, 3), what="spike (0, 3)")
@@ -398,9 +397,8 @@ def test_clustering_wrong_step_observations_and_td_errors(ros, timing):
     # missing: (0, 5) never comes
     obs(6, 0.6)
     if lock:
-        for _ in range(20):
-            ros.spin()
-        assert keys()[-1] == (0, 4) and (0, 6) in node.buffer  # waits (the bridge re-sends)
+        ros.wait(lambda: (0, 6) in node.buffer, what="(0, 6) arrived")
+        assert keys()[-1] == (0, 4)  # waits for (0, 5) (the bridge re-sends it)
     else:
         ros.wait(lambda: keys()[-1] == (0, 6), what="spike (0, 6)")
         assert node.counters.dropped == 2
@@ -435,8 +433,7 @@ def test_actor_critic_wrong_step_spikes_and_rewards(ros, timing):
     # reordered: (0, 2) before (0, 1)
     step(2, w=3)
     if lock:
-        for _ in range(20):
-            ros.spin()
+        ros.wait(lambda: (0, 2) in node.spikes and (0, 2) in node.rewards, what="(0, 2) arrived")
         assert keys() == [(0, 0), (0, 0)]  # held
         step(1, w=2)
         ros.wait(lambda: keys()[-2:] == [(0, 1), (0, 2)], what="actions (0, 1), (0, 2) in order")
@@ -448,9 +445,8 @@ def test_actor_critic_wrong_step_spikes_and_rewards(ros, timing):
     # missing: (0, 3) never comes
     step(4, w=4)
     if lock:
-        for _ in range(20):
-            ros.spin()
-        assert keys()[-1] == (0, 2)
+        ros.wait(lambda: (0, 4) in node.spikes and (0, 4) in node.rewards, what="(0, 4) arrived")
+        assert keys()[-1] == (0, 2)  # waits for (0, 3)
     else:
         ros.wait(lambda: keys()[-1] == (0, 4), what="action (0, 4)")
         assert node.counters.dropped == 2

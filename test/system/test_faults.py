@@ -365,7 +365,8 @@ def test_sigterm_of_pipeline_saves_every_node_and_leaves_no_process(terminated_p
 
 def test_sigterm_of_pipeline_stops_like_ctrl_c(terminated_pipeline):
     r = terminated_pipeline
-    assert r.code in (0, 128 + signal.SIGTERM), (r.code, r.err)
+    assert r.code == 128 + signal.SIGTERM, (r.code, r.err)
+    assert "terminated; the nodes were stopped" in r.err, r.err
     assert (r.out / "episodes.csv").read_text().startswith("seed,episode,length,return")
 
 
