@@ -286,16 +286,7 @@ def domain_id() -> int:
 def ros_env(log_dir: Path, domain: int) -> dict[str, str]:
     from feast_rl_ros.pipeline import node_env
 
-    env = node_env(domain, log_dir / "ros_log")
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    return env
-
-
-def _die_with_parent() -> None:  # in the child before exec: SIGTERM when the bench dies (Linux)
-    with contextlib.suppress(OSError, AttributeError):
-        import ctypes
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    return node_env(domain, log_dir / "ros_log", localhost=True)
 
 
 def rss_mib(pid: int) -> float | None:
@@ -320,21 +311,9 @@ def cpu_s(pid: int) -> float | None:
 
 
 def stop_procs(procs: dict[str, subprocess.Popen], grace: float = 10.0) -> dict[str, int]:
-    """SIGINT each process still running, wait ``grace`` s, SIGKILL the rest; the exit codes."""
-    for p in procs.values():
-        if p.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                p.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + grace
-    codes = {}
-    for name, p in procs.items():
-        try:
-            codes[name] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                p.kill()
-            codes[name] = p.wait()
-    return codes
+    from feast_rl_ros.pipeline import stop_processes
+
+    return stop_processes(procs, grace)
 
 
 def slope_per_min(samples: list[tuple[float, float]]) -> float:
@@ -555,7 +534,7 @@ class Listener:
 
 # -- the run ---------------------------------------------------------------------------------------
 def run_load(args: argparse.Namespace, log_dir: Path, domain: int) -> dict[str, Any]:
-    from feast_rl_ros.pipeline import node_command
+    from feast_rl_ros.pipeline import die_with_parent, node_command
 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # this process discovers as they do
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
@@ -618,7 +597,7 @@ def run_load(args: argparse.Namespace, log_dir: Path, domain: int) -> dict[str, 
             with open(logs[name], "w") as fh:
                 procs[name] = subprocess.Popen(node_command(name, params, {"seed": 0}), env=env,
                                                stdout=fh, stderr=subprocess.STDOUT, cwd=ROOT,
-                                               start_new_session=True, preexec_fn=_die_with_parent)
+                                               start_new_session=True, preexec_fn=die_with_parent)
 
         # the sensor starts meanwhile: it waits for env_bridge's subscriptions (prints READY)
         logs["sensor"] = log_dir / "sensor.log"
@@ -627,7 +606,7 @@ def run_load(args: argparse.Namespace, log_dir: Path, domain: int) -> dict[str, 
                 [sys.executable, str(Path(__file__).resolve()), "--sensor", "--rate", str(args.rate),
                  "--duration", str(args.warmup + args.duration), "--warmup", str(args.warmup)],
                 env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=fh, text=True, cwd=ROOT,
-                start_new_session=True, preexec_fn=_die_with_parent)
+                start_new_session=True, preexec_fn=die_with_parent)
         link = SensorLink(sensor)
 
         # 1. ready: every node reports; clustering and actor_critic at level OK (layers built)

@@ -86,9 +86,7 @@ def ring_member(role: str, executor: str, seconds: float) -> int:
 def _env(domain: int, log_dir: str) -> dict[str, str]:
     from feast_rl_ros.pipeline import node_env
 
-    env = node_env(domain, Path(log_dir))
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    return env
+    return node_env(domain, Path(log_dir), localhost=True)
 
 
 def bench_ring(executor: str, seconds: float, domain: int, log_dir: str) -> float:

@@ -29,21 +29,44 @@ class PipelineError(RuntimeError):
     """A node failed or the pipeline made no progress."""
 
 
-def _set_pdeathsig() -> None:  # runs in the child before exec: die with the parent (Linux)
-    try:
+def die_with_parent() -> None:
+    """``preexec_fn`` of a child process: SIGTERM when its parent dies (Linux PR_SET_PDEATHSIG)."""
+    with contextlib.suppress(OSError, AttributeError):
         import ctypes
 
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
 
 
-def node_env(domain_id: int, log_dir: Path | None = None) -> dict[str, str]:
-    """The environment of a node process: its ROS domain, localhost discovery unless the caller
-    set a range (``ROS_LOCALHOST_ONLY`` is deprecated and conflicts with it: removed), unbuffered
-    and uncoloured output, headless matplotlib, and its ROS logs in ``log_dir``."""
+def stop_processes(procs: dict[str, subprocess.Popen], grace: float = 15.0) -> dict[str, int]:
+    """SIGINT every process still running (a node saves and exits), wait up to ``grace`` s in
+    all, then SIGKILL what is left (its process group: the children are session leaders);
+    returns the exit codes."""
+    for p in procs.values():
+        if p.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                p.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + grace
+    codes = {}
+    for name, p in procs.items():
+        try:
+            codes[name] = p.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGKILL)
+            codes[name] = p.wait()
+    return codes
+
+
+def node_env(domain_id: int, log_dir: Path | None = None, localhost: bool = False
+             ) -> dict[str, str]:
+    """The environment of a node process: its ROS domain, localhost discovery (always with
+    ``localhost``, else unless the caller set a range; ``ROS_LOCALHOST_ONLY`` is deprecated and
+    conflicts with it: removed), unbuffered and uncoloured output, headless matplotlib, and its
+    ROS logs in ``log_dir``."""
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id)
+    if localhost:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.pop("ROS_LOCALHOST_ONLY", None)
     env.update(PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0", MPLBACKEND="Agg")
@@ -114,7 +137,7 @@ class Pipeline:
                 params["max_episodes"] = self.episodes
             p = subprocess.Popen(node_command(name, self.params_file, params), env=env,
                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                 bufsize=1, start_new_session=True, preexec_fn=_set_pdeathsig)
+                                 bufsize=1, start_new_session=True, preexec_fn=die_with_parent)
             self.procs[name] = p
             t = threading.Thread(target=self._pump, args=(name, p), daemon=True)
             t.start()
@@ -128,18 +151,7 @@ class Pipeline:
 
     def stop(self, grace: float = 15.0) -> dict[str, int | None]:
         """SIGINT every node (they save and exit), then SIGKILL what is left after ``grace`` s."""
-        for p in self.procs.values():
-            if p.poll() is None:
-                with contextlib.suppress(ProcessLookupError):
-                    p.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + grace
-        for p in self.procs.values():
-            try:
-                p.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(p.pid, signal.SIGKILL)
-                p.wait()
+        stop_processes(self.procs, grace)
         for t in self._threads:
             t.join(timeout=2.0)
         return {n: p.returncode for n, p in self.procs.items()}

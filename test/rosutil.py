@@ -30,9 +30,7 @@ def ros_env(tmp: Path, domain: int) -> dict[str, str]:
     """Environment for a child ROS process: its own domain, localhost discovery, logs in ``tmp``."""
     from feast_rl_ros.pipeline import node_env
 
-    env = node_env(domain, tmp / "ros_log")
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    return env
+    return node_env(domain, tmp / "ros_log", localhost=True)
 
 
 def wait_for(cond: Callable[[], bool], timeout: float, spin: Callable[[], None] | None = None,
@@ -59,19 +57,9 @@ def node_proc(name: str, env: dict[str, str], params_file: Path, params: dict[st
 
 def stop(procs: list[subprocess.Popen], timeout: float = 15.0) -> list[int]:
     """SIGINT every process, wait, SIGKILL stragglers; returns the exit codes."""
-    import signal
+    from feast_rl_ros.pipeline import stop_processes
 
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    codes = []
-    for p in procs:
-        try:
-            codes.append(p.wait(timeout=timeout))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            codes.append(p.wait())
-    return codes
+    return list(stop_processes(dict(enumerate(procs)), timeout).values())
 
 
 def python() -> str:
