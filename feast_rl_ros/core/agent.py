@@ -175,6 +175,15 @@ class ClusteringStage:
         self.episode[ended] += 1
         self._update_rates()
 
+    def warm_up(self) -> None:
+        """Load the compiled kernels (numba) by one step of a throwaway copy, so that a node's
+        first messages are not answered late; this stage is not touched."""
+        spare = ClusteringStage(self.cfg, self.obs_dim, 1)
+        low = self._low if self._low is not None else np.zeros(self.obs_dim)
+        spare.step(low.reshape(1, self.obs_dim))
+        spare.modulate(np.zeros(1))
+        spare.end_episode(np.ones(1, dtype=np.bool_))
+
     def reconfigure(self, cfg: ClusteringConfig) -> None:
         """Take new live hyperparameters (effective at the next step); structural ones must not
         change (``ParamError`` naming them)."""
@@ -307,6 +316,12 @@ class ActorCriticStage:
         s.has_prev[:] = False
         self.episode += n
         self._update_epsilon()
+
+    def warm_up(self) -> None:
+        """Load the compiled kernels by one step of a throwaway copy (see ClusteringStage)."""
+        ActorCriticStage(self.cfg, self.n_hidden, self.n_actions, 1).step(
+            np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros(1, dtype=np.bool_),
+            np.zeros(1, dtype=np.bool_))
 
     def reconfigure(self, cfg: ActorCriticConfig) -> None:
         """Take new live hyperparameters (effective at the next step)."""

@@ -86,10 +86,7 @@ class ActorCriticNode(LearnerNode):
 
         try:
             stage = ActorCriticStage(self.cfg, self.n_hidden, self.n_actions, 1)
-            # load the compiled kernels on a throwaway stage before the first message
-            ActorCriticStage(self.cfg, self.n_hidden, self.n_actions, 1).step(
-                np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros(1, dtype=np.bool_),
-                np.zeros(1, dtype=np.bool_))
+            stage.warm_up()
         except (ParamError, ValueError) as exc:
             self._fatal(f"cannot build the actor-critic: {exc}")
             return

@@ -98,7 +98,7 @@ class ClusteringNode(LearnerNode):
             return
         try:
             stage = ClusteringStage(cfg, dim, 1)
-            _warm_up_clustering(cfg, dim)
+            stage.warm_up()
         except (ParamError, ValueError) as exc:
             self._fatal(f"cannot build the clustering layers: {exc}")
             return
@@ -315,18 +315,6 @@ class ClusteringNode(LearnerNode):
         arrays, meta = clustering_state(self.stage)
         return save_arrays(path, arrays, {**meta, "kind": "clustering_node",
                                           "last_step": list(self.seq.last or ())})
-
-
-def _warm_up_clustering(cfg: ClusteringConfig, dim: int) -> None:
-    """Load the compiled kernels (numba) on a throwaway stage before the first message, so the
-    first observations are not answered late."""
-    from ..core.agent import ClusteringStage
-
-    spare = ClusteringStage(cfg, dim, 1)
-    low = np.asarray(cfg.obs_low, dtype=np.float64) if cfg.obs_low else np.zeros(dim)
-    spare.step(low.reshape(1, dim))
-    spare.modulate(np.zeros(1))
-    spare.end_episode(np.ones(1, dtype=np.bool_))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -91,3 +91,19 @@ def test_compiled_acrobot_batch_equals_single_gymnasium_runs():
     for b in range(2):
         single = train(p.with_seed(b), episodes=4, seeds=1)  # gymnasium's env
         assert single.lengths[0] == batch.lengths[b]
+
+
+def test_warm_up_leaves_the_stages_as_they_were():
+    from feast_rl_ros.config import load_preset
+    from feast_rl_ros.core.agent import ActorCriticStage, ClusteringStage
+
+    p = load_preset("acrobot")
+    cs = ClusteringStage(p.clustering, 6, 1)
+    ac = ActorCriticStage(p.actor_critic, cs.n_hidden, [3], 1)
+    before = ({k: v.copy() for k, v in cs.state_arrays().items()},
+              {k: v.copy() for k, v in ac.state_arrays().items()})
+    cs.warm_up()
+    ac.warm_up()
+    for old, stage in zip(before, (cs, ac), strict=True):
+        now = stage.state_arrays()
+        assert old.keys() == now.keys() and all(np.array_equal(old[k], now[k]) for k in old)
