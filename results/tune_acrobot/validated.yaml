@@ -1,5 +1,5 @@
-# Validated choice of study 'feast_acrobot': trial 167, best of the top 10 trials on seeds 10-19 (209.2);
-# test seeds 20-29: 285.1 vs the base preset's 252.2, p = 0.56: not significantly better than the base preset on the test seeds
+# Validated choice of study 'feast_acrobot': trial 169, best of the top 10 trials on seeds 10-19 (202.5);
+# test seeds 20-29: 324.2 vs the base preset's 252.2, p = 0.185: not significantly better than the base preset on the test seeds
 # base preset acrobot
 env_bridge:
   ros__parameters:
@@ -36,7 +36,7 @@ clustering:
     eta_decay_factor: 0.01
     eta_decay_episodes: 500.0
     theta_open: 0.01
-    theta_open_decay_factor: 0.01
+    theta_open_decay_factor: 0.1
     theta_open_decay_episodes: 1000.0
     decay_mode: linear
     eta_td: 0.0001
@@ -46,7 +46,7 @@ clustering:
     winner_rule: eligible
     trace_on: winner
     td_input: stored
-    td_layers: all
+    td_layers: last
     td_clip: true
     theta_init: 0.0
     w_init: uniform
