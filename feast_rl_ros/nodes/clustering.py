@@ -58,6 +58,9 @@ class ClusteringNode(LearnerNode):
         self.buffer: dict[P.Key, P.Observation] = {}
         self.awaiting_td: dict[P.Key, bool] = {}   # processed steps whose TD error is due -> ended
         self.last_td: P.Key | None = None
+        # lock-step: the TD error waited for when the bridge re-sent held steps, and how often
+        # each held step came again since (see _give_up_td)
+        self._asked: tuple[P.Key | None, dict[P.Key, int]] = (None, {})
         self.last_spike: list[Any] = []
         self.spike_pub = self.create_publisher(Int64MultiArray, "spikes", LOOP_QOS)
         self.first_pub = self.create_publisher(Int64MultiArray, "first_layer_spikes", LOOP_QOS)
@@ -156,6 +159,15 @@ class ClusteringNode(LearnerNode):
             return
         if ob.key in self.buffer:
             self.counters.duplicate += 1
+            if self.lock_step and self.awaiting_td:
+                waited = max(self.awaiting_td)
+                if self._asked[0] != waited:
+                    self._asked = (waited, {})
+                copies = self._asked[1]
+                copies[ob.key] = copies.get(ob.key, 0) + 1
+                if copies[ob.key] >= 2:  # the same held step again, after we asked once
+                    self._give_up_td()
+                    return
             self._resend_spike()  # our spike (or its TD error) was lost: send it again
             return
         if not self.lock_step:
@@ -191,6 +203,21 @@ class ClusteringNode(LearnerNode):
             raise P.ProtocolError(what + " (out_of_range: reject)")
         self.warn(what + "; clipped to the bounds (out_of_range: clip)")
         return dataclasses.replace(ob, x=np.clip(x, lo, hi).tolist())
+
+    def _give_up_td(self) -> None:
+        """Lock-step: the bridge sent a step we hold a second time after our spike went out
+        again for its first copy, and the TD error we wait for still has not come: its sender
+        cannot send it (an actor_critic restarted without the step's reward).  Go on without
+        it, as actor_critic does with a lost spike: count it ``td_missed``, learn nothing."""
+        for k, ended in list(self.awaiting_td.items()):
+            self.counters.add("td_missed")
+            self.warn(f"no TD error for step {k} after asking again (actor_critic restarted?);"
+                      " going on without it")
+            if ended:
+                self._episode_over()
+        self.awaiting_td.clear()
+        self._asked = (None, {})
+        self._process()
 
     def _resend_spike(self) -> None:
         for pub, m in self.last_spike:

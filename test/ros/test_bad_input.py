@@ -559,3 +559,24 @@ def test_free_running_actor_critic_learns_an_episode_end_whose_spike_was_dropped
     ros.wait(lambda: len(td) == 5, what="(3, 0)")
     assert td[-1][:3] == [3.0, 0.0, 0.0]
     assert node.counters.extra["ends_not_learned"] == 2 and int(node.stage.episode[0]) == 3
+
+
+def test_lock_step_clustering_goes_on_when_a_td_error_cannot_come(ros):
+    """A restarted actor_critic may hold no reward for the step whose TD error clustering waits
+    for: after asking once (its spike re-sent for the first re-sent copy of the held step), the
+    second copy makes clustering go on without it (td_missed), as the bridge keeps re-sending."""
+    node, peer, watch = _clustering_peer(ros, "lock_step")
+    spikes = peer.got["spikes"]
+    peer.pub("observation", obs_msg((0, 0), [0.1, 0.0, 0.0, 0.0]))
+    ros.wait(lambda: len(spikes) == 1, what="spike (0, 0)")
+    peer.pub("observation", obs_msg((0, 1), [0.2, 0.0, 0.0, 0.0]))
+    ros.wait(lambda: (0, 1) in node.buffer, what="(0, 1) held")
+    peer.pub("observation", obs_msg((0, 1), [0.2, 0.0, 0.0, 0.0]))  # the bridge's first re-send
+    ros.wait(lambda: len(spikes) == 2, what="spike (0, 0) sent again")
+    assert spikes[1] == spikes[0]
+    assert "td_missed" not in node.counters.extra
+    peer.pub("observation", obs_msg((0, 1), [0.2, 0.0, 0.0, 0.0]))  # and its second
+    ros.wait(lambda: len(spikes) == 3, what="spike (0, 1) without the TD error of (0, 0)")
+    assert spikes[2][:2] == [0, 1] and node.counters.extra["td_missed"] == 1
+    ros.wait(lambda: watch.count("no TD error for step (0, 0) after asking again"), what="log")
+    assert node.last_td is None  # no TD error was applied: nothing learned from the missing one
