@@ -7,7 +7,10 @@ module                 paper
 ``modulation``         eqs. 13-14: TD-error modulation through neuron traces
 ``actor_critic``       section 2.2, eqs. 7-12: action selection, traces, TD error, updates
 ``schedules``          Table 3: eta, theta_open and epsilon decay
-``agent``              Fig. 6: layers + actor-critic, batched over independent agents
+``hyper``              the named settings record every compiled kernel reads
+``stages``             the two stages with explicit state (clustering; actor-critic)
+``agent``              Fig. 6: the stages composed in one compiled step, batched over agents
+``state_checks``       a loaded state's types, finiteness and index ranges
 ``checkpoint``         versioned, atomic ``.npz`` state files (no pickle)
 =====================  ==================================================================
 """

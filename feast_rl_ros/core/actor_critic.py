@@ -97,24 +97,33 @@ LIVE_CAP = 4096
 def ac_step(w_v: np.ndarray, c_c: np.ndarray, w_a: np.ndarray, c_a: np.ndarray,
             prev_j: np.ndarray, prev_a: np.ndarray, has_prev: np.ndarray, live: np.ndarray,
             n_live: np.ndarray, slot: np.ndarray, j: np.ndarray,
-            reward: np.ndarray, terminated: np.ndarray, ended: np.ndarray, gamma: float,
-            eta_c: float, eta_a: float, decay_c: float, decay_a: float, trace_gamma: bool,
+            reward: np.ndarray, terminated: np.ndarray, ended: np.ndarray, hp: np.ndarray,
             eps: np.ndarray, n_actions: np.ndarray, u: np.ndarray, active: np.ndarray,
             delta_out: np.ndarray, action_out: np.ndarray) -> None:
     """One actor-critic step for every agent ``b`` with ``active[b]`` (eqs. 7-12), in place.
 
     ``j``: (B,) winner of the last clustering layer for the new observation; ``reward``: (B,)
     reward of the transition into it; ``terminated``: true terminal state (``V = 0``); ``ended``:
-    terminated or truncated (no action is chosen, traces are cleared). ``decay_c = 1 / tau_c``,
-    ``decay_a = 1 / tau_a``; ``eps``: (B,) epsilon; ``u``: (B, K, 2) uniform draws for exploration
-    and tie-breaking.  Writes ``delta_out`` (B,) and ``action_out`` (B, K) (-1 when ``ended``).
-    ``live[b, :n_live[b]]`` lists the hidden states with a nonzero trace (``slot`` is the inverse).
+    terminated or truncated (no action is chosen, traces are cleared).  ``hp``: the settings
+    record (gamma, eta_c, eta_a, 1/tau_c, 1/tau_a, trace_gamma, update); ``eps``: (B,) epsilon;
+    ``u``: (B, K, 2) uniform draws for exploration and tie-breaking.  Writes ``delta_out`` (B,)
+    and ``action_out`` (B, K) (-1 when ``ended``).  ``live[b, :n_live[b]]`` lists the hidden
+    states with a nonzero trace (``slot`` is the inverse).
+
+    With ``update`` false (learning off) the TD error is computed but nothing is learned: weights
+    and traces stay as they are and the action is greedy; only the open transition
+    (``prev_j``, ``prev_a``, ``has_prev``) follows the steps.
     """
+    h = hp[0]
+    gamma = h["gamma"]
+    eta_c = h["eta_c"]
+    eta_a = h["eta_a"]
+    update = h["update"]
     n_batch, n_groups, amax, _ = w_a.shape
     cap = live.shape[1]
-    keep_c = 1.0 - decay_c
-    keep_a = 1.0 - decay_a
-    if trace_gamma:
+    keep_c = 1.0 - h["inv_tau_c"]
+    keep_a = 1.0 - h["inv_tau_a"]
+    if h["trace_gamma"]:
         keep_c *= gamma
         keep_a *= gamma
     for b in range(n_batch):
@@ -126,42 +135,43 @@ def ac_step(w_v: np.ndarray, c_c: np.ndarray, w_a: np.ndarray, c_a: np.ndarray,
             v_next = 0.0 if terminated[b] else w_v[b, jb]
             delta = reward[b] + gamma * v_next - w_v[b, prev_j[b]]  # eq. (10)
             s = 0
-            while s < n_live[b]:
-                h = live[b, s]
-                w_v[b, h] += c_c[b, h] * eta_c * delta  # eq. (11)
-                c_c[b, h] *= keep_c  # eq. (8)
-                strongest = c_c[b, h]
+            while update and s < n_live[b]:
+                h_s = live[b, s]
+                w_v[b, h_s] += c_c[b, h_s] * eta_c * delta  # eq. (11)
+                c_c[b, h_s] *= keep_c  # eq. (8)
+                strongest = c_c[b, h_s]
                 for k in range(n_groups):
                     for i in range(amax):
-                        w_a[b, k, i, h] += c_a[b, k, i, h] * eta_a * delta  # eq. (12)
-                        c_a[b, k, i, h] *= keep_a  # eq. (9)
-                        strongest = max(strongest, c_a[b, k, i, h])
+                        w_a[b, k, i, h_s] += c_a[b, k, i, h_s] * eta_a * delta  # eq. (12)
+                        c_a[b, k, i, h_s] *= keep_a  # eq. (9)
+                        strongest = max(strongest, c_a[b, k, i, h_s])
                 if strongest < TRACE_FLOOR:  # drop a dead trace: swap-remove from the live list
                     _drop(c_c, c_a, live, n_live, slot, b, s)
                 else:
                     s += 1
         delta_out[b] = delta
         if ended[b]:
-            while n_live[b] > 0:
+            while update and n_live[b] > 0:
                 _drop(c_c, c_a, live, n_live, slot, b, 0)
             for k in range(n_groups):
                 action_out[b, k] = -1
             has_prev[b] = False
             continue
-        if slot[b, jb] < 0:
-            if n_live[b] == cap:  # full: drop the weakest critic trace
-                weakest = 0
-                for s in range(1, cap):
-                    if c_c[b, live[b, s]] < c_c[b, live[b, weakest]]:
-                        weakest = s
-                _drop(c_c, c_a, live, n_live, slot, b, weakest)
-            live[b, n_live[b]] = jb
-            slot[b, jb] = n_live[b]
-            n_live[b] += 1
-        c_c[b, jb] = 1.0
+        if update:
+            if slot[b, jb] < 0:
+                if n_live[b] == cap:  # full: drop the weakest critic trace
+                    weakest = 0
+                    for s in range(1, cap):
+                        if c_c[b, live[b, s]] < c_c[b, live[b, weakest]]:
+                            weakest = s
+                    _drop(c_c, c_a, live, n_live, slot, b, weakest)
+                live[b, n_live[b]] = jb
+                slot[b, jb] = n_live[b]
+                n_live[b] += 1
+            c_c[b, jb] = 1.0
         for k in range(n_groups):
             na = n_actions[k]
-            if u[b, k, 0] < eps[b]:  # explore (eq. 7)
+            if update and u[b, k, 0] < eps[b]:  # explore (eq. 7)
                 a = int(u[b, k, 1] * na)
                 if a >= na:
                     a = na - 1
@@ -185,7 +195,8 @@ def ac_step(w_v: np.ndarray, c_c: np.ndarray, w_a: np.ndarray, c_a: np.ndarray,
                             a = i
                             break
                         pick -= 1
-            c_a[b, k, a, jb] = 1.0
+            if update:
+                c_a[b, k, a, jb] = 1.0
             prev_a[b, k] = a
             action_out[b, k] = a
         prev_j[b] = jb

@@ -83,6 +83,13 @@ class ClusteringConfig:
                            choices=("all", "last"))
     td_clip: bool = param(True, "clip eta_td * |delta| * c_i at 1 so a large TD error cannot"
                           " overshoot the target")
+    td_timing: str = param("after", "which neuron traces eqs. 13-14 use for the TD error of the"
+                           " transition t -> t+1: 'after' the new observation's winner set its trace"
+                           " (c_i(t+1)), or 'before' (c_i(t), as eqs. 11-12 use the synaptic traces)",
+                           choices=("after", "before"))
+    td_trace_floor: float = param(1e-6, "neuron traces below this are not modulated (eqs. 13-14):"
+                                  " 1e-6 keeps each spike modulated for ~130 steps at tau_i = 10,"
+                                  " 0.5 for ~7", low=0.0, high=1.0)
     theta_init: float = param(0.0, "initial thresholds are drawn uniformly from [0, theta_init]",
                               low=0.0, high=1e6, live=False)
     w_init: str = param("uniform", "initial weights: uniform in [0, 1] of the scaled input, or all at"
@@ -118,7 +125,9 @@ class LayerState(NamedTuple):
     ``w``: (B, G, n, d) weights; ``theta``: (B, G, n) thresholds; ``trace``: (B, G, n) neuron
     traces c_i; ``x_trace``: (B, G, n, d) the input present when each trace was last set (the
     "stored" reading of eqs. 13-14); ``wins``: (B, G, n) spike counts; ``winner``: (B, G) the
-    latest winner of each group; ``eligible``: (B, G) whether it was eligible.
+    latest winner of each group; ``eligible``: (B, G) whether it was eligible; ``trace_prev``,
+    ``x_trace_prev``: ``trace`` and ``x_trace`` as they stood before the latest step (read by
+    eqs. 13-14 with ``td_timing: before``; kept only then).
     """
 
     w: np.ndarray
@@ -128,6 +137,8 @@ class LayerState(NamedTuple):
     wins: np.ndarray
     winner: np.ndarray
     eligible: np.ndarray
+    trace_prev: np.ndarray
+    x_trace_prev: np.ndarray
 
 
 def init_layer(rng: np.random.Generator, batch: int, groups: int, neurons: int, dim: int,
@@ -145,27 +156,39 @@ def init_layer(rng: np.random.Generator, batch: int, groups: int, neurons: int, 
         wins=np.zeros((batch, groups, neurons), dtype=np.int64),
         winner=np.zeros((batch, groups), dtype=np.int64),
         eligible=np.zeros((batch, groups), dtype=np.bool_),
+        trace_prev=np.zeros((batch, groups, neurons)), x_trace_prev=w.copy(),
     )
 
 
 @kernel
 def layer_step(w: np.ndarray, theta: np.ndarray, trace: np.ndarray, x_trace: np.ndarray,
-               wins: np.ndarray, winner: np.ndarray, eligible: np.ndarray, x: np.ndarray,
-               eta: np.ndarray, eta_th: np.ndarray, theta_open: np.ndarray, trace_decay: float,
-               trace_all_eligible: bool, nearest_wins: bool, learn: bool, active: np.ndarray) -> None:
+               wins: np.ndarray, winner: np.ndarray, eligible: np.ndarray,
+               trace_prev: np.ndarray, x_trace_prev: np.ndarray, x: np.ndarray,
+               eta: np.ndarray, eta_th: np.ndarray, theta_open: np.ndarray, hp: np.ndarray,
+               active: np.ndarray) -> None:
     """One step of a clustering layer for every agent ``b`` with ``active[b]`` (eqs. 1-6), in place.
 
     ``x``: (B, G, d) the input of every group; ``eta``, ``eta_th``, ``theta_open``: (B,) the
-    scheduled rates of each agent; ``trace_decay = 1 / tau_i``.  Writes ``winner`` and
-    ``eligible``; decays every neuron trace by ``c -= c / tau_i`` and sets the trace of the
-    eligible winner (or of every eligible neuron) to 1, remembering its input in ``x_trace``.
+    scheduled rates of each agent; ``hp``: the settings record (:data:`~feast_rl_ros.core.hyper.HYPER`).
+    Writes ``winner`` and ``eligible``; decays every neuron trace by ``c -= c / tau_i`` and sets
+    the trace of the eligible winner (or of every eligible neuron) to 1, remembering its input in
+    ``x_trace`` (with ``td_before``, first keeping both as they stood in ``trace_prev`` and
+    ``x_trace_prev``).
 
     ``nearest_wins`` selects the reading of eq. 2 in which the overall nearest neuron always
     spikes and adapts only if it is itself eligible (otherwise the group's thresholds open),
-    instead of the nearest among the eligible neurons.
+    instead of the nearest among the eligible neurons.  With ``update`` false (learning off) only
+    ``winner`` and ``eligible`` are written.
     """
+    h = hp[0]
+    update = h["update"]
+    learn = h["learn"] and update
+    trace_all_eligible = h["trace_on_eligible"]
+    nearest_wins = h["nearest_wins"]
+    snapshot = h["td_before"] and h["td_on"] and update
+    snapshot_x = snapshot and h["td_stored"]
     n_batch, n_groups, n_neurons, dim = w.shape
-    keep = 1.0 - trace_decay
+    keep = 1.0 - h["inv_tau_i"]
     for b in range(n_batch):
         if not active[b]:
             continue
@@ -175,7 +198,13 @@ def layer_step(w: np.ndarray, theta: np.ndarray, trace: np.ndarray, x_trace: np.
             best_el = -1
             v_el = np.inf
             for i in range(n_neurons):
-                trace[b, g, i] *= keep
+                if snapshot:
+                    trace_prev[b, g, i] = trace[b, g, i]
+                if snapshot_x:
+                    for k in range(dim):
+                        x_trace_prev[b, g, i, k] = x_trace[b, g, i, k]
+                if update:
+                    trace[b, g, i] *= keep
                 acc = 0.0
                 for k in range(dim):
                     diff = w[b, g, i, k] - x[b, g, k]
@@ -185,7 +214,7 @@ def layer_step(w: np.ndarray, theta: np.ndarray, trace: np.ndarray, x_trace: np.
                     v_all = v
                     best_all = i
                 if v < theta[b, g, i]:  # eligible (eq. 2)
-                    if trace_all_eligible:
+                    if trace_all_eligible and update:
                         trace[b, g, i] = 1.0
                         for k in range(dim):
                             x_trace[b, g, i, k] = x[b, g, k]
@@ -198,7 +227,7 @@ def layer_step(w: np.ndarray, theta: np.ndarray, trace: np.ndarray, x_trace: np.
                 i = best_el
                 winner[b, g] = i
                 eligible[b, g] = True
-                if not trace_all_eligible:
+                if update and not trace_all_eligible:
                     trace[b, g, i] = 1.0
                     for k in range(dim):
                         x_trace[b, g, i, k] = x[b, g, k]
@@ -212,7 +241,26 @@ def layer_step(w: np.ndarray, theta: np.ndarray, trace: np.ndarray, x_trace: np.
                 if learn:
                     for i in range(n_neurons):
                         theta[b, g, i] += theta_open[b]
-            wins[b, g, winner[b, g]] += 1
+            if update:
+                wins[b, g, winner[b, g]] += 1
+
+
+def probe_winners(w: np.ndarray, theta: np.ndarray, x: np.ndarray, nearest_wins: bool
+                  ) -> np.ndarray:
+    """The winner of one WTA group (eqs. 1-2) for each of ``P`` inputs, without learning.
+
+    ``w``: (n, d) weights, ``theta``: (n,) thresholds, ``x``: (P, d).  The same rule as
+    :func:`layer_step` (tested to agree), vectorized over the inputs: the eligible neuron of
+    least distance, or the nearest neuron when none is eligible.
+    """
+    v = np.sqrt(((w[None, :, :] - x[:, None, :]) ** 2).sum(axis=2))  # eq. (1), (P, n)
+    nearest = v.argmin(axis=1)
+    masked = np.where(v < theta[None, :], v, np.inf)
+    best_el = masked.argmin(axis=1)
+    has_el = np.isfinite(masked[np.arange(len(x)), best_el])
+    if nearest_wins:
+        return nearest
+    return np.where(has_el, best_el, nearest)
 
 
 @kernel

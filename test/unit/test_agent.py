@@ -35,11 +35,25 @@ def agent_for(preset, batch=1, overrides=None):
 @pytest.mark.parametrize("preset, overrides", [
     ("cart_pole", None), ("acrobot", None), ("acrobot", {"clustering": {"td_layers": "last"}}),
     ("cart_pole", {"clustering": {"trace_on": "eligible", "td_input": "current"}}),
-    ("acrobot", {"clustering": {"winner_rule": "nearest"}})])
-def test_fused_kernel_matches_stage_by_stage(preset, overrides):
+    ("acrobot", {"clustering": {"winner_rule": "nearest"}}),
+    ("cart_pole", {"clustering": {"td_timing": "before", "td_trace_floor": 0.5}}),
+    ("acrobot", {"clustering": {"td_timing": "before", "trace_on": "eligible"}}),
+    ("acrobot_single_layer", {"clustering": {"td_timing": "before", "td_input": "current"}})])
+@pytest.mark.parametrize("pause", [False, True])
+def test_fused_kernel_matches_stage_by_stage(preset, overrides, pause):
     fast, slow = agent_for(preset, overrides=overrides), agent_for(preset, overrides=overrides)
     slow._fused = False
-    for (a1, d1, w1), (a2, d2, w2) in zip(drive(fast, 400), drive(slow, 400), strict=True):
+    if pause:  # learning off for the second hundred steps: both paths must agree on that too
+        def log(agent):
+            out = drive(agent, 100)
+            agent.learning = False
+            out += drive(agent, 100, seed=1)
+            agent.learning = True
+            return out + drive(agent, 200, seed=2)
+    else:
+        def log(agent):
+            return drive(agent, 400)
+    for (a1, d1, w1), (a2, d2, w2) in zip(log(fast), log(slow), strict=True):
         np.testing.assert_array_equal(a1, a2)
         np.testing.assert_array_equal(d1, d2)
         np.testing.assert_array_equal(w1, w2)
@@ -107,3 +121,43 @@ def test_warm_up_leaves_the_stages_as_they_were():
     for old, stage in zip(before, (cs, ac), strict=True):
         now = stage.state_arrays()
         assert old.keys() == now.keys() and all(np.array_equal(old[k], now[k]) for k in old)
+
+
+@pytest.mark.parametrize("preset", ["cart_pole", "acrobot"])
+def test_learning_off_changes_nothing_and_acts_greedily(preset):
+    agent = agent_for(preset)
+    drive(agent, 300)
+    agent.learning = False
+    fixed = ("w", "theta", "trace", "x_trace", "wins", "trace_prev", "x_trace_prev")
+    before = {k: v.copy() for k, v in {**agent.clustering.state_arrays(),
+                                         **agent.actor_critic.state_arrays()}.items()
+              if k.split(".")[-1] in fixed or (k.startswith("ac.") and k.split(".")[-1] in
+              ("w_v", "w_a", "c_c", "c_a", "episode", "live", "n_live", "slot"))}
+    episodes = agent.clustering.episode.copy()
+    for a, _, w in drive(agent, 300, seed=5):
+        s = agent.actor_critic.state
+        if a[0, 0] >= 0:  # greedy: the action of highest actor weight for this winner
+            q = s.w_a[0, 0, :, w[0]][:agent.actor_critic.n_actions[0]]
+            assert q[a[0, 0]] == q.max()
+    now = {**agent.clustering.state_arrays(), **agent.actor_critic.state_arrays()}
+    for k, v in before.items():
+        np.testing.assert_array_equal(now[k], v, err_msg=k)
+    np.testing.assert_array_equal(agent.clustering.episode, episodes)
+    agent.learning = True  # resumes: learning changes the weights again
+    drive(agent, 100, seed=6)
+    assert not np.array_equal(agent.actor_critic.state.w_v, before["ac.w_v"])
+
+
+@pytest.mark.parametrize("preset", ["cart_pole", "acrobot"])
+def test_probe_winners_equal_a_step_with_learning_off(preset):
+    agent = agent_for(preset, batch=2)
+    drive(agent, 500)
+    rng = np.random.default_rng(9)
+    probes = rng.normal(size=(50, agent.clustering.obs_dim))
+    cs = agent.clustering
+    for b in (0, 1):
+        got = cs.winners(probes, agent=b)
+        cs.learning = False
+        for x, g in zip(probes, got, strict=True):
+            assert cs.step(np.stack([x, x]))[b] == g
+        cs.learning = True

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from feast_rl_ros.core import hyper
 from feast_rl_ros.core.clustering import ClusteringConfig, init_layer, layer_step, multi_hot
 from feast_rl_ros.core.params import ParamError
 
@@ -16,11 +17,14 @@ def make_layer(w, theta):
 
 
 def step(layer, x, eta=0.1, eta_th=0.2, theta_open=0.05, tau_i=4.0, all_eligible=False, learn=True,
-         nearest=False):
+         nearest=False, update=True):
+    hp = hyper.new_record()
+    hp[0]["inv_tau_i"], hp[0]["trace_on_eligible"] = 1.0 / tau_i, all_eligible
+    hp[0]["nearest_wins"], hp[0]["learn"], hp[0]["update"] = nearest, learn, update
     layer_step(layer.w, layer.theta, layer.trace, layer.x_trace, layer.wins, layer.winner,
-               layer.eligible, np.asarray(x, dtype=np.float64)[None, None], np.array([eta]),
-               np.array([eta_th]), np.array([theta_open]), 1.0 / tau_i, all_eligible, nearest,
-               learn, np.ones(1, dtype=np.bool_))
+               layer.eligible, layer.trace_prev, layer.x_trace_prev,
+               np.asarray(x, dtype=np.float64)[None, None], np.array([eta]),
+               np.array([eta_th]), np.array([theta_open]), hp, np.ones(1, dtype=np.bool_))
 
 
 def test_eligible_winner_adapts_weights_and_threshold():
@@ -108,3 +112,27 @@ def test_config_rejects_per_dimension_without_hidden_layer():
 def test_config_rejects_inverted_bounds():
     with pytest.raises(ParamError, match="obs_high"):
         ClusteringConfig(obs_low=[1.0], obs_high=[0.0]).validate()
+
+
+def test_probe_winners_follow_the_layer_rule():
+    from feast_rl_ros.core.clustering import probe_winners
+
+    rng = np.random.default_rng(3)
+    for nearest in (False, True):
+        layer = make_layer(rng.uniform(size=(7, 2)), rng.uniform(0.0, 0.4, size=7))
+        xs = rng.uniform(size=(200, 2))
+        got = probe_winners(layer.w[0, 0], layer.theta[0, 0], xs, nearest)
+        for x, g in zip(xs, got, strict=True):
+            step(layer, x, learn=False, nearest=nearest, update=False)
+            assert layer.winner[0, 0] == g
+
+
+def test_learning_off_only_finds_the_winner():
+    layer = make_layer([[0.0, 0.0], [1.0, 1.0]], [0.5, 2.0])
+    layer.trace[...] = 0.3
+    before = [a.copy() for a in (layer.w, layer.theta, layer.trace, layer.x_trace, layer.wins)]
+    step(layer, [0.3, 0.4], update=False)
+    assert layer.winner[0, 0] == 1 and layer.eligible[0, 0]
+    for a, b in zip(before, (layer.w, layer.theta, layer.trace, layer.x_trace, layer.wins),
+                    strict=True):
+        np.testing.assert_array_equal(a, b)
