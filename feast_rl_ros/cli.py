@@ -19,7 +19,8 @@ def _progress(total: int, initial: int = 0, desc: str = "episodes"):
 
 def cmd_train(args: argparse.Namespace) -> int:
     from .experiments.plots import learning_curves
-    from .experiments.runner import default_workers, save_run, seed_checkpoint, train
+    from .experiments.runner import default_workers, train
+    from .experiments.store import save_run, seed_checkpoint
 
     overrides = {"env_bridge": {"seed": args.seed}, "clustering": {"seed": args.seed},
                  "actor_critic": {"seed": args.seed}}
@@ -51,12 +52,14 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     workers = default_workers(args.seeds) if args.workers == 0 else args.workers
     result = train(preset, args.episodes, args.seeds, native=args.env_batch == "native",
-                   on_episode=on_episode, resume=resume, workers=workers)
+                   on_episode=on_episode, resume=resume, workers=workers, algo=args.algo)
     bar.close()
     save_run(out, preset, result)
     m = result.matrix()
     higher = float(result.matrix("return").mean()) > 0
-    learning_curves({"proposed": m}, out / "learning_curve.png",
+    from .experiments.runner import check_algo
+
+    learning_curves({check_algo(preset, args.algo): m}, out / "learning_curve.png",
                     f"{preset.env.env_id}, preset {Path(str(preset.path)).stem}",
                     higher_is_better=higher)
     per_seed = result.per_seed_last_mean(500)
@@ -88,7 +91,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
     names = sorted(EXPERIMENTS) if args.name == "all" else [args.name]
     for name in names:
-        md = run_experiment(name, Path(args.out), quick=args.quick)
+        md = run_experiment(name, Path(args.out), quick=args.quick, workers=args.workers)
         print(f"wrote {md}")
     return 0
 
@@ -158,6 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seeds", type=int, default=1, help="independent runs, batched in one process")
     t.add_argument("--seed", type=int, default=0, help="first seed; runs use seed .. seed+seeds-1")
     t.add_argument("--env-id", default=None, help="override the preset's environment")
+    t.add_argument("--algo", choices=("proposed", "tac", "ppo", "random"), default=None,
+                   help="default: the preset's own (a 'tac' or 'ppo' section makes it that baseline,"
+                        " else the proposed agent); random: the random agent on the preset's env")
     t.add_argument("--env-batch", choices=("list", "native"), default="list",
                    help="list (default): one env per seed, so seed s gives the episodes of a single"
                         " run with seed s; native: gymnasium's own vectorized env where one exists"
@@ -197,9 +203,10 @@ def build_parser() -> argparse.ArgumentParser:
     pl.set_defaults(func=cmd_pipeline)
 
     e = sub.add_parser("experiment", help="run one of the paper's experiments (resumable)")
-    e.add_argument("name", help="curves, states, ablation_cart_pole, ablation_acrobot, toy, compute"
-                   " or all")
+    e.add_argument("name", help="presets, curves, states, ablation_cart_pole, ablation_acrobot,"
+                   " td_modulation, td_readings, toy, compute, or all")
     e.add_argument("--quick", action="store_true", help="few seeds and episodes (the test suite's)")
+    e.add_argument("--workers", type=int, default=None, help="processes per run (default 2)")
     e.add_argument("--out", default="results")
     e.set_defaults(func=cmd_experiment)
     rp = sub.add_parser("report", help="assemble docs/results.md from the experiments' results")

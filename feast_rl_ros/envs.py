@@ -29,10 +29,40 @@ class EnvConfig:
     replace_terminal_reward: bool = param(False, "replace the env's reward on terminated steps by"
                                           " terminal_reward (the paper describes a final reward of 0;"
                                           " gymnasium's CartPole gives +1)")
+    time_limit: str = param("truncate", "an episode cut by the time limit: 'truncate' bootstraps"
+                            " V(t+1) (gymnasium's truncated), 'terminal' treats it as a true end with"
+                            " V(t+1) = 0 (old Gym's done)", choices=("truncate", "terminal"),
+                            live=False)
+    env_modules: str = param("", "comma-separated Python modules an env_id of the form"
+                             " 'module:EnvName' may import (nothing else is imported from"
+                             " configuration)", live=False)
+
+    def validate(self) -> None:
+        check_env_id(self.env_id, self.env_modules)
+
+
+def check_env_id(env_id: str, env_modules: str = "") -> None:
+    """Refuse an id that would import code (``module:Env``) unless ``module`` is listed in
+    ``env_modules``; ids of registered envs pass."""
+    if ":" not in env_id:
+        return
+    module = env_id.split(":", 1)[0]
+    allowed = {m.strip() for m in env_modules.split(",") if m.strip()}
+    if module not in allowed:
+        raise ParamError(f"'env_id' {env_id!r} would import the Python module {module!r}; list it"
+                         " in 'env_modules' to allow that")
+
+
+def end_flags(cfg: EnvConfig, terminated: bool, truncated: bool) -> tuple[bool, bool]:
+    """(terminated, truncated) of a step under the ``time_limit`` reading."""
+    if cfg.time_limit == "terminal" and truncated:
+        return True, False
+    return terminated, truncated
 
 
 def make_env(cfg: EnvConfig) -> gym.Env:
     """A single gymnasium env for ``cfg`` (with its time limit)."""
+    check_env_id(cfg.env_id, cfg.env_modules)
     kwargs = {"max_episode_steps": cfg.max_episode_steps} if cfg.max_episode_steps else {}
     try:
         return gym.make(cfg.env_id, **kwargs)
@@ -87,6 +117,7 @@ class EnvBatch:
         self.batch = batch
         self.native = False
         self.compiled = None
+        check_env_id(cfg.env_id, cfg.env_modules)
         spec = gym.spec(cfg.env_id)
         from .compiled_envs import COMPILED
 
@@ -227,6 +258,9 @@ class EnvBatch:
                     self._stepped(b, float(r), bool(te or tr))
         if cfg.replace_terminal_reward:
             rew_out[term_out] = cfg.terminal_reward
+        if cfg.time_limit == "terminal":  # old Gym: a time limit ends the episode for good
+            term_out |= trunc_out
+            trunc_out[:] = False
         return obs_out, rew_out, term_out, trunc_out
 
     def _was_reset(self, b: int) -> None:

@@ -232,7 +232,7 @@ def run_pipeline_cli(args: Any) -> int:
 
     from .config import load_preset
     from .experiments.plots import learning_curves
-    from .experiments.runner import RunResult, write_csv
+    from .experiments.store import RunResult, write_csv
 
     overrides: dict[str, dict[str, Any]] = {s: {"seed": args.seed} for s in NODES}
     node_params: dict[str, dict[str, Any]] = {}

@@ -71,6 +71,18 @@ def save_arrays(path: str | os.PathLike, arrays: dict[str, np.ndarray], meta: di
     return path
 
 
+def install(written: str | os.PathLike, path: str | os.PathLike) -> Path:
+    """Move a checkpoint written by :func:`save_arrays` elsewhere on the same file system to
+    ``path`` (keeping the current one as the previous, as a save does): a rename, so it needs no
+    space and is atomic."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _rotate(path)
+    os.replace(written, path)
+    _GOOD[str(path)] = _identity(path)
+    return path
+
+
 def previous(path: str | os.PathLike) -> Path:
     """Where the file before the last save of ``path`` is kept."""
     path = Path(path)

@@ -257,6 +257,12 @@ class ClusteringStage(_Stage):
         self.episode[ended] += 1
         self._update_rates()
 
+    def drop_open_episode(self, which: np.ndarray) -> None:
+        """Agents with ``which[b]`` abandon the episode in progress (a run stopped mid-episode and
+        resumed from a fresh reset): their neuron traces are cleared, schedules stay."""
+        for layer in self.layers:
+            layer.trace[np.asarray(which, dtype=np.bool_)] = 0.0
+
     def warm_up(self) -> None:
         """Load the compiled kernels (numba) by one step of a throwaway copy, so that a node's
         first messages are not answered late; this stage is not touched."""
@@ -439,6 +445,18 @@ class ActorCriticStage(_Stage):
         s.n_live[:] = 0
         self.episode += n
         self._update_epsilon()
+
+    def drop_open_episode(self, which: np.ndarray) -> None:
+        """Agents with ``which[b]`` abandon the episode in progress: no TD error across the gap
+        (traces cleared, no open transition); schedules stay."""
+        s = self.state
+        for b in np.flatnonzero(np.asarray(which, dtype=np.bool_)):
+            for h in s.live[b, :s.n_live[b]]:
+                s.c_c[b, h] = 0.0
+                s.c_a[b, :, :, h] = 0.0
+                s.slot[b, h] = -1
+            s.n_live[b] = 0
+            s.has_prev[b] = False
 
     def warm_up(self) -> None:
         """Load the compiled kernels by one step of a throwaway copy (see ClusteringStage)."""

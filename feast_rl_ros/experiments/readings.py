@@ -35,6 +35,10 @@ COMMON: dict[str, tuple[str, Overrides]] = {
     "terminal_reward_0": ("terminal reward replaced by 0",
                           {"env_bridge": {"replace_terminal_reward": True, "terminal_reward": 0.0}}),
     "theta_init_0.1": ("theta_init = 0.1", {"clustering": {"theta_init": 0.1}}),
+    "td_timing_before": ("td_timing: before", {"clustering": {"td_timing": "before"}}),
+    "td_trace_floor_0.5": ("td_trace_floor = 0.5", {"clustering": {"td_trace_floor": 0.5}}),
+    "time_limit_terminal": ("time limit as a terminal state (old Gym)",
+                            {"env_bridge": {"time_limit": "terminal"}}),
 }
 
 PER_PRESET: dict[str, dict[str, tuple[str, Overrides]]] = {
@@ -60,6 +64,10 @@ def variants(preset: str) -> dict[str, tuple[str, Overrides]]:
 def measure(preset: str, seeds: int, episodes: int, out: Path, workers: int = 1,
             only: list[str] | None = None, log: Callable[[str], None] = print) -> dict[str, Any]:
     """Run every variant not yet in ``out/<preset>.json``; returns all results."""
+    from .seeds import check_selection
+    from .versions import code_version, settings_hash, settings_of
+
+    check_selection(range(seeds), "feast-rl readings")
     out.mkdir(parents=True, exist_ok=True)
     store = out / f"{preset}.json"
     results: dict[str, Any] = json.loads(store.read_text()) if store.exists() else {}
@@ -67,16 +75,20 @@ def measure(preset: str, seeds: int, episodes: int, out: Path, workers: int = 1,
         if only and name not in only:
             continue
         key = f"{name}@{seeds}x{episodes}"
-        if key in results:
+        p = load_preset(preset, overrides)
+        version = {"settings_hash": settings_hash(settings_of(p, "proposed", list(range(seeds)),
+                                                              episodes)),
+                   "code_version": code_version()}
+        if key in results and all(results[key].get(k) == v for k, v in version.items()):
             continue
         t0 = time.perf_counter()
-        r = train(load_preset(preset, overrides), episodes, seeds, workers=workers)
+        r = train(p, episodes, seeds, workers=workers)
         per_seed = r.per_seed_last_mean(500)
         results[key] = {"variant": name, "label": label, "overrides": overrides, "seeds": r.seeds,
                         "episodes": episodes, "mean_last_500": float(per_seed.mean()),
                         "min_seed": float(per_seed.min()), "max_seed": float(per_seed.max()),
                         "per_seed_last_500": per_seed.tolist(),
-                        "seconds": round(time.perf_counter() - t0, 1)}
+                        "seconds": round(time.perf_counter() - t0, 1), **version}
         store.write_text(json.dumps(results, indent=1) + "\n")
         log(f"{preset} {name:24s} {per_seed.mean():7.1f} (seeds {per_seed.min():.0f}-{per_seed.max():.0f})")
     write_table(preset, results, out / f"{preset}.md")

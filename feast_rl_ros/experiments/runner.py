@@ -10,15 +10,12 @@ modulation -> env.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import json
 import multiprocessing as mp
 import os
 import queue
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -26,40 +23,11 @@ import numpy as np
 
 from ..config import Preset
 from ..core.agent import Agent
-from ..core.checkpoint import agent_state, load_agents, save_arrays
+from ..core.checkpoint import agent_state, load_agents
 from ..envs import EnvBatch, finite_bounds
+from .store import RunResult, seed_checkpoint
 
-CSV_COLUMNS = ("seed", "episode", "length", "return")
 EpisodeCallback = Callable[[int, int, int, float], None]
-
-
-@dataclass
-class RunResult:
-    """Episode lengths and returns of every seed: ``lengths[i]`` lists seed ``seeds[i]``'s episodes.
-
-    ``states[i]`` is that seed's checkpoint (arrays, metadata); ``agent`` the trained batch when
-    the run happened in this process.
-    """
-
-    seeds: list[int]
-    lengths: list[list[int]] = field(default_factory=list)
-    returns: list[list[float]] = field(default_factory=list)
-    steps: int = 0
-    seconds: float = 0.0
-    states: list[tuple[dict[str, np.ndarray], dict[str, Any]]] = field(default_factory=list)
-    agent: Agent | None = None
-
-    def matrix(self, what: str = "length") -> np.ndarray:
-        """(seeds, episodes) array, cut to the shortest run."""
-        rows = self.lengths if what == "length" else self.returns
-        n = min(len(r) for r in rows)
-        return np.array([r[:n] for r in rows], dtype=np.float64)
-
-    def last_mean(self, n: int) -> float:
-        return float(self.matrix()[:, -n:].mean())
-
-    def per_seed_last_mean(self, n: int) -> np.ndarray:
-        return self.matrix()[:, -n:].mean(axis=1)
 
 
 def resolve_bounds(preset: Preset, space: Any) -> Preset:
@@ -75,11 +43,32 @@ def resolve_bounds(preset: Preset, space: Any) -> Preset:
         c, obs_low=bounds[0], obs_high=bounds[1]))
 
 
-def seed_checkpoint(out: Path, seed: int) -> Path:
-    return out / "checkpoints" / f"seed_{seed}.npz"
+ALGOS = ("proposed", "tac", "random", "ppo")
 
 
-ALGOS = ("proposed", "tac", "random")
+def algo_of(preset: Preset) -> str:
+    """The algorithm a preset file is for: its ``tac`` or ``ppo`` section says so, else the
+    proposed agent."""
+    for name in ("tac", "ppo"):
+        if name in preset.extra:
+            return name
+    return "proposed"
+
+
+def check_algo(preset: Preset, algo: str | None) -> str:
+    """``algo`` (default: the preset's own), refusing one that would ignore the preset's sections:
+    a TAC or PPO preset run as the proposed agent would silently use default clustering."""
+    own = algo_of(preset)
+    algo = algo or own
+    if algo not in ALGOS:
+        raise ValueError(f"unknown algorithm {algo!r}; known: {ALGOS}")
+    if own != "proposed" and algo != own:
+        raise ValueError(f"{preset.path}: this is a {own.upper()} preset (section '{own}');"
+                         f" it cannot run as {algo!r}")
+    if algo in ("tac", "ppo") and own != algo:
+        raise ValueError(f"{preset.path}: a {algo.upper()} run needs a '{algo}' section (see"
+                         f" config/{algo}_*.yaml)")
+    return algo
 
 
 def make_agent(algo: str, preset: Preset, obs_dim: int, n_actions: list[int], batch: int) -> Any:
@@ -99,10 +88,16 @@ def make_agent(algo: str, preset: Preset, obs_dim: int, n_actions: list[int], ba
     raise ValueError(f"unknown algorithm {algo!r}; known: {ALGOS}")
 
 
+STOP_CHECK_EVERY = 1024
+"""Steps of a batch between two looks at the stop flag (a cheap check, but not free)."""
+
+
 def _run_batch(preset: Preset, episodes: int, seeds: list[int], native: bool,
                on_episode: EpisodeCallback | None, resume: Path | None,
-               algo: str = "proposed") -> RunResult:
-    """Train the consecutive ``seeds`` as one batch in this process."""
+               algo: str = "proposed", probe: Any = None, stop: Any = None) -> RunResult:
+    """Train the consecutive ``seeds`` as one batch in this process.  ``probe``, if given, is
+    called as ``probe(agent, b, episodes_done)`` after each episode of agent ``b`` (the
+    representation diagnostics); what it returns per agent ends up in ``result.diagnostics``."""
     preset = preset.with_seed(seeds[0])
     batch = len(seeds)
     env = EnvBatch(preset.env, batch, native=native)
@@ -122,6 +117,10 @@ def _run_batch(preset: Preset, episodes: int, seeds: list[int], native: bool,
             preset.actor_critic, seed=agent.actor_critic.cfg.seed))
         result.lengths = [list(map(int, m["lengths"])) for m in metas]
         result.returns = [list(map(float, m["returns"])) for m in metas]
+        cut = np.array([bool(m.get("interrupted")) for m in metas])
+        if cut.any():  # stopped mid-episode: that episode is abandoned, the next starts afresh
+            agent.clustering.drop_open_episode(cut)
+            agent.actor_critic.drop_open_episode(cut)
         if not env.native:
             env.restore_rng([m.get("env_rng") for m in metas])
     else:
@@ -131,13 +130,20 @@ def _run_batch(preset: Preset, episodes: int, seeds: list[int], native: bool,
     t0 = time.perf_counter()
     obs = env.reset(resumed=resume is not None and not env.native)
     reward, term, trunc = env._reward, env._term, env._trunc
+    tick = 0
     while n_active:
+        tick += 1
+        if stop is not None and tick % STOP_CHECK_EVERY == 0 and stop.is_set():
+            result.interrupted = True
+            break
         actions = agent.step(obs, reward, term, trunc, None if n_active == batch else active)[0]
         for b, length, ret in env.finished:  # episodes whose last observation was just learned
             result.lengths[b].append(length)
             result.returns[b].append(ret)
             if on_episode is not None:
                 on_episode(seeds[b], len(result.lengths[b]) - 1, length, ret)
+            if probe is not None:
+                probe(agent, b, len(result.lengths[b]))
             if len(result.lengths[b]) >= episodes:
                 active[b] = False
                 n_active -= 1
@@ -148,15 +154,25 @@ def _run_batch(preset: Preset, episodes: int, seeds: list[int], native: bool,
     for b in range(batch if isinstance(agent, Agent) else 0):
         arrays, meta = agent_state(agent, b)
         meta.update(lengths=result.lengths[b], returns=result.returns[b], env_rng=env_rng[b],
-                    env_id=preset.env.env_id)
+                    env_id=preset.env.env_id,
+                    interrupted=bool(result.interrupted and len(result.lengths[b]) < episodes))
         result.states.append((arrays, meta))
     result.agent = agent
+    if probe is not None:
+        result.diagnostics = probe.results()
     env.close()
     return result
 
 
+def _ignore_sigint() -> None:
+    """Pool workers leave Ctrl-C to the parent, which stops them through the stop flag."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _worker(args: tuple, events: Any) -> RunResult:
-    preset, episodes, seeds, native, resume, algo = args
+    preset, episodes, seeds, native, resume, algo, probe, stop = args
 
     pending: list[tuple[int, int, int, float]] = []
     last = [time.perf_counter()]
@@ -171,7 +187,8 @@ def _worker(args: tuple, events: Any) -> RunResult:
             pending.clear()
             last[0] = now
 
-    result = _run_batch(preset, episodes, seeds, native, report, resume, algo)
+    result = _run_batch(preset, episodes, seeds, native, report, resume, algo,
+                        probe.fresh(seeds) if probe is not None else None, stop)
     if pending:
         events.put(list(pending))
     result.agent = None  # stays in the worker; its states travel back
@@ -185,28 +202,49 @@ def default_workers(seeds: int) -> int:
 
 def train(preset: Preset, episodes: int, seeds: int = 1, native: bool = False,
           on_episode: EpisodeCallback | None = None, resume: Path | None = None,
-          workers: int = 1, algo: str = "proposed") -> RunResult:
+          workers: int = 1, algo: str | None = None, probe: Any = None, stop: Any = None
+          ) -> RunResult:
     """Train ``seeds`` agents, seeded ``preset.env.seed + i``, for ``episodes`` episodes each.
 
-    ``workers`` processes share the seeds (each runs its share as one batch); ``native`` uses
-    gymnasium's own vectorized env where one exists (its episodes then depend on the batch).
+    The one training path of ``feast-rl train`` and of every experiment.  ``workers`` processes
+    share the seeds (each runs its share as one batch); ``native`` uses gymnasium's own
+    vectorized env where one exists (its episodes then depend on the batch).
     ``on_episode(seed, episode, length, return)`` is called as episodes end.  ``resume``: a run
     directory written by :func:`save_run`; its agents continue and ``episodes`` counts the total.
-    ``algo``: ``proposed``, ``tac`` (needs a ``tac`` section) or ``random``.
+    ``algo``: by default the preset's own (:func:`algo_of`: ``tac`` or ``ppo`` for a preset with
+    that section, else ``proposed``); ``random`` runs the random agent on the preset's env.
+    ``probe``: a representation probe (:mod:`feast_rl_ros.experiments.representation`).
+    ``stop``: anything with ``is_set()`` (a ``threading.Event``); once set, training ends soon
+    and returns what was done (``interrupted``; the checkpoints say which seeds stopped
+    mid-episode, so ``resume`` abandons that episode and goes on).
     """
+    algo = check_algo(preset, algo)
+    if episodes < 1 or seeds < 1:
+        raise ValueError(f"need at least one episode and one seed, got {episodes} episodes and"
+                         f" {seeds} seeds")
+    if resume is not None and algo != "proposed":
+        raise ValueError("--resume is for the proposed agent")
     base = preset.env.seed
     all_seeds = [base + i for i in range(seeds)]
+    if algo == "ppo":
+        return _train_ppo(preset, episodes, all_seeds, workers, on_episode)
     workers = max(1, min(workers, seeds))
     if workers == 1:
-        return _run_batch(preset, episodes, all_seeds, native, on_episode, resume, algo)
+        return _run_batch(preset, episodes, all_seeds, native, on_episode, resume, algo,
+                          probe.fresh(all_seeds) if probe is not None else None, stop)
     chunks = [list(c) for c in np.array_split(all_seeds, workers) if len(c)]
     ctx = mp.get_context("fork")
-    events = ctx.Manager().Queue()
+    manager = ctx.Manager()
+    events = manager.Queue()
+    shared_stop = manager.Event() if stop is not None else None
     t0 = time.perf_counter()
-    with ctx.Pool(len(chunks)) as pool:
+    with ctx.Pool(len(chunks), initializer=_ignore_sigint) as pool:
         pending = [pool.apply_async(_worker, ((preset, episodes, [int(s) for s in c], native, resume,
-                                               algo), events)) for c in chunks]
+                                               algo, probe, shared_stop), events))
+                   for c in chunks]
         while not all(p.ready() for p in pending):
+            if stop is not None and stop.is_set() and not shared_stop.is_set():
+                shared_stop.set()
             try:
                 evs = events.get(timeout=0.2)
             except queue.Empty:
@@ -224,49 +262,37 @@ def train(preset: Preset, episodes: int, seeds: int = 1, native: bool = False,
         out.returns += part.returns
         out.states += part.states
         out.steps += part.steps
+        out.diagnostics += part.diagnostics
+        out.interrupted |= part.interrupted
+    manager.shutdown()
     return out
 
 
-def save_run(out: Path, preset: Preset, result: RunResult) -> None:
-    """``out/episodes.csv``, ``out/checkpoints/seed_<s>.npz`` (one resumable agent per seed) and
-    ``out/run.json`` (settings and summary)."""
-    out.mkdir(parents=True, exist_ok=True)
-    write_csv(out / "episodes.csv", result)
-    for seed, (arrays, meta) in zip(result.seeds, result.states, strict=True):
-        save_arrays(seed_checkpoint(out, seed), arrays, meta)
-    summary: dict[str, Any] = {
-        "env_id": preset.env.env_id, "preset": str(preset.path) if preset.path else None,
-        "seeds": result.seeds, "episodes": len(result.lengths[0]), "steps": result.steps,
-        "seconds": round(result.seconds, 3),
-        "mean_last_100": result.last_mean(100), "mean_last_500": result.last_mean(500),
-        "per_seed_last_500": result.per_seed_last_mean(500).tolist(),
-        "clustering": dataclasses.asdict(preset.clustering),
-        "actor_critic": dataclasses.asdict(preset.actor_critic), "env": dataclasses.asdict(preset.env),
-    }
-    (out / "run.json").write_text(json.dumps(summary, indent=2) + "\n")
+def _ppo_one(args: tuple[Preset, int, int]) -> tuple[list[int], list[float], int]:
+    from .baselines.ppo import train_ppo
+
+    preset, episodes, seed = args
+    r = train_ppo(preset.env, preset.extra["ppo"][0], episodes, seed)
+    return r.lengths, r.returns, r.steps
 
 
-def write_csv(path: Path, result: RunResult) -> None:
-    """``seed,episode,length,return``, one row per episode (episodes counted from 0)."""
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(CSV_COLUMNS)
-        for seed, lens, rets in zip(result.seeds, result.lengths, result.returns, strict=True):
-            for e, (n, r) in enumerate(zip(lens, rets, strict=True)):
-                w.writerow((seed, e, n, f"{r:g}"))
-
-
-def read_csv(path: Path) -> RunResult:
-    """The inverse of :func:`write_csv`."""
-    rows: dict[int, list[tuple[int, int, float]]] = {}
-    with open(path, newline="") as fh:
-        for row in csv.DictReader(fh):
-            rows.setdefault(int(row["seed"]), []).append(
-                (int(row["episode"]), int(row["length"]), float(row["return"])))
-    seeds = sorted(rows)
-    res = RunResult(seeds=seeds)
-    for s in seeds:
-        ordered = sorted(rows[s])
-        res.lengths.append([n for _, n, _ in ordered])
-        res.returns.append([r for _, _, r in ordered])
+def _train_ppo(preset: Preset, episodes: int, seeds: list[int], workers: int,
+               on_episode: EpisodeCallback | None) -> RunResult:
+    """PPO runs (Stable-Baselines3), one process per seed at a time on ``workers`` cores."""
+    res = RunResult(seeds=list(seeds))
+    t0 = time.perf_counter()
+    jobs = [(preset, episodes, s) for s in seeds]
+    if workers > 1 and len(seeds) > 1:
+        with mp.get_context("fork").Pool(min(workers, len(seeds))) as pool:
+            parts = pool.map(_ppo_one, jobs)
+    else:
+        parts = [_ppo_one(j) for j in jobs]
+    for seed, (lengths, returns, steps) in zip(seeds, parts, strict=True):
+        res.lengths.append(lengths)
+        res.returns.append(returns)
+        res.steps += steps
+        for e, (n, r) in enumerate(zip(lengths, returns, strict=True)):
+            if on_episode is not None:
+                on_episode(seed, e, n, r)
+    res.seconds = time.perf_counter() - t0
     return res

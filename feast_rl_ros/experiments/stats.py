@@ -56,3 +56,36 @@ def markdown(rows: list[Comparison], paper: dict[str, str] | None = None) -> str
             line += f" {paper.get(r.name, '')} |"
         lines.append(line)
     return "\n".join(lines) + "\n"
+
+
+def mean_std(x: np.ndarray, digits: int = 1) -> str:
+    """``"mean (std)"`` with the sample standard deviation (ddof = 1), as every table here."""
+    x = np.asarray(x, dtype=np.float64)
+    std = float(x.std(ddof=1)) if x.size > 1 else 0.0
+    return f"{x.mean():.{digits}f} ({std:.{digits}f})"
+
+
+def markdown_blocks(blocks: dict[str, list[Comparison]], paper: dict[str, str] | None = None,
+                    alpha: float = 0.05) -> str:
+    """A comparison table with one group of columns per seed block (e.g. ``seeds 0-29`` and
+    ``held out 1000-1029``): mean (std) over runs, n, and p of the t-test against the first row;
+    a p below ``alpha`` is marked as a significant difference.  The paper's numbers last."""
+    names = [r.name for r in next(iter(blocks.values()))]
+    head = "| configuration | " + " | ".join(f"{b}: mean (std), n | p" for b in blocks) + " |"
+    sep = "| --- |" + " ---: | ---: |" * len(blocks)
+    if paper is not None:
+        head += " paper |"
+        sep += " ---: |"
+    lines = [head, sep]
+    for i, name in enumerate(names):
+        cells = []
+        for rows in blocks.values():
+            r = rows[i]
+            p = "" if r.p_value is None else f"{r.p_value:.2g}" + (
+                " (significant)" if r.significant else "")
+            cells.append(f"{r.mean:.0f} ({r.std:.0f}), n={r.n} | {p}")
+        line = f"| {name} | " + " | ".join(cells) + " |"
+        if paper is not None:
+            line += f" {paper.get(name, '')} |"
+        lines.append(line)
+    return "\n".join(lines) + "\n"

@@ -31,13 +31,19 @@ import numpy as np
 from ..config import load_preset
 from . import paper
 from .plots import learning_curves
-from .runner import RunResult, read_csv, train, write_csv
-from .stats import compare, markdown, run_means
+from .runner import train
+from .seeds import HELD_OUT
+from .stats import compare, mean_std, run_means
+from .store import RunResult, read_csv, write_csv
+from .versions import code_version, package_versions, settings_hash, settings_of
 
 
 @dataclass
 class Scale:
-    """How big an experiment is: the paper's sizes, or ``--quick`` for the test suite."""
+    """How big an experiment is: the paper's sizes, or ``--quick`` for the test suite.
+
+    ``blocks``: the first seed of each block of seeds every run is made on: the paper's protocol
+    (seeds 0..) and the held-out block (1000..), so each table shows both side by side."""
 
     seeds: int
     episodes: int
@@ -45,6 +51,7 @@ class Scale:
     ablation_episodes: int
     ablation_last: int
     workers: int = 2
+    blocks: tuple[int, ...] = (0, HELD_OUT.start)
 
 
 FULL = Scale(seeds=10, episodes=1000, ablation_seeds=30, ablation_episodes=2000, ablation_last=1000)
@@ -55,115 +62,156 @@ ENVS = {"mountain_car": "MountainCar-v0", "cart_pole": "CartPole-v1", "acrobot":
 HIGHER_IS_BETTER = {"mountain_car": False, "cart_pole": True, "acrobot": False}
 
 
+def block_label(first: int, n: int) -> str:
+    """``seeds 0-29`` or ``held out 1000-1029``: a table's column head for a block of runs."""
+    return f"{'held out ' if first in HELD_OUT else 'seeds '}{first}-{first + n - 1}"
+
+
+def block_tag(tag: str, first: int) -> str:
+    """A stored run's name for seed block ``first`` (the paper's block keeps the plain name)."""
+    return tag if first == 0 else f"{tag}_s{first}"
+
+
 _RUN_SECONDS: dict[str, float] = {}  # the runs an experiment used -> seconds they took to compute
 
 
-def _cached(out: Path, tag: str, run: Callable[[], RunResult]) -> RunResult:
-    """The run ``tag`` from ``out/runs/<tag>.csv``, or computed and stored there (with the
-    seconds it took in ``<tag>.json``, so an experiment built from stored runs still reports
-    what computing them cost)."""
+def log(line: str) -> None:
+    import sys
+
+    print(line, file=sys.stderr, flush=True)
+
+
+def cached(out: Path, tag: str, settings: dict[str, Any], run: Callable[[], RunResult],
+           extra: Callable[[RunResult, Path], None] | None = None, needs: tuple[str, ...] = ()
+           ) -> RunResult:
+    """The run ``tag`` from ``out/runs/<tag>.csv`` if it was made with these settings by this
+    learner code (``<tag>.json`` keeps both hashes, the settings themselves and the seconds the
+    run took), else computed and stored there.  ``extra(result, csv_path)`` writes more files of
+    the run (``needs``: their suffixes, e.g. ``.diag.json``, which a stored run must also have)."""
     path = out / "runs" / f"{tag}.csv"
     meta = path.with_suffix(".json")
-    if path.exists():
-        result = read_csv(path)
-        if meta.exists():
-            result.seconds = float(json.loads(meta.read_text())["seconds"])
+    want = {"settings_hash": settings_hash(settings), "code_version": code_version(settings["algo"])}
+    if path.exists() and meta.exists():
+        stored = json.loads(meta.read_text())
+        have = {k: stored.get(k) for k in want}
+        missing = [s for s in needs if not path.with_suffix(s).exists()]
+        if have == want and not missing:
+            result = read_csv(path)
+            result.seconds = float(stored["seconds"])
             _RUN_SECONDS[tag] = result.seconds
-        return result
+            return result
+        why = ("its settings changed" if have["settings_hash"] != want["settings_hash"] else
+               "the learner code changed" if have["code_version"] != want["code_version"] else
+               f"it has no {missing[0]}")
+        log(f"feast-rl experiment: stored run {tag} is stale ({why}); computing it again")
     path.parent.mkdir(parents=True, exist_ok=True)
     result = run()
     write_csv(path, result)
-    meta.write_text(json.dumps({"seconds": round(result.seconds, 1), "steps": result.steps}) + "\n")
+    if extra is not None:
+        extra(result, path)
+    meta.write_text(json.dumps({"seconds": round(result.seconds, 1), "steps": result.steps, **want,
+                                "packages": package_versions(settings["algo"]),
+                                "settings": settings}) + "\n")
     _RUN_SECONDS[tag] = result.seconds
     return result
 
 
+def default_preset(env: str, algo: str) -> str:
+    return {"proposed": env, "tac": f"tac_{env}", "random": env, "ppo": f"ppo_{env}"}[algo]
+
+
 def run_algo(env: str, algo: str, scale: Scale, out: Path, seeds: int | None = None,
              episodes: int | None = None, overrides: dict | None = None, tag: str | None = None,
-             preset: str | None = None) -> RunResult:
-    """One algorithm on one env, cached as ``out/runs/<tag>.csv``."""
+             preset: str | None = None, seed: int = 0, probe: Any = None) -> RunResult:
+    """One algorithm on one env, seeds ``seed..seed+seeds-1``, cached as ``out/runs/<tag>.csv``.
+
+    It runs exactly what its preset file says, through the same :func:`train` as ``feast-rl
+    train --preset P``: the preset's own algorithm (a ``tac`` or ``ppo`` section) or, for
+    ``random``, the random agent on the preset's env."""
     seeds = seeds or scale.seeds
     episodes = episodes or scale.episodes
-    tag = tag or f"{env}_{algo}_{seeds}x{episodes}"
-    if algo == "ppo":
-        return _cached(out, tag, lambda: _ppo(env, seeds, episodes, scale.workers))
-    name = preset or {"proposed": env, "tac": f"tac_{env}", "random": env}[algo]
+    tag = block_tag(tag or f"{env}_{algo}_{seeds}x{episodes}", seed)
+    p = load_preset(preset or default_preset(env, algo), overrides).with_seed(seed)
+    settings = settings_of(p, algo, list(range(seed, seed + seeds)), episodes)
+    extra, needs = None, ()
+    if probe is not None:
+        settings["probe"] = {"every": probe.every, "share": probe.share, "n": len(probe.probes)}
+        needs = (".diag.json",)
 
-    def run() -> RunResult:
-        return train(load_preset(name, overrides), episodes, seeds, workers=scale.workers, algo=algo)
+        def extra(result: RunResult, path: Path) -> None:
+            path.with_suffix(".diag.json").write_text(json.dumps(result.diagnostics) + "\n")
 
-    return _cached(out, tag, run)
-
-
-def _ppo_one(args: tuple[str, int, int]) -> tuple[list[int], list[float], int]:
-    from .baselines.ppo import train_ppo
-
-    env, episodes, seed = args
-    preset = load_preset(f"ppo_{env}")
-    r = train_ppo(preset.env, preset.extra["ppo"][0], episodes, seed)
-    return r.lengths, r.returns, r.steps
+    return cached(out, tag, settings, lambda: train(
+        p, episodes, seeds, workers=scale.workers, algo="random" if algo == "random" else None,
+        probe=probe), extra=extra, needs=needs)
 
 
-def _ppo(env: str, seeds: int, episodes: int, workers: int = 2) -> RunResult:
-    """PPO runs, one process per seed at a time on ``workers`` cores."""
-    import multiprocessing as mp
+def diagnostics(out: Path, tag: str) -> list[dict[str, Any]]:
+    """The representation diagnostics stored beside run ``tag`` (see :func:`run_algo`)."""
+    return json.loads((out / "runs" / f"{tag}.diag.json").read_text())
 
-    res = RunResult(seeds=list(range(seeds)))
-    t0 = time.perf_counter()
-    jobs = [(env, episodes, s) for s in range(seeds)]
-    if workers > 1 and seeds > 1:
-        with mp.get_context("fork").Pool(min(workers, seeds)) as pool:
-            parts = pool.map(_ppo_one, jobs)
-    else:
-        parts = [_ppo_one(j) for j in jobs]
-    for lengths, returns, steps in parts:
-        res.lengths.append(lengths)
-        res.returns.append(returns)
-        res.steps += steps
-    res.seconds = time.perf_counter() - t0
-    return res
+
+def _best(x: np.ndarray, env: str) -> float:
+    return float(x.max() if HIGHER_IS_BETTER[env] else x.min())
 
 
 def exp_curves(out: Path, scale: Scale) -> str:
-    lines = ["| env | algorithm | mean length, last 100 episodes | best run | runs x episodes |",
-             "| --- | --- | ---: | ---: | --- |"]
+    n = scale.seeds
+    heads = " | ".join(f"{block_label(b, n)}: mean (std) | best run" for b in scale.blocks)
+    lines = [f"| env | algorithm | {heads} | runs x episodes |",
+             "| --- | --- |" + " ---: | ---: |" * len(scale.blocks) + " --- |"]
     for env in ENVS:
         algos = ["proposed", "tac", "random"] + ([] if env == "mountain_car" else ["ppo"])
-        curves = {}
+        curves: dict[int, dict[str, np.ndarray]] = {b: {} for b in scale.blocks}
         for algo in algos:
-            r = run_algo(env, algo, scale, out)
-            m = r.matrix()
-            curves[algo] = m
-            last = m[:, -100:].mean(axis=1)
-            best = last.max() if HIGHER_IS_BETTER[env] else last.min()
-            lines.append(f"| {env} | {algo} | {last.mean():.1f} ({last.std():.1f}) | {best:.1f} |"
-                         f" {m.shape[0]} x {m.shape[1]} |")
-        learning_curves(curves, out / f"curves_{env}.png", f"{ENVS[env]}: average latency",
-                        HIGHER_IS_BETTER[env])
-    return "\n".join(lines) + "\n" + "".join(f"\n![{e}](curves_{e}.png)\n" for e in ENVS)
+            cells = []
+            for b in scale.blocks:
+                m = run_algo(env, algo, scale, out, seed=b).matrix()
+                curves[b][algo] = m
+                last = m[:, -100:].mean(axis=1)
+                cells.append(f"{mean_std(last)} | {_best(last, env):.1f}")
+            lines.append(f"| {env} | {algo} | {' | '.join(cells)} | {m.shape[0]} x {m.shape[1]} |")
+        for b in scale.blocks:
+            learning_curves(curves[b], out / f"curves_{block_tag(env, b)}.png",
+                            f"{ENVS[env]}: average latency, {block_label(b, n)}",
+                            HIGHER_IS_BETTER[env])
+    return ("Mean episode length over the last 100 episodes of each run (std over runs).\n\n"
+            + "\n".join(lines) + "\n" + "".join(f"\n![{e}](curves_{e}.png)\n" for e in ENVS)
+            + "".join(f"\n![{e} held out](curves_{block_tag(e, scale.blocks[-1])}.png)\n"
+                      for e in ENVS if len(scale.blocks) > 1))
 
 
 PRESETS = {"mountain_car": "mountain_car", "cart_pole": "cart_pole", "acrobot": "acrobot",
            "acrobot_single_layer": "acrobot"}
+GOAL_LIMIT = {"mountain_car": 200, "cart_pole": None, "acrobot": 500}
 
 
 def exp_presets(out: Path, scale: Scale) -> str:
-    """The four presets of Table 3, ``scale.seeds`` seeds each (shares the curves' runs)."""
-    lines = ["| preset | env | seeds | mean length, last 500 episodes | lowest seed | highest seed |"
-             " goal reached, last 500 |", "| --- | --- | --- | ---: | ---: | ---: | ---: |"]
+    """The four presets of Table 3, ``scale.seeds`` seeds in each block (shares the curves' runs)."""
+    n = scale.seeds
+    heads = " | ".join(f"{block_label(b, n)}: mean | lowest seed | highest seed | goal reached"
+                       for b in scale.blocks)
+    lines = [f"| preset | env | {heads} |", "| --- | --- |" + " ---: | ---: | ---: | ---: |"
+             * len(scale.blocks)]
     for preset, env in PRESETS.items():
         tag = None if preset == env else f"preset_{preset}_{scale.seeds}x{scale.episodes}"
-        r = run_algo(env, "proposed", scale, out, preset=preset, tag=tag)
-        m = r.matrix()
-        last = m[:, -500:]
-        per_seed = last.mean(axis=1)
-        limit = {"mountain_car": 200, "cart_pole": None, "acrobot": 500}[env]
-        goal = "" if limit is None else f"{(last < limit).mean():.0%}"
-        lines.append(f"| {preset} | {ENVS[env]} | {r.seeds[0]}-{r.seeds[-1]} | {per_seed.mean():.1f} |"
-                     f" {per_seed.min():.1f} | {per_seed.max():.1f} | {goal} |")
-        learning_curves({preset: m}, out / f"preset_{preset}.png", f"{ENVS[env]}, preset {preset}",
-                        HIGHER_IS_BETTER[env])
-    return "\n".join(lines) + "\n" + "".join(f"\n![{p}](preset_{p}.png)\n" for p in PRESETS)
+        cells = []
+        for b in scale.blocks:
+            m = run_algo(env, "proposed", scale, out, preset=preset, tag=tag, seed=b).matrix()
+            last = m[:, -500:]
+            per_seed = last.mean(axis=1)
+            limit = GOAL_LIMIT[env]
+            goal = "" if limit is None else f"{(last < limit).mean():.0%}"
+            cells.append(f"{per_seed.mean():.1f} | {per_seed.min():.1f} | {per_seed.max():.1f} |"
+                         f" {goal}")
+            if b == scale.blocks[0]:
+                learning_curves({preset: m}, out / f"preset_{preset}.png",
+                                f"{ENVS[env]}, preset {preset}", HIGHER_IS_BETTER[env])
+        lines.append(f"| {preset} | {ENVS[env]} | {' | '.join(cells)} |")
+    return ("Mean episode length over the last 500 of "
+            f"{scale.episodes} episodes per seed; goal reached: share of those episodes that ended"
+            " before the time limit.\n\n" + "\n".join(lines) + "\n"
+            + "".join(f"\n![{p}](preset_{p}.png)\n" for p in PRESETS))
 
 
 def exp_states(out: Path, scale: Scale) -> str:
@@ -178,7 +226,7 @@ def exp_states(out: Path, scale: Scale) -> str:
         used = (r.agent.clustering.layers[-1].wins.reshape(2, -1) > 0).sum(axis=1).mean()
         lines.append(f"| {env} | proposed | {hidden} | {used:.0f} | {paper.TABLE_4[env]['proposed']:.0e} |")
         t = load_preset(f"tac_{env}")
-        rt = train(t, scale.episodes // 4 or 10, 2, workers=1, algo="tac")
+        rt = train(t, scale.episodes // 4 or 10, 2, workers=1)
         dim = len(t.extra["tac"][0].obs_low)
         visited = 0.0 if rt.agent is None else float(rt.agent.states_seen().mean())
         lines.append(f"| {env} | TAC | {n_states(t.extra['tac'][0].bins, dim)} | {visited:.0f} |"
@@ -207,62 +255,75 @@ ABLATION_DOC = """Variants, as the paper describes them: *no_td* sets eta_td = 0
 nearest neuron always wins); *single_layer* is preset (d) of Table 3."""
 
 
+def ablation_runs(env: str, variants: dict[str, tuple[str, dict]], scale: Scale, out: Path,
+                  seed: int, prefix: str = "ablation") -> dict[str, RunResult]:
+    """Each variant (preset, overrides) under the ablation protocol on seed block ``seed``."""
+    return {name: run_algo(env, "proposed", scale, out, seeds=scale.ablation_seeds,
+                           episodes=scale.ablation_episodes, overrides=ov, preset=preset,
+                           tag=f"{prefix}_{env}_{name}_{scale.ablation_seeds}x"
+                               f"{scale.ablation_episodes}", seed=seed)
+            for name, (preset, ov) in variants.items()}
+
+
+def blocks_table(env: str, variants: dict[str, tuple[str, dict]], scale: Scale, out: Path,
+                 reference: str, paper_numbers: dict[str, str] | None = None) -> str:
+    """One row per variant, for every seed block: mean (std) of the runs' average latency and
+    Student's t-test against ``reference``; the paper's number last when given."""
+    from .stats import markdown_blocks
+
+    per_block = {}
+    for b in scale.blocks:
+        runs = ablation_runs(env, variants, scale, out, b)
+        means = {k: run_means(r.matrix(), scale.ablation_last) for k, r in runs.items()}
+        per_block[block_label(b, scale.ablation_seeds)] = compare(
+            means[reference], {k: v for k, v in means.items() if k != reference},
+            reference_name=reference)
+        if b == scale.blocks[0] and paper_numbers is not None:
+            learning_curves({k: r.matrix() for k, r in runs.items()}, out / f"ablation_{env}.png",
+                            f"{ENVS[env]}: ablation", HIGHER_IS_BETTER[env], window=50)
+    return markdown_blocks(per_block, paper=paper_numbers)
+
+
 def exp_ablation(env: str, out: Path, scale: Scale) -> str:
     table = paper.TABLE_5 if env == "cart_pole" else paper.TABLE_6
-    runs: dict[str, np.ndarray] = {}
-    curves = {}
-    for name, (preset, ov) in ABLATIONS[env].items():
-        r = run_algo(env, "proposed", scale, out, seeds=scale.ablation_seeds,
-                     episodes=scale.ablation_episodes, overrides=ov, preset=preset,
-                     tag=f"ablation_{env}_{name}_{scale.ablation_seeds}x{scale.ablation_episodes}")
-        m = r.matrix()
-        curves[name] = m
-        runs[name] = run_means(m, scale.ablation_last)
-    rows = compare(runs["proposed"], {k: v for k, v in runs.items() if k != "proposed"})
-    learning_curves(curves, out / f"ablation_{env}.png", f"{ENVS[env]}: ablation",
-                    HIGHER_IS_BETTER[env], window=50)
     return (f"Average latency over the last {scale.ablation_last} of {scale.ablation_episodes}"
             f" episodes, {scale.ablation_seeds} runs each; Student's unpaired t-test against"
-            f" *proposed* at 95 %.\n\n" + markdown(rows, paper=table) + "\n" + ABLATION_DOC
-            + f"\n\n![ablation](ablation_{env}.png)\n")
+            " *proposed* at 95 %, on the paper's seeds and on the held-out block.\n\n"
+            + blocks_table(env, ABLATIONS[env], scale, out, "proposed", table) + "\n"
+            + ABLATION_DOC + f"\n\n![ablation](ablation_{env}.png)\n")
 
 
 TD_SWEEP = {  # eta_td variants under the ablation protocol; reference: eta_td = 0 (the
     # ablations' own no_td and proposed runs, the same settings under the same cache tags)
     "cart_pole": {
-        "eta_td 0 (no_td)": ("no_td", ABLATIONS["cart_pole"]["no_td"][1]),
-        "eta_td 0.01, decaying": ("td_0.01", {"clustering": {"eta_td": 0.01}}),
-        "eta_td 0.1, decaying (preset)": ("proposed", ABLATIONS["cart_pole"]["proposed"][1]),
-        "eta_td 0.1, constant (Table 3 as printed)": (
-            "td_0.1_constant", {"clustering": {"eta_td_decay_factor": 1.0}}),
+        "no_td": ("cart_pole", ABLATIONS["cart_pole"]["no_td"][1]),
+        "td_0.01": ("cart_pole", {"clustering": {"eta_td": 0.01}}),
+        "proposed": ("cart_pole", ABLATIONS["cart_pole"]["proposed"][1]),
+        "td_0.1_constant": ("cart_pole", {"clustering": {"eta_td_decay_factor": 1.0}}),
     },
     "acrobot": {
-        "eta_td 0 (no_td)": ("no_td", ABLATIONS["acrobot"]["no_td"][1]),
-        "eta_td 1e-4 (preset)": ("proposed", ABLATIONS["acrobot"]["proposed"][1]),
-        "eta_td 1e-3": ("td_0.001", {"clustering": {"eta_td": 1e-3}}),
-        "eta_td 1e-2 (Table 3)": ("td_0.01", {"clustering": {"eta_td": 1e-2}}),
+        "no_td": ("acrobot", ABLATIONS["acrobot"]["no_td"][1]),
+        "proposed": ("acrobot", ABLATIONS["acrobot"]["proposed"][1]),
+        "td_0.001": ("acrobot", {"clustering": {"eta_td": 1e-3}}),
+        "td_0.01": ("acrobot", {"clustering": {"eta_td": 1e-2}}),
     },
 }
+TD_LABELS = {"no_td": "eta_td 0", "td_0.01": "eta_td 1e-2", "proposed": "the preset",
+             "td_0.1_constant": "eta_td 0.1 constant (Table 3 as printed)", "td_0.001": "eta_td 1e-3"}
 
 
 def exp_td_modulation(out: Path, scale: Scale) -> str:
     """Does TD modulation (eqs. 13-14) help at any rate?  eta_td variants of the CartPole and
-    Acrobot presets, 30 runs x 2000 episodes each (the ablations' protocol; the runs of eta_td =
-    0 and of the preset are the ablations' own), each tested against eta_td = 0."""
+    Acrobot presets under the ablation protocol (the runs of eta_td = 0 and of the preset are the
+    ablations' own), each tested against eta_td = 0."""
     parts = ["Average latency over the last"
              f" {scale.ablation_last} of {scale.ablation_episodes} episodes, {scale.ablation_seeds}"
-             " runs each (seeds from 0); Student's unpaired t-test of each eta_td against eta_td ="
-             " 0 at 95 % (higher is better for CartPole, lower for Acrobot)."]
+             " runs each; Student's unpaired t-test of each eta_td against eta_td = 0 at 95 %"
+             " (higher is better for CartPole, lower for Acrobot).  Preset eta_td: CartPole 0.1"
+             " decaying to 1e-3 over 500 episodes; Acrobot 1e-4 (tuned; Table 3: 1e-2).  " +
+             "; ".join(f"*{k}*: {v}" for k, v in TD_LABELS.items()) + "."]
     for env, variants in TD_SWEEP.items():
-        runs = {}
-        for label, (name, ov) in variants.items():
-            r = run_algo(env, "proposed", scale, out, seeds=scale.ablation_seeds,
-                         episodes=scale.ablation_episodes, overrides=ov, preset=env,
-                         tag=f"ablation_{env}_{name}_{scale.ablation_seeds}x{scale.ablation_episodes}")
-            runs[label] = run_means(r.matrix(), scale.ablation_last)
-        ref, *others = runs
-        rows = compare(runs[ref], {k: runs[k] for k in others}, reference_name=ref)
-        parts.append(f"### {env}\n\n" + markdown(rows))
+        parts.append(f"### {env}\n\n" + blocks_table(env, variants, scale, out, "no_td"))
     return "\n\n".join(parts) + "\n"
 
 
@@ -324,6 +385,12 @@ def exp_compute(out: Path, scale: Scale) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _td_readings(out: Path, scale: Scale) -> str:
+    from .factorial import exp_td_readings  # it builds on this module
+
+    return exp_td_readings(out, scale)
+
+
 EXPERIMENTS: dict[str, Callable[[Path, Scale], str]] = {
     "presets": exp_presets,
     "curves": exp_curves,
@@ -331,16 +398,22 @@ EXPERIMENTS: dict[str, Callable[[Path, Scale], str]] = {
     "ablation_cart_pole": lambda out, s: exp_ablation("cart_pole", out, s),
     "ablation_acrobot": lambda out, s: exp_ablation("acrobot", out, s),
     "td_modulation": exp_td_modulation,
+    "td_readings": lambda out, s: _td_readings(out, s),
     "toy": exp_toy,
     "compute": exp_compute,
 }
 
 
-def run_experiment(name: str, out: Path, quick: bool = False) -> Path:
-    """Run one experiment; returns its markdown file."""
+def run_experiment(name: str, out: Path, quick: bool = False, workers: int | None = None) -> Path:
+    """Run one experiment; returns its markdown file.  ``workers``: processes per run (default:
+    the scale's, 2 on the full scale)."""
+    import dataclasses
+
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; known: {sorted(EXPERIMENTS)}")
     scale = QUICK if quick else FULL
+    if workers is not None:
+        scale = dataclasses.replace(scale, workers=max(1, workers))
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     _RUN_SECONDS.clear()

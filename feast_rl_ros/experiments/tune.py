@@ -114,6 +114,9 @@ def tune(preset: str, trials: int, episodes: int = 1000, seeds: int = 3, storage
          study: str | None = None, out: Path = Path("runs/tune"), prune: bool = False,
          space_file: str | None = None, seed: int = 0, progress: bool = True) -> Any:
     """Run ``trials`` trials (in this process) of a study that other processes may share."""
+    from .seeds import check_selection
+
+    check_selection(range(seed, seed + seeds), "feast-rl tune")
     import optuna
 
     if not progress:

@@ -38,6 +38,10 @@ def validate(preset: str, study_dir: Path, top: int = 10, seeds: int = 10, seed:
              test_seed: int = 20, episodes: int = 1000, study: str | None = None,
              storage: str | None = None, workers: int = 2, log: Any = print) -> dict[str, Any]:
     """Validate the ``top`` trials of a study (see the module docstring); returns the summary."""
+    from .seeds import check_selection
+
+    check_selection(range(seed, seed + seeds), "feast-rl validate (validation seeds)")
+    check_selection(range(test_seed, test_seed + seeds), "feast-rl validate (test seeds)")
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)

@@ -27,7 +27,15 @@ import numpy as np
 
 from ..core.checkpoint import CheckpointError, load_with_fallback, save_arrays
 from ..core.checkpoint import exists as checkpoint_exists
-from ..envs import EnvConfig, action_sizes, finite_bounds, make_env, observation_dim, to_env_action
+from ..envs import (
+    EnvConfig,
+    action_sizes,
+    end_flags,
+    finite_bounds,
+    make_env,
+    observation_dim,
+    to_env_action,
+)
 from . import protocol as P
 from .common import (
     EPISODE_QOS,
@@ -167,6 +175,7 @@ class EnvBridge(LearnerNode):
         reward = float(r)
         if term and self.env_cfg.replace_terminal_reward:
             reward = self.env_cfg.terminal_reward
+        term, trunc = end_flags(self.env_cfg, bool(term), bool(trunc))
         self._publish_step(x, reward, bool(term), bool(trunc))
         if term or trunc:
             self._end_episode(bool(term), bool(trunc))

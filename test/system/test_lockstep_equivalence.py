@@ -10,7 +10,8 @@ import pytest
 pytest.importorskip("rclpy")
 
 from feast_rl_ros.config import load_preset
-from feast_rl_ros.experiments.runner import read_csv, train
+from feast_rl_ros.experiments.runner import train
+from feast_rl_ros.experiments.store import read_csv
 from test.rosutil import ROOT, domain_id, ros_env
 
 pytestmark = pytest.mark.ros

@@ -39,18 +39,46 @@ def test_discretize_bins_and_clips():
     assert states.tolist() == [0, 99, 5 + 10 * 5, 9]
 
 
+CORRIDOR = {
+    "tac": "tac:\n  ros__parameters:\n    bins: 5\n    obs_low: [0.0]\n    obs_high: [5.0]\n",
+    "proposed": "clustering:\n  ros__parameters:\n    n_neurons: [5]\n    obs_low: [0.0]\n"
+                "    obs_high: [4.0]\n    theta_open: 0.05\n    eta_td: 0.0\n",
+}
+
+
+def corridor(tmp_path, algo, eps_min=0.0, decay=100.0):
+    preset = tmp_path / f"corridor_{algo}.yaml"
+    preset.write_text(
+        "env_bridge:\n  ros__parameters:\n    env_id: FeastCorridor-v0\n" + CORRIDOR[algo] +
+        "actor_critic:\n  ros__parameters:\n    gamma: 0.9\n    actor_lr: 0.1\n    critic_lr: 0.1\n"
+        f"    tau_a: 1.0\n    tau_c: 5.0\n    epsilon_min: {eps_min}\n"
+        f"    epsilon_decay_episodes: {decay}\n")
+    return load_preset(preset)
+
+
 @pytest.mark.parametrize("algo", ["tac", "proposed"])
 def test_learns_the_corridor(tmp_path, algo):
-    preset = tmp_path / "corridor.yaml"
-    preset.write_text(
-        "env_bridge:\n  ros__parameters:\n    env_id: FeastCorridor-v0\n"
-        "tac:\n  ros__parameters:\n    bins: 5\n    obs_low: [0.0]\n    obs_high: [5.0]\n"
-        "clustering:\n  ros__parameters:\n    n_neurons: [5]\n    obs_low: [0.0]\n    obs_high: [4.0]\n"
-        "    theta_open: 0.05\n    eta_td: 0.0\n"
-        "actor_critic:\n  ros__parameters:\n    gamma: 0.9\n    actor_lr: 0.1\n    critic_lr: 0.1\n"
-        "    tau_a: 1.0\n    tau_c: 5.0\n    epsilon_min: 0.0\n    epsilon_decay_episodes: 100.0\n")
-    r = train(load_preset(preset), 200, seeds=2, algo=algo)
+    r = train(corridor(tmp_path, algo), 200, seeds=2)  # the algorithm is the preset's own
     assert np.all(r.matrix()[:, -20:] == 4)  # the shortest path, every time
+
+
+def test_a_tac_preset_runs_tac_and_nothing_else(tmp_path):
+    p = corridor(tmp_path, "tac")
+    with pytest.raises(ValueError, match="TAC preset"):
+        train(p, 5, algo="proposed")
+    with pytest.raises(ValueError, match="needs a 'tac' section"):
+        train(corridor(tmp_path, "proposed"), 5, algo="tac")
+
+
+@pytest.mark.parametrize("env", ["cart_pole", "acrobot"])
+def test_tac_exploring_always_is_the_random_agent(env):
+    """With epsilon fixed at 1 TAC acts exactly as the random agent (the same draws): its
+    episodes must be the random agent's, step for step."""
+    tac = load_preset(f"tac_{env}", {"actor_critic": {"epsilon_min": 1.0,
+                                                      "epsilon_decay_episodes": 0.0}})
+    r_tac = train(tac, 30, seeds=3)
+    r_rand = train(load_preset(env), 30, seeds=3, algo="random")
+    assert r_tac.lengths == r_rand.lengths
 
 
 def test_random_agent_does_not_learn():

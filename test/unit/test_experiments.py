@@ -58,3 +58,53 @@ def test_report_has_the_tuning_studies_and_their_validation(tmp_path):
     text = tuning_text(tmp_path)
     assert "4 trials (3 complete, 1 pruned" in text and "saved 12%" in text
     assert "| candidate | x |" in text
+
+
+def test_a_stored_run_is_reused_only_with_its_settings_and_code(tmp_path, capsys, monkeypatch):
+    import json
+
+    from feast_rl_ros.experiments import suite, versions
+
+    def run(overrides=None):
+        return suite.run_algo("cart_pole", "proposed", suite.QUICK, tmp_path, overrides=overrides,
+                              tag="probe_run")
+
+    first = run()
+    meta = json.loads((tmp_path / "runs" / "probe_run.json").read_text())
+    assert meta["code_version"] == versions.code_version("proposed")
+    assert meta["settings"]["clustering"]["eta"] == 1e-3
+    again = run()
+    assert again.lengths == first.lengths and "stale" not in capsys.readouterr().err
+    run({"clustering": {"eta_td": 0.0}})  # same tag, other settings: computed again
+    assert "stale (its settings changed)" in capsys.readouterr().err
+    assert json.loads((tmp_path / "runs" / "probe_run.json").read_text())["settings"][
+        "clustering"]["eta_td"] == 0.0
+    monkeypatch.setattr(versions, "code_version", lambda algo="proposed": "another")
+    monkeypatch.setattr(suite, "code_version", lambda algo="proposed": "another")
+    run({"clustering": {"eta_td": 0.0}})
+    assert "stale (the learner code changed)" in capsys.readouterr().err
+
+
+def test_the_code_version_ignores_docstrings_and_comments():
+    import ast
+
+    from feast_rl_ros.experiments.versions import _strip_docstrings
+
+    def dump(src):
+        return ast.dump(_strip_docstrings(ast.parse(src)))
+
+    a = 'def f(x):\n    """Doc."""\n    return x + 1  # note\n'
+    b = 'def f(x):\n    """Another doc."""\n    # another note\n    return x + 1\n'
+    c = 'def f(x):\n    """Doc."""\n    return x + 2\n'
+    assert dump(a) == dump(b) != dump(c)
+
+
+def test_held_out_seeds_are_refused_for_any_choice(tmp_path):
+    from feast_rl_ros.experiments.readings import measure
+    from feast_rl_ros.experiments.seeds import HeldOutError, check_selection
+
+    check_selection(range(0, 30), "ok")
+    with pytest.raises(HeldOutError, match="held-out seeds 1000-1002"):
+        check_selection(range(998, 1003), "tuning")
+    with pytest.raises(HeldOutError):
+        measure("cart_pole", 1001, 1, tmp_path, only=["preset"])

@@ -7,7 +7,8 @@ import numpy as np
 
 from feast_rl_ros.cli import main
 from feast_rl_ros.config import load_preset
-from feast_rl_ros.experiments.runner import read_csv, train
+from feast_rl_ros.experiments.runner import train
+from feast_rl_ros.experiments.store import read_csv
 
 
 def rows(path):

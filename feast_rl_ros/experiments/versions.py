@@ -1,0 +1,89 @@
+"""What a stored run was computed with: a hash of its resolved settings and of the learner code.
+
+A stored run (``results/runs/<tag>.csv``) is reused only when both hashes match: a changed preset,
+override or seed, or a change to any code that decides the numbers (the learner, the envs, the
+training loop, the baselines), makes it stale, and it is computed again.  The code hash is taken
+over the modules' syntax trees without docstrings, so editing a comment or a docstring keeps the
+stored runs, and any change to the code does not.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import hashlib
+import json
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+PACKAGE = Path(__file__).resolve().parents[1]
+_ENV_LOOP = ("envs.py", "compiled_envs.py", "experiments/runner.py")
+_ACTOR_CRITIC = ("core/actor_critic.py", "core/schedules.py", "core/stages.py", "core/hyper.py",
+                 "core/clustering.py", "core/modulation.py")
+LEARNER_MODULES: dict[str, tuple[str, ...]] = {
+    "proposed": _ENV_LOOP + _ACTOR_CRITIC + ("core/agent.py",),
+    "tac": _ENV_LOOP + _ACTOR_CRITIC + ("experiments/baselines/tac.py",),
+    "random": _ENV_LOOP + _ACTOR_CRITIC + ("experiments/baselines/random_agent.py",),
+    "ppo": (*_ENV_LOOP, "experiments/baselines/ppo.py"),
+}
+"""For each algorithm, the modules whose code decides its runs' numbers (inside the package)."""
+
+
+def _strip_docstrings(tree: ast.AST) -> ast.AST:
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list) and body and isinstance(body[0], ast.Expr) and \
+                isinstance(getattr(body[0], "value", None), ast.Constant) and \
+                isinstance(body[0].value.value, str):
+            node.body = body[1:] or [ast.Pass()]
+    return tree
+
+
+@cache
+def code_version(algo: str = "proposed") -> str:
+    """16 hex digits of the code behind ``algo``'s runs (syntax trees without docstrings or
+    comments)."""
+    h = hashlib.sha256()
+    for rel in LEARNER_MODULES[algo]:
+        tree = _strip_docstrings(ast.parse((PACKAGE / rel).read_text()))
+        h.update(rel.encode())
+        h.update(ast.dump(tree, include_attributes=False).encode())
+    return h.hexdigest()[:16]
+
+
+def _plain(obj: Any) -> Any:
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return dataclasses.asdict(obj)
+    if isinstance(obj, (list, tuple)):
+        return [_plain(o) for o in obj]
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    return obj
+
+
+def settings_of(preset: Any, algo: str, seeds: list[int], episodes: int) -> dict[str, Any]:
+    """Everything a run depends on besides the code: every resolved setting of every section
+    (defaults filled in), the algorithm, the seeds and the number of episodes."""
+    return {"algo": algo, "seeds": list(seeds), "episodes": int(episodes),
+            "env": _plain(preset.env), "clustering": _plain(preset.clustering),
+            "actor_critic": _plain(preset.actor_critic),
+            "extra": {k: _plain(v) for k, v in sorted(preset.extra.items())}}
+
+
+def settings_hash(settings: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def package_versions(algo: str) -> dict[str, str]:
+    """Library versions that decide the numbers too (gymnasium; PPO's torch and SB3)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    names = ["gymnasium", "numpy"] + (["torch", "stable-baselines3"] if algo == "ppo" else [])
+    out = {}
+    for n in names:
+        try:
+            out[n] = version(n)
+        except PackageNotFoundError:
+            out[n] = "missing"
+    return out
