@@ -4,14 +4,14 @@
 # our implementation does not learn while TD modulation is on.  The values marked "tuned" came from
 # an Optuna TPE search (16 trials, seeds 0-1, 600 episodes) and won on 10 unseen seeds (10-19,
 # 1000 episodes): mean length over the last 500 episodes 213 (TD on) vs 258 (same values, TD off).
-env_bridge:
+/**/env_bridge:
   ros__parameters:
     env_id: Acrobot-v1
     seed: 0
     max_episode_steps: 0            # the env's own limit (500)
     replace_terminal_reward: false
     terminal_reward: 0.0
-clustering:
+/**/clustering:
   ros__parameters:
     seed: 0
     n_neurons: [20, 20]             # Table 3 (c): "20(c)" per input dimension, then 20
@@ -38,7 +38,7 @@ clustering:
     w_init: uniform                 # reading
     hidden_w_init: -1.0             # reading: hidden weights uniform in [0, 1/20]
     learn: true
-actor_critic:
+/**/actor_critic:
   ros__parameters:
     seed: 0
     gamma: 0.99                     # tuned (Table 3: 0.95)

@@ -1,13 +1,13 @@
 # Preset (d) of the paper's Table 3: Acrobot-v1 with a single fully connected clustering layer of
 # 100 neurons (the "single clustering layer" ablation).  ROS parameter-file form (see cart_pole.yaml).
-env_bridge:
+/**/env_bridge:
   ros__parameters:
     env_id: Acrobot-v1
     seed: 0
     max_episode_steps: 0
     replace_terminal_reward: false
     terminal_reward: 0.0
-clustering:
+/**/clustering:
   ros__parameters:
     seed: 0
     n_neurons: [100]                # Table 3 (d)
@@ -31,7 +31,7 @@ clustering:
     theta_init: 0.0                 # reading
     w_init: uniform                 # reading
     learn: true
-actor_critic:
+/**/actor_critic:
   ros__parameters:
     seed: 0
     gamma: 0.99                     # Table 3 (d)

@@ -2,14 +2,14 @@
 # neurons per input dimension (6 WTA groups, 120 neurons) feeding a hidden layer of 20.  With these
 # values our implementation does not learn while TD modulation is on (see README); config/acrobot.yaml
 # is the tuned configuration (c).
-env_bridge:
+/**/env_bridge:
   ros__parameters:
     env_id: Acrobot-v1
     seed: 0
     max_episode_steps: 0            # the env's own limit (500)
     replace_terminal_reward: false
     terminal_reward: 0.0
-clustering:
+/**/clustering:
   ros__parameters:
     seed: 0
     n_neurons: [20, 20]             # Table 3 (c): "20(c)" per input dimension, then 20
@@ -34,7 +34,7 @@ clustering:
     w_init: uniform                 # reading
     hidden_w_init: -1.0             # reading: hidden weights uniform in [0, 1/20]
     learn: true
-actor_critic:
+/**/actor_critic:
   ros__parameters:
     seed: 0
     gamma: 0.95                     # Table 3 (c)

@@ -2,14 +2,14 @@
 # neurons feeding the actor-critic.  ROS parameter-file form: the nodes read it with
 # `--ros-args --params-file`, `feast-rl train --preset cart_pole` reads the same file.
 # Settings the paper leaves open are marked "reading" (see README, "Readings").
-env_bridge:
+/**/env_bridge:
   ros__parameters:
     env_id: CartPole-v1
     seed: 0
     max_episode_steps: 0            # the env's own limit (500)
     replace_terminal_reward: false  # reading: keep gymnasium's reward on the failing step
     terminal_reward: 0.0
-clustering:
+/**/clustering:
   ros__parameters:
     seed: 0
     n_neurons: [100]                # Table 3 (b)
@@ -35,7 +35,7 @@ clustering:
     theta_init: 0.0                 # reading
     w_init: uniform                 # reading
     learn: true
-actor_critic:
+/**/actor_critic:
   ros__parameters:
     seed: 0
     gamma: 0.95                     # Table 3 (b)

@@ -1,13 +1,13 @@
 # Preset (a) of the paper's Table 3: MountainCar-v0, one fully connected clustering layer of 100
 # neurons.  ROS parameter-file form (see cart_pole.yaml).  "reading" marks what the paper leaves open.
-env_bridge:
+/**/env_bridge:
   ros__parameters:
     env_id: MountainCar-v0
     seed: 0
     max_episode_steps: 0            # the env's own limit (200)
     replace_terminal_reward: false
     terminal_reward: 0.0
-clustering:
+/**/clustering:
   ros__parameters:
     seed: 0
     n_neurons: [100]                # Table 3 (a)
@@ -31,7 +31,7 @@ clustering:
     theta_init: 0.0                 # reading
     w_init: uniform                 # reading
     learn: true
-actor_critic:
+/**/actor_critic:
   ros__parameters:
     seed: 0
     gamma: 0.99                     # Table 3 (a)

@@ -1,8 +1,8 @@
 # PPO baseline (b) of the paper's Table 2: CartPole-v1.
-env_bridge:
+/**/env_bridge:
   ros__parameters:
     env_id: CartPole-v1
-ppo:
+/**/ppo:
   ros__parameters:
     n_units: 64
     n_layers: 1

@@ -1,13 +1,13 @@
 # TAC baseline (b) of the paper's Table 1: CartPole-v1, 10 bins per dimension (1e4 states).
-env_bridge:
+/**/env_bridge:
   ros__parameters:
     env_id: CartPole-v1
-tac:
+/**/tac:
   ros__parameters:
     bins: 10                        # Table 1 (b)
     obs_low: [-2.4, -0.75, -0.2095, -0.75]   # the bounds of the proposed model's preset
     obs_high: [2.4, 0.75, 0.2095, 0.75]
-actor_critic:
+/**/actor_critic:
   ros__parameters:
     gamma: 0.95                     # Table 1 (b)
     actor_lr: 0.01                  # Table 1 (b)

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from .clitools import MAX_EPISODES, MAX_SEEDS, bounded_int
 from .config import PresetError, load_preset, preset_names
 from .core.checkpoint import CheckpointError
 
@@ -18,22 +19,22 @@ def _progress(total: int, initial: int = 0, desc: str = "episodes"):
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    from .clitools import StopOnSignal, merge, prepare_out, seed_overrides, state_warnings
+    from .config import set_overrides
+    from .envs import make_env
     from .experiments.plots import learning_curves
-    from .experiments.runner import default_workers, train
+    from .experiments.runner import check_algo, default_workers, train
     from .experiments.store import save_run, seed_checkpoint
+    from .params_file import Value
 
-    overrides = {"env_bridge": {"seed": args.seed}, "clustering": {"seed": args.seed},
-                 "actor_critic": {"seed": args.seed}}
+    overrides = merge(seed_overrides(args.seed), set_overrides(args.set))
     if args.env_id:
-        overrides["env_bridge"]["env_id"] = args.env_id
-    for item in args.set or []:
-        sec, _, rest = item.partition(".")
-        key, _, raw = rest.partition("=")
-        import yaml
-
-        overrides.setdefault(sec, {})[key] = yaml.safe_load(raw)
-    preset = load_preset(args.preset, overrides)
+        overrides["env_bridge"]["env_id"] = Value(args.env_id, f"--env-id {args.env_id}")
+    preset = load_preset(args.preset, overrides, namespace=args.namespace)
+    algo = check_algo(preset, args.algo)
+    make_env(preset.env).close()  # an unknown env id fails here, before anything is written
     out = Path(args.out)
+    prepare_out(out, resume=args.resume, force=args.force)
     resume = out if args.resume else None
     if resume is not None:
         missing = [str(seed_checkpoint(out, args.seed + i)) for i in range(args.seeds)
@@ -51,24 +52,33 @@ def cmd_train(args: argparse.Namespace) -> int:
                             refresh=False)
 
     workers = default_workers(args.seeds) if args.workers == 0 else args.workers
-    result = train(preset, args.episodes, args.seeds, native=args.env_batch == "native",
-                   on_episode=on_episode, resume=resume, workers=workers, algo=args.algo)
+    with StopOnSignal() as stopper:
+        result = train(preset, args.episodes, args.seeds, native=args.env_batch == "native",
+                       on_episode=on_episode, resume=resume, workers=workers, algo=algo,
+                       stop=stopper.event)
     bar.close()
     save_run(out, preset, result)
+    done = min((len(r) for r in result.lengths), default=0)
+    if result.interrupted:
+        print(f"feast-rl train: stopped by signal {stopper.signum} after {done} episode(s) of every"
+              f" seed; wrote the partial run to {out} (continue with --resume)", file=sys.stderr)
+    if not done:
+        return stopper.exit_code if result.interrupted else 1
+    for line in state_warnings(result.states, result.seeds):
+        print(f"feast-rl train: warning: {line}", file=sys.stderr)
     m = result.matrix()
     higher = float(result.matrix("return").mean()) > 0
-    from .experiments.runner import check_algo
-
-    learning_curves({check_algo(preset, args.algo): m}, out / "learning_curve.png",
+    learning_curves({algo: m}, out / "learning_curve.png",
                     f"{preset.env.env_id}, preset {Path(str(preset.path)).stem}",
                     higher_is_better=higher)
     per_seed = result.per_seed_last_mean(500)
+    wrote = "episodes.csv, learning_curve.png" + (", checkpoints/" if result.states else "")
     print(f"{preset.env.env_id}: {len(result.seeds)} seed(s) x {m.shape[1]} episodes in"
           f" {result.seconds:.1f} s ({result.steps / max(result.seconds, 1e-9):,.0f} steps/s);"
           f" mean length last 100: {result.last_mean(100):.1f}, last 500: {result.last_mean(500):.1f}"
           f" (per seed last 500: min {per_seed.min():.1f}, max {per_seed.max():.1f});"
-          f" wrote {out}/episodes.csv, learning_curve.png, checkpoints/")
-    return 0
+          f" wrote {out}/{wrote}")
+    return stopper.exit_code if result.interrupted else 0
 
 
 def cmd_readings(args: argparse.Namespace) -> int:
@@ -157,9 +167,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("train", help="train the proposed agent on a gymnasium env")
     t.add_argument("--preset", default="cart_pole", help="preset name in config/ or a YAML path")
-    t.add_argument("--episodes", type=int, default=1000)
-    t.add_argument("--seeds", type=int, default=1, help="independent runs, batched in one process")
-    t.add_argument("--seed", type=int, default=0, help="first seed; runs use seed .. seed+seeds-1")
+    t.add_argument("--episodes", type=bounded_int(1, MAX_EPISODES), default=1000)
+    t.add_argument("--seeds", type=bounded_int(1, MAX_SEEDS), default=1,
+                   help="independent runs, batched in one process")
+    t.add_argument("--seed", type=bounded_int(0, 2**31 - MAX_SEEDS - 1), default=0,
+                   help="first seed; runs use seed .. seed+seeds-1")
     t.add_argument("--env-id", default=None, help="override the preset's environment")
     t.add_argument("--algo", choices=("proposed", "tac", "ppo", "random"), default=None,
                    help="default: the preset's own (a 'tac' or 'ppo' section makes it that baseline,"
@@ -168,13 +180,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="list (default): one env per seed, so seed s gives the episodes of a single"
                         " run with seed s; native: gymnasium's own vectorized env where one exists"
                         " (its episodes depend on the batch size)")
-    t.add_argument("--workers", type=int, default=0,
-                   help="processes sharing the seeds (0: one per core, at most one per seed)")
     t.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="override a preset value, e.g. clustering.eta_td=0.05")
     t.add_argument("--out", default="runs/train", help="output directory")
     t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoints/;"
                    " --episodes is the total per seed")
+    t.add_argument("--force", action="store_true", help="replace a run already in OUT")
+    t.add_argument("--namespace", default="/", help="the namespace whose sections of the preset"
+                   " apply (as the nodes read it under -r __ns:=...)")
+    t.add_argument("--workers", type=bounded_int(0, 256), default=0,
+                   help="processes sharing the seeds (0: one per core, at most one per seed)")
     t.set_defaults(func=cmd_train)
 
     r = sub.add_parser("readings", help="measure the readings of the paper's open points on a preset"
@@ -264,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (PresetError, CheckpointError, ValueError) as exc:
+    except (PresetError, CheckpointError, ValueError, OSError) as exc:
         print(f"feast-rl: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

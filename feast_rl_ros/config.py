@@ -31,11 +31,13 @@ import yaml
 
 from .core.actor_critic import ActorCriticConfig
 from .core.clustering import ClusteringConfig
-from .core.params import ParamError, build, param_fields
+from .core.params import ParamError, build, check_value, param_fields
 from .envs import EnvConfig
 from .experiments.baselines.ppo import PPOConfig
 from .experiments.baselines.tac import TabularConfig
 from .nodes.settings import NODE_SETTINGS
+from .params_file import ParamsFileError as PresetError  # one error type for files and options
+from .params_file import Value, clip, is_wildcard, node_values, parse_value, read_file
 
 SECTIONS: dict[str, list[type]] = {
     "env_bridge": [EnvConfig, NODE_SETTINGS["env_bridge"]],
@@ -48,8 +50,6 @@ NODE_SECTIONS = tuple(SECTIONS)
 SECTIONS.update({"tac": [TabularConfig], "ppo": [PPOConfig]})  # baselines' presets (no node)
 
 
-class PresetError(ParamError):
-    """A preset file that cannot be used; the message names the file and the key."""
 
 
 ROS_BUILTIN_PARAMS = ("use_sim_time", "start_type_description_service", "qos_overrides")
@@ -119,51 +119,62 @@ def resolve_preset(name_or_path: str | os.PathLike) -> Path:
     raise PresetError(f"unknown preset {str(name_or_path)!r}; known: {preset_names()}")
 
 
-def read_sections(path: Path) -> dict[str, dict[str, Any]]:
-    """The ``ros__parameters`` of each node section of a parameter file (``/**`` applies to all)."""
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise PresetError(f"{path}: not valid YAML: {exc}") from None
-    if not isinstance(data, dict):
-        raise PresetError(f"{path}: expected a mapping of node names to 'ros__parameters'")
-    common: dict[str, Any] = {}
-    out: dict[str, dict[str, Any]] = {}
-    for node, body in data.items():
-        name = str(node).lstrip("/")
-        if not isinstance(body, dict) or set(body) != {"ros__parameters"}:
-            raise PresetError(f"{path}: section '{node}' must contain exactly 'ros__parameters'")
-        params = body["ros__parameters"] or {}
-        if not isinstance(params, dict):
-            raise PresetError(f"{path}: '{node}.ros__parameters' must be a mapping")
-        if name == "**":
-            common.update(params)
-            continue
-        if name not in SECTIONS:
-            raise PresetError(f"{path}: unknown node section '{node}'; known: {sorted(SECTIONS)}")
-        out[name] = dict(params)
+def section_values(path: Path, namespace: str = "/") -> dict[str, dict[str, Value]]:
+    """Each section's (node's) values from a parameter file, under the rules of
+    :mod:`feast_rl_ros.params_file` (the nodes' own): a key applies to the node
+    ``<namespace>/<name>`` it matches (``/**/clustering``, ``clustering``, ``/**``, ...)."""
+    secs = read_file(path)
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    used: set[str] = set()
+    out: dict[str, dict[str, Value]] = {}
     for name in SECTIONS:
-        merged = {k: v for k, v in common.items() if any(k in param_fields(c) for c in SECTIONS[name])}
-        merged.update(out.get(name, {}))
-        out[name] = {k: v for k, v in merged.items() if not is_ros_builtin(k)}
-    stray = [k for k in common if not is_ros_builtin(k)
-             and not any(k in param_fields(c) for s in SECTIONS.values() for c in s)]
-    if stray:
-        raise PresetError(f"{path}: unknown key(s) {stray} in section '/**'")
+        values, matched = node_values([path], f"{ns}/{name}", {str(path): secs})
+        used.update(m.split(": ", 1)[1] for m in matched)
+        known = {k for c in SECTIONS[name] for k in param_fields(c)}
+        out[name] = {k: v for k, v in values.items() if not is_ros_builtin(k)
+                     and (k in known or not v.wildcard)}
+    for key, params in secs.items():
+        if key not in used:
+            raise PresetError(f"{path}: section '{key}' applies to none of the nodes"
+                              f" {sorted(SECTIONS)} (namespace '{namespace}'); use e.g."
+                              f" '/**/clustering' for the clustering node in any namespace")
+        if is_wildcard(key):
+            stray = [k for k in params if not is_ros_builtin(k) and not any(
+                k in param_fields(c) for s in SECTIONS.values() for c in s)]
+            if stray:
+                raise PresetError(f"{path}: unknown key(s) {stray} in section '{key}'")
     return out
 
 
-def build_section(name: str, values: dict[str, Any], where: str) -> list[Any]:
-    """Validate one node's parameters; returns one object per dataclass of the section."""
+def read_sections(path: Path, namespace: str = "/") -> dict[str, dict[str, Any]]:
+    """The values of each node section of a parameter file (``/**`` applies to all)."""
+    return {name: {k: v.value for k, v in vals.items()}
+            for name, vals in section_values(path, namespace).items()}
+
+
+def build_section(name: str, values: dict[str, Value | Any], where: str) -> list[Any]:
+    """Validate one node's parameters; returns one object per dataclass of the section.  An
+    error names the value's source (file and section, ``--set`` or ``-p``)."""
     classes = SECTIONS[name]
     known = {k for c in classes for k in param_fields(c)}
-    unknown = sorted(set(values) - known)
+    vals = {k: v if isinstance(v, Value) else Value(v, where) for k, v in values.items()}
+    unknown = sorted(set(vals) - known)
     if unknown:
-        raise PresetError(f"{where}: unknown key(s) {unknown} in section '{name}'; known keys:"
-                          f" {sorted(known)}")
+        sources = sorted({vals[k].source for k in unknown})
+        raise PresetError(f"{'; '.join(sources)}: unknown key(s) {unknown} for '{name}'; known"
+                          f" keys: {sorted(known)}")
     out = []
     for cls in classes:
-        mine = {k: v for k, v in values.items() if k in param_fields(cls)}
+        fields = param_fields(cls)
+        mine = {}
+        for k, v in vals.items():
+            if k not in fields:
+                continue
+            f, info = fields[k]
+            try:
+                mine[k] = check_value(k, v.value, f, info)
+            except ParamError as exc:
+                raise PresetError(f"{v.source}: {exc}") from None
         try:
             out.append(build(cls, mine))
         except ParamError as exc:
@@ -171,22 +182,42 @@ def build_section(name: str, values: dict[str, Any], where: str) -> list[Any]:
     return out
 
 
-def load_preset(name_or_path: str | os.PathLike, overrides: dict[str, dict[str, Any]] | None = None
-                ) -> Preset:
-    """Read, merge ``overrides`` (``{section: {key: value}}``) and validate a preset."""
+def load_preset(name_or_path: str | os.PathLike,
+                overrides: dict[str, dict[str, Value | Any]] | None = None,
+                namespace: str = "/") -> Preset:
+    """Read, merge ``overrides`` (``{section: {key: value}}``, plain values or
+    :class:`~feast_rl_ros.params_file.Value` with their source, e.g. from ``--set``) and
+    validate a preset.  Overrides win over every section of the file."""
     path = resolve_preset(name_or_path)
-    sections = read_sections(path)
+    sections = section_values(path, namespace)
     for sec, vals in (overrides or {}).items():
         if sec not in SECTIONS:
-            raise PresetError(f"override: unknown section '{sec}'")
-        sections[sec].update(vals)
-    present = {str(k).lstrip("/") for k in yaml.safe_load(path.read_text())} | set(overrides or {})
+            raise PresetError(f"override: unknown section '{sec}'; known: {sorted(SECTIONS)}")
+        for k, v in vals.items():
+            sections[sec][k] = v if isinstance(v, Value) else Value(v, f"override {sec}.{k}")
+    present = set(SECTIONS) - {"tac", "ppo"} | {n for n in ("tac", "ppo") if sections[n]}
     built = {name: build_section(name, vals, str(path)) for name, vals in sections.items()
              if name in NODE_SECTIONS or name in present}
     return Preset(env=built["env_bridge"][0], clustering=built["clustering"][0],
                   actor_critic=built["actor_critic"][0],
                   extra={k: v[1:] if k in NODE_SECTIONS else v for k, v in built.items()
                          if k not in NODE_SECTIONS or len(v) > 1}, path=path)
+
+
+def set_overrides(items: list[str] | None, option: str = "--set") -> dict[str, dict[str, Value]]:
+    """``SECTION.KEY=VALUE`` items (``feast-rl --set``) as overrides with their source; values
+    are read as a ``-p`` value is (YAML, the nodes' rules)."""
+    out: dict[str, dict[str, Value]] = {}
+    for item in items or []:
+        where = f"{option} {clip(item, 60)}"
+        head, sep, raw = item.partition("=")
+        sec, dot, key = head.partition(".")
+        if not sep or not dot or not sec or not key:
+            raise PresetError(f"{where}: expected SECTION.KEY=VALUE, e.g. clustering.eta=0.002")
+        if sec not in SECTIONS:
+            raise PresetError(f"{where}: unknown section '{sec}'; known: {sorted(SECTIONS)}")
+        out.setdefault(sec, {})[key] = Value(parse_value(raw, where), where)
+    return out
 
 
 class _FlowListDumper(yaml.SafeDumper):
@@ -208,6 +239,6 @@ def to_yaml(preset: Preset, header: str = "") -> str:
         params: dict[str, Any] = {}
         for obj in items:
             params.update(dataclasses.asdict(obj))
-        doc[name] = {"ros__parameters": params}
+        doc[f"/**/{name}"] = {"ros__parameters": params}  # valid under any namespace
     text = yaml.dump(doc, Dumper=_FlowListDumper, sort_keys=False, default_flow_style=False)
     return (header if header.endswith("\n") or not header else header + "\n") + text

@@ -215,18 +215,38 @@ def restore_actor_critic(stage: ActorCriticStage, arrays: dict[str, np.ndarray],
                          meta: dict[str, Any]) -> None:
     """Load an actor-critic state into ``stage``; on mismatch raise and leave ``stage`` untouched."""
     try:
-        stage.load_state_arrays(arrays, meta["rng"])
-    except (KeyError, ValueError) as exc:
+        stage.load_state_arrays(arrays, list(meta["rng"]))
+    except (KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f"checkpoint does not fit this actor-critic: {exc}") from None
+
+
+def _agent_from_meta(meta: dict[str, Any], batch: int, where: Any) -> Agent:
+    """A fresh :class:`Agent` of the shape a checkpoint's metadata describes; forged or broken
+    metadata is a :class:`CheckpointError`, never a traceback."""
+    from .params import ParamError, build
+
+    try:
+        obs_dim, n_actions = meta["obs_dim"], meta["n_actions"]
+        if not isinstance(obs_dim, int) or not 0 < obs_dim <= 100_000 or not isinstance(
+                n_actions, list) or not n_actions or not all(
+                isinstance(n, int) and 0 < n <= 100_000 for n in n_actions) or len(n_actions) > 64:
+            raise CheckpointError(f"{where}: its observation size or action groups are not valid")
+        cc = build(ClusteringConfig, dict(meta["clustering"]))
+        ac = build(ActorCriticConfig, dict(meta["actor_critic"]))
+        return Agent(cc, ac, obs_dim, n_actions, batch)
+    except CheckpointError:
+        raise
+    except (KeyError, TypeError, ValueError, ParamError) as exc:
+        raise CheckpointError(f"{where}: its settings are not valid ({exc})") from None
 
 
 def load_agent(path: str | os.PathLike) -> tuple[Agent, dict[str, Any]]:
     """An :class:`Agent` rebuilt from a checkpoint written by :func:`save_agent`."""
     arrays, meta, _ = load_with_fallback(path)
-    if meta.get("kind") != "agent":
+    if meta.get("kind") != "agent" or not isinstance(meta.get("batch"), int) or \
+            not 0 < meta["batch"] <= 100_000:
         raise CheckpointError(f"{path}: not a whole-agent checkpoint")
-    agent = Agent(ClusteringConfig(**meta["clustering"]), ActorCriticConfig(**meta["actor_critic"]),
-                  meta["obs_dim"], meta["n_actions"], meta["batch"])
+    agent = _agent_from_meta(meta, meta["batch"], path)
     restore_into(agent, arrays, meta)
     return agent, meta
 
@@ -237,13 +257,15 @@ def load_agents(paths: list[Path]) -> tuple[Agent, list[dict[str, Any]]]:
     metas = [m for _, m in loaded]
     first = metas[0]
     for p, m in zip(paths, metas, strict=True):
-        if m.get("kind") != "agent" or m["batch"] != 1:
+        if m.get("kind") != "agent" or m.get("batch") != 1 or not isinstance(m.get("rng"), list):
             raise CheckpointError(f"{p}: not a single-agent checkpoint")
-        if m["obs_dim"] != first["obs_dim"] or m["n_actions"] != first["n_actions"]:
+        if m.get("obs_dim") != first.get("obs_dim") or m.get("n_actions") != first.get("n_actions"):
             raise CheckpointError(f"{p}: another observation or action size than {paths[0]}")
-    agent = Agent(ClusteringConfig(**first["clustering"]), ActorCriticConfig(**first["actor_critic"]),
-                  first["obs_dim"], first["n_actions"], len(paths))
-    arrays = {k: np.concatenate([a[k] for a, _ in loaded]) for k in loaded[0][0]}
+    agent = _agent_from_meta(first, len(paths), paths[0])
+    try:
+        arrays = {k: np.concatenate([a[k] for a, _ in loaded]) for k in loaded[0][0]}
+    except (KeyError, ValueError) as exc:
+        raise CheckpointError(f"{paths[0]}: the checkpoints do not fit together ({exc})") from None
     restore_into(agent, arrays, {**first, "rng": [m["rng"][0] for m in metas]})
     return agent, metas
 

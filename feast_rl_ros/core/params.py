@@ -54,6 +54,16 @@ class ParamError(ValueError):
     """A hyperparameter value that is unknown, of the wrong type, or out of range."""
 
 
+def clip(text: str, limit: int = 80) -> str:
+    """``text`` cut to about ``limit`` characters, saying how long it was (a message never
+    prints a whole blob)."""
+    return text if len(text) <= limit else text[:limit - 15] + f"... ({len(text)} chars)"
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    return clip(repr(value), limit)
+
+
 def _type_of(default: Any) -> str:
     if isinstance(default, bool):
         return "bool"
@@ -74,33 +84,33 @@ def check_value(name: str, value: Any, f: dataclasses.Field, info: ParamInfo) ->
     kind = _type_of(default)
     if kind == "bool":
         if not isinstance(value, bool):
-            raise ParamError(f"'{name}' must be true or false, got {value!r}")
+            raise ParamError(f"'{name}' must be true or false, got {_short(value)}")
         return value
     if kind == "str":
         if not isinstance(value, str):
-            raise ParamError(f"'{name}' must be a string, got {value!r}")
+            raise ParamError(f"'{name}' must be a string, got {_short(value)}")
         if info.choices is not None and value not in info.choices:
-            raise ParamError(f"'{name}' must be one of {list(info.choices)}, got {value!r}")
+            raise ParamError(f"'{name}' must be one of {list(info.choices)}, got {_short(value)}")
         return value
     if kind == "list":
         if not isinstance(value, (list, tuple)):
-            raise ParamError(f"'{name}' must be a list, got {value!r}")
+            raise ParamError(f"'{name}' must be a list, got {_short(value)}")
         items = list(value)
         out = []
         for item in items:
             if isinstance(item, bool) or not isinstance(item, (int, float)):
-                raise ParamError(f"'{name}' must be a list of numbers, got {value!r}")
+                raise ParamError(f"'{name}' must be a list of numbers, got {_short(value)}")
             out.append(_check_number(name, item, info))
         if default and all(isinstance(d, int) for d in default):
             if any(float(v) != int(v) for v in out):
-                raise ParamError(f"'{name}' must be a list of integers, got {value!r}")
+                raise ParamError(f"'{name}' must be a list of integers, got {_short(value)}")
             return [int(v) for v in out]
         return [float(v) for v in out]
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParamError(f"'{name}' must be a number, got {value!r}")
+        raise ParamError(f"'{name}' must be a number, got {_short(value)}")
     if kind == "int":
         if float(value) != int(value):
-            raise ParamError(f"'{name}' must be an integer, got {value!r}")
+            raise ParamError(f"'{name}' must be an integer, got {_short(value)}")
         value = int(value)
     else:
         value = float(value)
@@ -109,11 +119,11 @@ def check_value(name: str, value: Any, f: dataclasses.Field, info: ParamInfo) ->
 
 def _check_number(name: str, value: float, info: ParamInfo) -> float:
     if isinstance(value, float) and not math.isfinite(value):
-        raise ParamError(f"'{name}' must be finite, got {value!r}")
+        raise ParamError(f"'{name}' must be finite, got {_short(value)}")
     if info.low is not None and value < info.low:
-        raise ParamError(f"'{name}' must be >= {info.low}, got {value!r}")
+        raise ParamError(f"'{name}' must be >= {info.low}, got {_short(value)}")
     if info.high is not None and value > info.high:
-        raise ParamError(f"'{name}' must be <= {info.high}, got {value!r}")
+        raise ParamError(f"'{name}' must be <= {info.high}, got {_short(value)}")
     return value
 
 

@@ -131,6 +131,9 @@ def write_csv(path: Path, result: RunResult) -> None:
     os.close(fd)
     try:
         _fsync_write(Path(tmp), csv_text(result))
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would make a shared results folder private
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

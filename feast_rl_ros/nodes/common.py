@@ -53,6 +53,8 @@ from std_msgs.msg import (
 from std_srvs.srv import Trigger
 
 from ..core.params import ParamError, check_value, field_default, param_fields
+from ..params_file import Value, node_values, read_file
+from ..params_file import ros_args as ros_args_of
 from .protocol import Counters, ProtocolError
 
 _NUMBER = re.compile(r"-?\d+(\.\d*)?([eE][-+]?\d+)?")
@@ -176,6 +178,15 @@ def _descriptor(name: str, f: dataclasses.Field, info: Any) -> ParameterDescript
     return d
 
 
+def _typed_parameter(name: str, value: Any, default: Any) -> Parameter:
+    """``value`` (already checked) as a Parameter of the type the field is declared with."""
+    if isinstance(value, list):
+        ints = bool(default) and all(isinstance(d, int) and not isinstance(d, bool) for d in default)
+        kind = Parameter.Type.INTEGER_ARRAY if ints else Parameter.Type.DOUBLE_ARRAY
+        return Parameter(name, kind, [int(x) for x in value] if ints else [float(x) for x in value])
+    return Parameter(name, value=value)
+
+
 def _ros_value(v: Any) -> Any:
     if isinstance(v, (array.array, tuple)):
         return list(v)
@@ -191,8 +202,9 @@ class LearnerNode(Node):
     :meth:`take_pending` returns the settings changed since the last call (apply them at a step).
     """
 
-    def __init__(self, name: str, **kwargs: Any) -> None:
+    def __init__(self, name: str, ros_args: list[str] | None = None, **kwargs: Any) -> None:
         super().__init__(name, **kwargs)
+        self._given = self._values_from(ros_args, kwargs.get("parameter_overrides") or [])
         self.counters = Counters()
         self._owners: dict[str, tuple[str, type]] = {}
         self._pending: dict[str, Any] = {}
@@ -209,11 +221,41 @@ class LearnerNode(Node):
         self._matched: set[Any] = set()
 
     # -- parameters ---------------------------------------------------------------------------
+    def _values_from(self, ros_args: list[str] | None, explicit: list[Parameter]
+                     ) -> dict[str, Value]:
+        """This node's parameter values from its command line (``--params-file``, ``-p``), read
+        by :mod:`feast_rl_ros.params_file` with ``feast-rl``'s rules and precedence: ``-p`` wins
+        over every section of every file, whatever their order (rcl alone lets a node-specific
+        section beat ``-p`` when a ``/**`` section comes first).  Values given to the
+        constructor (``parameter_overrides``, the tests') win over both."""
+        if not ros_args:
+            return {}
+        files, cli = ros_args_of(ros_args)
+        fqn = self.get_fully_qualified_name()
+        values, matched = node_values(files, fqn)
+        if files and not matched:
+            keys = sorted({k for f in files for k in read_file(f)})
+            raise ParamError(f"no section of {', '.join(files)} applies to {fqn} (sections: {keys});"
+                             f" write '/**/{self.get_name()}:' to reach this node in any namespace")
+        values.update(cli)
+        given = {p.name for p in explicit}
+        return {k: v for k, v in values.items() if k not in given}
+
     def declare_config(self, attr: str, cls: type) -> Any:
         values: dict[str, Any] = {}
         for name, (f, info) in param_fields(cls).items():
             default = field_default(f)
             desc = _descriptor(name, f, info)
+            v = self._given.get(name)
+            if v is not None:  # checked by feast-rl's rules, typed as declared, from its source
+                if name == "checkpoint_path" and v.wildcard and v.value:
+                    raise ParamError(f"{v.source}: 'checkpoint_path' in a wildcard section would"
+                                     " make every node write the same file; set it per node")
+                try:
+                    checked = check_value(name, v.value, f, info)
+                except ParamError as exc:
+                    raise ParamError(f"{v.source}: {exc}") from None
+                self._parameter_overrides[name] = _typed_parameter(name, checked, default)
             try:
                 if isinstance(default, list) and not default:
                     p = self.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, desc)
@@ -240,8 +282,10 @@ class LearnerNode(Node):
         unknown = sorted(n for n in self._parameter_overrides
                          if not self.has_parameter(n) and not is_ros_builtin(n) and n not in known)
         if unknown:
+            where = sorted({self._given[n].source for n in unknown if n in self._given}) or \
+                ["--params-file or -p"]
             raise ParamError(f"unknown parameter(s) {unknown} for node {self.get_name()} (from"
-                             f" --params-file or -p); its parameters: {sorted(self._owners)}")
+                             f" {'; '.join(where)}); its parameters: {sorted(self._owners)}")
         self.add_on_set_parameters_callback(self._on_set)
 
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
@@ -438,11 +482,37 @@ def params_files(args: list[str]) -> list[str]:
     return [b for a, b in itertools.pairwise(args) if a == "--params-file"]
 
 
-def run(factory: Callable[[], LearnerNode], args: list[str] | None = None) -> int:
+def no_import_from_cwd() -> None:
+    """``python -m`` puts the working directory first on ``sys.path``: a node never imports from
+    there (a ``module:Env`` id, even an allowed one, comes from the installed packages)."""
+    import os
+
+    here = os.getcwd()
+    sys.path[:] = [p for p in sys.path if p not in ("", ".", here)]
+
+
+def _fatal(text: str) -> int:
+    print(f"[FATAL] {text}", file=sys.stderr, flush=True)
+    return 2
+
+
+def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> int:
     """A node's main: init, spin with ``spin_once`` until SIGINT/SIGTERM or the node is finished,
     save on the way out.  Returns the exit code (2 for a settings or checkpoint error)."""
     args = sys.argv if args is None else args
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    no_import_from_cwd()
+    files = params_files(args)
+    try:  # our reader first: rcl's errors for the same files are far less clear
+        for f in files:
+            read_file(f)
+        ros_args_of(args)
+    except ParamError as exc:
+        return _fatal(str(exc))
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as exc:
+        return _fatal(f"ROS could not start with these arguments: {str(exc).splitlines()[0]}"
+                      + (f" (parameter files: {', '.join(files)})" if files else ""))
     stop = threading.Event()
 
     def _stop(*_: Any) -> None:
@@ -454,13 +524,12 @@ def run(factory: Callable[[], LearnerNode], args: list[str] | None = None) -> in
     executor = None
     try:
         try:
-            node = factory()
+            node = factory(ros_args=args)
         except (ParamError, ValueError) as exc:  # before any learning: name the files too
-            files = params_files(args)
-            where = f" (parameter file{'s' if len(files) > 1 else ''}: {', '.join(files)})" \
-                if files else ""
-            print(f"[FATAL] {exc}{where}", file=sys.stderr, flush=True)
-            return 2
+            text = str(exc)
+            if files and not any(f in text for f in files):
+                text += f" (parameter file{'s' if len(files) > 1 else ''}: {', '.join(files)})"
+            return _fatal(text)
         executor = make_executor(node.settings.executor)
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok() and not node.finished:

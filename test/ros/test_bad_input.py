@@ -456,14 +456,21 @@ def test_actor_critic_wrong_step_spikes_and_rewards(ros, timing):
 # -- parameter files and checkpoints --------------------------------------------------------------
 @pytest.mark.parametrize("node_name, body, fragment", [
     ("clustering", "clustering:\n  ros__parameters:\n    etaa: 0.1\n",
-     "unknown parameter(s) ['etaa'] for node clustering"),
+     "unknown parameter(s) ['etaa'] for node clustering (from {f}, section 'clustering')"),
     ("actor_critic", "/**:\n  ros__parameters:\n    gamma: fast\n",
-     "parameter 'gamma' of actor_critic: Trying to set parameter 'gamma' to 'fast'"),
-    ("env_bridge", "env_bridge:\n  ros__parameters:\n    action_timeout: -1.0\n",
-     "Parameter action_timeout out of range Min: 0.01"),
+     "{f}, section '/**': 'gamma' must be a number, got 'fast'"),
+    ("env_bridge", "/**/env_bridge:\n  ros__parameters:\n    action_timeout: -1.0\n",
+     "{f}, section '/**/env_bridge': 'action_timeout' must be >= 0.01, got -1.0"),
     # the checks see every file and -p together (a file's setting may need another's)
     ("clustering", "clustering:\n  ros__parameters:\n    out_of_range: reject\n",
      "'out_of_range: reject' needs timing 'free_running'"),
+    # a file that is for other nodes (or another namespace) says so
+    ("clustering", "/agent7/clustering:\n  ros__parameters:\n    eta: 0.1\n",
+     "no section of {f} applies to /clustering"),
+    # what rcl refuses (or would expand for minutes) is refused first, clearly
+    ("clustering", "/**:\n  ros__parameters:\n    obs_low: [-2.4, -1, 0.0]\n",
+     "'/**.ros__parameters.obs_low' mixes integers and decimals"),
+    ("clustering", "a: &a [1, 1]\nb: &b [*a, *a]\n", "YAML aliases (*a) are not accepted"),
 ])
 def test_bad_parameter_file_stops_the_node_before_it_starts(tmp_path, node_name, body, fragment):
     import subprocess
@@ -477,8 +484,8 @@ def test_bad_parameter_file_stops_the_node_before_it_starts(tmp_path, node_name,
                         "--params-file", str(f)], env=ros_env(tmp_path, domain_id()),
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2, p.stderr
-    assert "[FATAL]" in p.stderr and fragment in p.stderr, p.stderr
-    assert f"(parameter file: {f})" in p.stderr, p.stderr
+    assert "[FATAL]" in p.stderr and fragment.format(f=f) in p.stderr, p.stderr
+    assert p.stderr.count("\n") <= 2, p.stderr  # one clear line, no traceback
 
 
 def test_settings_from_several_parameter_files_and_overrides_are_checked_together(tmp_path):

@@ -62,7 +62,7 @@ def test_wrong_type_and_range(tmp_path):
         load_preset(write(tmp_path, "actor_critic:\n  ros__parameters:\n    gamma: 1.5\n"))
     with pytest.raises(PresetError, match="'trace_on' must be one of"):
         load_preset(write(tmp_path, "clustering:\n  ros__parameters:\n    trace_on: all\n"))
-    with pytest.raises(PresetError, match="unknown node section"):
+    with pytest.raises(PresetError, match="applies to none of the nodes"):
         load_preset(write(tmp_path, "clusterin:\n  ros__parameters:\n    eta: 0.1\n"))
 
 
@@ -77,3 +77,52 @@ def test_yaml_round_trip(tmp_path):
 def test_every_param_has_a_description():
     for f in dataclasses.fields(ClusteringConfig):
         assert f.metadata["param"].doc
+
+
+def test_one_reader_for_files_and_options(tmp_path):
+    from feast_rl_ros.config import set_overrides
+
+    p = load_preset("cart_pole", set_overrides(["clustering.eta=1e-3", "actor_critic.gamma=0.9"]))
+    assert p.clustering.eta == 1e-3 and p.actor_critic.gamma == 0.9  # 1e-3 is a number, as in ROS
+    with pytest.raises(PresetError, match=r"--set clustering.eta=fast: 'eta' must be a number"):
+        load_preset("cart_pole", set_overrides(["clustering.eta=fast"]))
+    with pytest.raises(PresetError, match=r"--set clustering\.obs_low=\[1, 2\.0: not valid YAML"):
+        set_overrides(["clustering.obs_low=[1, 2.0"])
+    with pytest.raises(PresetError, match=r"expected SECTION\.KEY=VALUE"):
+        set_overrides(["eta=0.1"])
+    f = write(tmp_path, "/**/clustering:\n  ros__parameters:\n    obs_low: [-2.4, -1, 0.0]\n")
+    with pytest.raises(PresetError, match="mixes integers and decimals"):
+        load_preset(f)
+
+
+def test_sections_under_namespaces(tmp_path):
+    f = write(tmp_path, "/agent1/clustering:\n  ros__parameters:\n    eta: 0.002\n")
+    assert load_preset(f, namespace="/agent1").clustering.eta == 0.002
+    with pytest.raises(PresetError, match="applies to none of the nodes"):
+        load_preset(f)  # no namespace: the section is for another node
+    f = write(tmp_path, "/**/clustering:\n  ros__parameters:\n    eta: 0.003\n"
+                        "/**:\n  ros__parameters:\n    eta: 0.004\n")
+    assert load_preset(f).clustering.eta == 0.003  # the node's own section beats /**, any order
+
+
+@pytest.mark.parametrize("body, match", [
+    ("a: &a [1, 1, 1, 1, 1, 1, 1, 1, 1]\nb: &b [*a, *a, *a, *a, *a, *a, *a, *a, *a]\n"
+     "c: &c [*b, *b, *b, *b, *b, *b, *b, *b, *b]\n", "aliases"),  # an alias bomb: refused at once
+    ("x:\n" + "".join("  " * (i + 1) + f"k{i}:\n" for i in range(40)), "nested deeper"),
+    ("clustering:\n  ros__parameters:\n    env_id: '" + "x" * 1_100_000 + "'\n", "at most"),
+])
+def test_hostile_files_are_refused_quickly(tmp_path, body, match):
+    import time
+
+    f = write(tmp_path, body)
+    t0 = time.monotonic()
+    with pytest.raises(PresetError, match=match) as err:
+        load_preset(f)
+    assert time.monotonic() - t0 < 2.0 and len(str(err.value)) < 400
+
+
+def test_error_messages_cut_long_values(tmp_path):
+    f = write(tmp_path, "/**/clustering:\n  ros__parameters:\n    trace_on: '" + "y" * 5000 + "'\n")
+    with pytest.raises(PresetError, match="trace_on") as err:
+        load_preset(f)
+    assert len(str(err.value)) < 400
