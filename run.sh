@@ -81,7 +81,7 @@ case "$cmd" in
   demo)
     ensure_venv
     ensure_ros
-    "$VENV/bin/feast-rl" pipeline --preset cart_pole --episodes 500 --seed 0 --out runs/demo "$@"
+    "$VENV/bin/feast-rl" pipeline --preset cart_pole --episodes 500 --seed 0 --out runs/demo --force "$@"
     ;;
   test)
     ensure_venv

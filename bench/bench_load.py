@@ -444,8 +444,8 @@ class Listener:
         self.node = rclpy.create_node("bench_load_listener", context=self.ctx)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
-        self.td_codec = Codec(Float64MultiArray, P.TD_ERROR, 3)
-        self.spike_codec = Codec(Int64MultiArray, P.SPIKES, 3)
+        self.td_codec = Codec(Float64MultiArray, P.TD_ERROR, 4)  # run, episode, step, delta
+        self.spike_codec = Codec(Int64MultiArray, P.SPIKES, 4)
         self.per_episode = episode_steps + 1  # steps 0..max_episode_steps (no terminal topic)
         self.diag: dict[str, list[tuple[float, int | None, str, dict[str, str]]]] = {n: [] for n in NODES}
         self.levels: dict[str, dict[str, int]] = {n: {} for n in NODES}  # level -> statuses
@@ -487,7 +487,7 @@ class Listener:
     def _on_spike(self, raw: bytes) -> None:
         try:
             data = self.spike_codec.decode(raw)
-            self.spikes.append((int(data[0]), int(data[1])))
+            self.spikes.append((int(data[1]), int(data[2])))
         except Exception:
             self.spikes_undecodable += 1
 
@@ -496,7 +496,7 @@ class Listener:
         td["received"] += 1
         try:
             data = self.td_codec.decode(raw)
-            e, t, delta = float(data[0]), float(data[1]), float(data[2])
+            e, t, delta = float(data[1]), float(data[2]), float(data[3])
         except Exception:
             td["undecodable"] += 1
             return

@@ -205,8 +205,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("pipeline", help="run the three ROS 2 nodes as separate processes (lock-step)"
                         " and write the same episodes.csv and learning curve as train")
     pl.add_argument("--preset", default="cart_pole", help="preset name in config/ or a YAML path")
-    pl.add_argument("--episodes", type=int, default=300)
-    pl.add_argument("--seed", type=int, default=0, help="seed of every node (as train --seed)")
+    pl.add_argument("--episodes", type=bounded_int(1, MAX_EPISODES), default=300)
+    pl.add_argument("--seed", type=bounded_int(0, 2**31 - 1), default=0,
+                    help="seed of every node (as train --seed)")
     pl.add_argument("--out", default="runs/pipeline", help="output directory")
     pl.add_argument("--set", action="append", metavar="NODE.KEY=VALUE",
                     help="a node parameter, e.g. clustering.eta=0.002 or env_bridge.action_timeout=5.0")
@@ -215,6 +216,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--executor", choices=("single_threaded", "events"), default=None,
                     help="rclpy executor of the nodes (default: the preset's, single_threaded)")
     pl.add_argument("--quiet", action="store_true", help="no progress bar; only warnings and errors")
+    pl.add_argument("--namespace", default="", help="run the three nodes in this namespace (several"
+                    " agents side by side on one domain)")
+    pl.add_argument("--force", action="store_true", help="replace a run already in OUT")
     pl.set_defaults(func=cmd_pipeline)
 
     e = sub.add_parser("experiment", help="run one of the paper's experiments (resumable)")

@@ -90,8 +90,10 @@ def _check_lists(data: Any, where: str, path: str = "") -> None:
                                       " arrays are flat")
 
 
-def parse_yaml(text: str, where: str) -> Any:
-    """``text`` as YAML under the rules of the module docstring; ``where`` names it in errors."""
+def parse_yaml(text: str, where: str, flat_lists: bool = True) -> Any:
+    """``text`` as YAML under the rules of the module docstring; ``where`` names it in errors.
+    ``flat_lists=False`` for the YAML inside a string parameter (``observation_topics`` is a
+    list of mappings), where the other rules still hold."""
     if len(text.encode()) > MAX_BYTES:
         raise ParamsFileError(f"{where}: {len(text.encode()):,} bytes; a parameter file may have"
                               f" at most {MAX_BYTES:,}")
@@ -102,7 +104,8 @@ def parse_yaml(text: str, where: str) -> Any:
     except yaml.YAMLError as exc:
         raise ParamsFileError(f"{where}: not valid YAML: {clip(' '.join(str(exc).split()), 200)}"
                               ) from None
-    _check_lists(data, where)
+    if flat_lists:
+        _check_lists(data, where)
     return data
 
 

@@ -111,7 +111,8 @@ class Pipeline:
 
     def __init__(self, params_file: Path, episodes: int, seed: int, domain_id: int | None = None,
                  node_params: dict[str, dict[str, Any]] | None = None, log_dir: Path | None = None,
-                 log: Callable[[str], None] | None = None, stall_timeout: float = 60.0) -> None:
+                 log: Callable[[str], None] | None = None, stall_timeout: float = 60.0,
+                 namespace: str = "", run_id: int | None = None) -> None:
         self.params_file = Path(params_file)
         self.episodes = episodes
         self.seed = seed
@@ -124,6 +125,15 @@ class Pipeline:
         self.stall_timeout = stall_timeout
         self.procs: dict[str, subprocess.Popen] = {}
         self.result = PipelineRun()  # filled as episodes arrive, also when a run is interrupted
+        self.namespace = "/" + namespace.strip("/") if namespace.strip("/") else ""
+        import random
+
+        from .nodes.protocol import RUN_ID_LIMIT
+
+        self.run_id = run_id or random.SystemRandom().randrange(1, RUN_ID_LIMIT)
+        """Every node of this run gets it: only this run's messages drive the run, and only its
+        bridge's episode reports are counted."""
+        self.foreign_episodes = 0
         self._threads: list[threading.Thread] = []
 
     def env(self) -> dict[str, str]:
@@ -132,10 +142,13 @@ class Pipeline:
     def start(self) -> None:
         env = self.env()
         for name in NODES:
-            params = {"seed": self.seed, **self.node_params.get(name, {})}
+            params = {"seed": self.seed, "run_id": self.run_id, **self.node_params.get(name, {})}
             if name == "env_bridge":
                 params["max_episodes"] = self.episodes
-            p = subprocess.Popen(node_command(name, self.params_file, params), env=env,
+            cmd = node_command(name, self.params_file, params)
+            if self.namespace:
+                cmd += ["-r", f"__ns:={self.namespace}"]
+            p = subprocess.Popen(cmd, env=env,
                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                  bufsize=1, start_new_session=True, preexec_fn=die_with_parent)
             self.procs[name] = p
@@ -181,7 +194,10 @@ class Pipeline:
 
         def on_ep(msg: Any) -> None:
             try:
-                e, n, ret, _, _ = P.decode_episode(msg.data)
+                e, n, ret, _, _ = P.decode_episode(msg.data, self.run_id)
+            except P.ForeignRun:
+                self.foreign_episodes += 1  # another run's bridge on this domain: not ours
+                return
             except P.ProtocolError:
                 return
             if e in seen:
@@ -191,14 +207,16 @@ class Pipeline:
             if on_episode is not None:
                 on_episode(len(seen) - 1, n, ret)
 
+        bridge = f"{self.namespace}/env_bridge"
+
         def on_diag(msg: Any) -> None:
             for st in msg.status:
-                if st.hardware_id.endswith("/env_bridge"):
+                if st.hardware_id == bridge:
                     steps = next((kv.value for kv in st.values if kv.key == "steps"), None)
                     if steps != progress.get("steps"):
                         progress["t"], progress["steps"] = time.monotonic(), steps
 
-        node.create_subscription(Float64MultiArray, "episode", on_ep, EPISODE_QOS)
+        node.create_subscription(Float64MultiArray, f"{self.namespace}/episode", on_ep, EPISODE_QOS)
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
         t0 = time.monotonic()
         try:
@@ -225,25 +243,40 @@ class Pipeline:
         return result
 
 
+def describe_source(preset: Any) -> str:
+    """What the environment is: a gymnasium id, or a robot's topics."""
+    bridge = preset.extra["env_bridge"][0]
+    if bridge.source != "topics":
+        return preset.env.env_id
+    topics = [s["topic"] for s in bridge.observation_specs()]
+    ends = [e for e in (bridge.terminal_topic and f"Bool {bridge.terminal_topic}",
+                        bridge.end_topic and f"any message on {bridge.end_topic}",
+                        bridge.end_reward and f"reward {bridge.end_reward}",
+                        bridge.end_observation and "observation bounds",
+                        preset.env.max_episode_steps and f"{preset.env.max_episode_steps} steps")
+            if e]
+    return (f"robot topics: observations {', '.join(topics)}, reward {bridge.reward_topic},"
+            f" commands {bridge.action_topic}, episode ends: {'; '.join(ends) or 'none'}")
+
+
 def run_pipeline_cli(args: Any) -> int:
     """The ``feast-rl pipeline`` command (arguments from :mod:`feast_rl_ros.cli`)."""
-    import yaml
+    import json
+
     from tqdm import tqdm
 
-    from .config import load_preset
+    from .clitools import merge, prepare_out, seed_overrides
+    from .config import load_preset, set_overrides
     from .experiments.plots import learning_curves
     from .experiments.store import RunResult, write_csv
 
-    overrides: dict[str, dict[str, Any]] = {s: {"seed": args.seed} for s in NODES}
-    node_params: dict[str, dict[str, Any]] = {}
-    for item in args.set or []:
-        sec, _, rest = item.partition(".")
-        key, _, raw = rest.partition("=")
-        overrides.setdefault(sec, {})[key] = yaml.safe_load(raw)
-        node_params.setdefault(sec, {})[key] = yaml.safe_load(raw)
-    preset = load_preset(args.preset, overrides)  # a bad preset fails here, before any node starts
+    sets = set_overrides(args.set)
+    preset = load_preset(args.preset, merge(seed_overrides(args.seed), sets),
+                         namespace=args.namespace)  # a bad preset fails here, before any node
+    node_params: dict[str, dict[str, Any]] = {sec: {k: v.value for k, v in vals.items()}
+                                              for sec, vals in sets.items()}
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_out(out, force=args.force)
     bar = tqdm(total=args.episodes, desc="episodes", unit="ep", dynamic_ncols=True, file=sys.stderr,
                mininterval=0.5, disable=args.quiet)
     recent: list[int] = []
@@ -262,9 +295,11 @@ def run_pipeline_cli(args: Any) -> int:
         for n in NODES:
             node_params.setdefault(n, {})["executor"] = args.executor
     pipe = Pipeline(preset.path, args.episodes, args.seed, args.domain_id, node_params,
-                    log_dir=out / "ros_log", log=log)
-    print(f"feast-rl pipeline: {preset.env.env_id}, preset {preset.path}, seed {args.seed}, ROS domain"
-          f" {pipe.domain_id}; nodes: {', '.join(NODES)}", file=sys.stderr)
+                    log_dir=out / "ros_log", log=log, namespace=args.namespace)
+    source = describe_source(preset)
+    print(f"feast-rl pipeline: {source}; preset {preset.path}, seed {args.seed}, run {pipe.run_id},"
+          f" ROS domain {pipe.domain_id}{', namespace ' + pipe.namespace if pipe.namespace else ''};"
+          f" nodes: {', '.join(NODES)}", file=sys.stderr)
     code = 0
     terminated: list[int] = []
 
@@ -288,18 +323,30 @@ def run_pipeline_cli(args: Any) -> int:
     result = RunResult(seeds=[args.seed], lengths=[run.lengths], returns=[run.returns],
                        steps=run.steps, seconds=run.seconds)
     write_csv(out / "episodes.csv", result)
+    label = preset.env.env_id if preset.extra["env_bridge"][0].source != "topics" else "robot"
     if run.lengths:
         higher = sum(run.returns) > 0
         learning_curves({"proposed (3 ROS nodes)": result.matrix()}, out / "learning_curve.png",
-                        f"{preset.env.env_id}, preset {Path(str(preset.path)).stem}, ROS pipeline",
+                        f"{label}, preset {Path(str(preset.path)).stem}, ROS pipeline",
                         higher_is_better=higher)
     bad = {n: c for n, c in run.exit_codes.items() if c not in (0, None)}
     if bad:
         print(f"feast-rl pipeline: node exit codes {bad}", file=sys.stderr)
         code = code or 1
+    if pipe.foreign_episodes:
+        print(f"feast-rl pipeline: ignored {pipe.foreign_episodes} episode report(s) of another run"
+              " on this domain (another env_bridge?)", file=sys.stderr)
+    summary = {"source": source, "preset": str(preset.path), "seed": args.seed, "run_id": pipe.run_id,
+               "domain_id": pipe.domain_id, "namespace": pipe.namespace or "/",
+               "episodes": len(run.lengths), "steps": run.steps, "seconds": round(run.seconds, 3),
+               "exit_code": code, "foreign_episode_reports": pipe.foreign_episodes,
+               "mean_length_last_100": (sum(run.lengths[-100:]) / len(run.lengths[-100:]))
+               if run.lengths else None, "node_params": node_params}
+    (out / "run.json").write_text(json.dumps(summary, indent=2) + "\n")
     n = len(run.lengths)
     last = run.lengths[-100:]
-    print(f"{preset.env.env_id}: {n} episodes through 3 ROS nodes in {run.seconds:.1f} s"
+    print(f"{label}: {n} episodes through 3 ROS nodes in {run.seconds:.1f} s"
           f" ({run.steps / max(run.seconds, 1e-9):,.0f} steps/s incl. start-up); mean length last"
-          f" 100: {sum(last) / max(len(last), 1):.1f}; wrote {out}/episodes.csv, learning_curve.png")
+          f" 100: {sum(last) / max(len(last), 1):.1f}; wrote {out}/episodes.csv, run.json,"
+          " learning_curve.png")
     return code

@@ -1,8 +1,9 @@
 """Pure conversions between ROS 2 messages and numpy arrays, with a small registry.
 
 * observation adapters: message -> 1-D float64 array (``observations``),
-* reward adapters: Float32 / Float64 -> float (``rewards``),
-* action adapters: discrete action index(es) <-> message (``actions``).
+* reward adapters: Float32 / Float64 / Int32 / Int64 -> float (``rewards``),
+* action adapters: discrete action index(es) <-> message (``actions``),
+* episode ends and the neutral command (``ends``).
 
 Nothing in this package imports rclpy, and importing it needs no ROS message package: an
 adapter imports the message module it needs only when it builds a message or is asked for
@@ -10,7 +11,8 @@ adapter imports the message module it needs only when it builds a message or is 
 in this folder for the table of adapters and options.
 """
 
-from msg_adapters import actions, observations, rewards
+from msg_adapters import actions, ends, observations, rewards
+from msg_adapters._util import import_message
 from msg_adapters.actions import (
     ActionAdapter,
     Float32MultiArrayAction,
@@ -20,6 +22,7 @@ from msg_adapters.actions import (
     Int64Action,
     TwistTableAction,
 )
+from msg_adapters.ends import ObservationLimits, RewardCondition, neutral_command
 from msg_adapters.errors import AdapterError, MessagePackageMissing, UnknownAdapterError
 from msg_adapters.observations import (
     Float32MultiArrayObservation,
@@ -45,7 +48,7 @@ from msg_adapters.registry import (
     register_observation,
     register_reward,
 )
-from msg_adapters.rewards import Float32Reward, Float64Reward, RewardAdapter
+from msg_adapters.rewards import Float32Reward, Float64Reward, Int32Reward, Int64Reward, RewardAdapter
 
 __all__ = [
     "ActionAdapter",
@@ -59,14 +62,18 @@ __all__ = [
     "ImuObservation",
     "Int32Action",
     "Int32MultiArrayAction",
+    "Int32Reward",
     "Int64Action",
+    "Int64Reward",
     "JointStateObservation",
     "MessagePackageMissing",
     "ObservationAdapter",
     "ObservationAssembler",
+    "ObservationLimits",
     "OdometryObservation",
     "Registry",
     "RewardAdapter",
+    "RewardCondition",
     "TwistObservation",
     "TwistTableAction",
     "UnknownAdapterError",
@@ -76,9 +83,12 @@ __all__ = [
     "build_observation_adapter",
     "build_reward_adapter",
     "concatenate",
+    "ends",
     "get_action_adapter",
     "get_observation_adapter",
     "get_reward_adapter",
+    "import_message",
+    "neutral_command",
     "observations",
     "register_action",
     "register_observation",

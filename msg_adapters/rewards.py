@@ -1,4 +1,4 @@
-"""Reward adapters: std_msgs/msg/Float32 or Float64 -> a Python float.
+"""Reward adapters: std_msgs/msg/Float32, Float64, Int32 or Int64 -> a Python float.
 
 ::
 
@@ -19,7 +19,7 @@ from msg_adapters._util import check_choice, get_attr_path, import_message
 from msg_adapters.errors import AdapterError
 from msg_adapters.registry import register_reward
 
-__all__ = ["Float32Reward", "Float64Reward", "RewardAdapter"]
+__all__ = ["Float32Reward", "Float64Reward", "Int32Reward", "Int64Reward", "RewardAdapter"]
 
 
 class RewardAdapter:
@@ -68,3 +68,17 @@ class Float64Reward(RewardAdapter):
     """std_msgs/msg/Float64 -> float."""
 
     type_name = "std_msgs/msg/Float64"
+
+
+@register_reward("int32")
+class Int32Reward(RewardAdapter):
+    """std_msgs/msg/Int32 -> float."""
+
+    type_name = "std_msgs/msg/Int32"
+
+
+@register_reward("int64")
+class Int64Reward(RewardAdapter):
+    """std_msgs/msg/Int64 -> float."""
+
+    type_name = "std_msgs/msg/Int64"

@@ -2,12 +2,15 @@
 
 Subscribes to ``spikes`` and ``reward`` (and the latched ``env_info`` and ``clustering_info``);
 joins them by ``(episode, step)``, computes the TD error of the transition into that step and the
-next action, and publishes ``td_error`` (broadcast: the clustering node modulates with it) and
-``action`` (none for an episode's final step).
+next action, and publishes ``td_error`` (broadcast: the clustering node modulates with it),
+``action`` (none for an episode's final step) and, once it is ready, the latched
+``actor_critic_info``.
 
 Lock-step: steps are taken strictly in order; a repeated spike is answered by repeating the TD
 error and action of that step (the recovery from a lost message).  Free-running: the newest
-complete step is taken; skipped steps are counted ``dropped``.
+complete step is taken; skipped steps are counted ``dropped``.  Only messages of the node's run
+are used; a reward above ``reward_limit`` is refused, and a step that would make the weights
+non-finite is refused with the state kept.
 """
 
 from __future__ import annotations
@@ -28,11 +31,13 @@ from ..core.checkpoint import (
 )
 from ..core.checkpoint import exists as checkpoint_exists
 from ..core.params import ParamError
+from ..core.stages import StateError
 from . import protocol as P
-from .common import LATCHED_QOS, LOOP_QOS, Codec, LearnerNode, run
+from .common import LATCHED_QOS, LOOP_QOS, Codec, LearnerNode, info_msg, run
 from .settings import ActorCriticNodeSettings
 
 MAX_BUFFER = 64
+MAX_EPISODE_JUMP = 10  # as the clustering node's (see there)
 
 
 class ActorCriticNode(LearnerNode):
@@ -47,6 +52,7 @@ class ActorCriticNode(LearnerNode):
                                                                      ActorCriticNodeSettings)
         self.start_params()
         self.lock_step = self.settings.timing == "lock_step"
+        self.run_id: int | None = self.settings.run_id or None
         self.stage: Any = None
         self.n_actions: list[int] | None = None
         self.n_hidden: int | None = None
@@ -56,13 +62,16 @@ class ActorCriticNode(LearnerNode):
         self.pending_end: P.Reward | None = None  # free-running: the newest episode end not learned
         self.last_out: list[Any] = []
         self.returns: list[float] = []
+        self._diverged_warned = False
+        self.counters.declare("ends_not_learned", "restarts", "early", "state_refused")
         self.td_pub = self.create_publisher(Float64MultiArray, "td_error", LOOP_QOS)
         self.action_pub = self.create_publisher(Int64MultiArray, "action", LOOP_QOS)
+        self.info_pub = self.create_publisher(String, "actor_critic_info", LATCHED_QOS)
         self.create_subscription(Float64MultiArray, "reward", self._on_reward, LOOP_QOS, raw=True)
         self.create_subscription(Int64MultiArray, "spikes", self._on_spike, LOOP_QOS, raw=True)
-        self._c_reward = Codec(Float64MultiArray, P.REWARD, 5)
-        self._c_spike = Codec(Int64MultiArray, P.SPIKES, 3)
-        self._c_td = Codec(Float64MultiArray, P.TD_ERROR, 3)
+        self._c_reward = Codec(Float64MultiArray, P.REWARD, 6)
+        self._c_spike = Codec(Int64MultiArray, P.SPIKES, 4)
+        self._c_td = Codec(Float64MultiArray, P.TD_ERROR, 4)
         self._c_act: Codec | None = None
         self._Int64MultiArray = Int64MultiArray
         self._info_subs = [
@@ -72,11 +81,23 @@ class ActorCriticNode(LearnerNode):
 
     # -- set-up --------------------------------------------------------------------------------
     def _on_env_info(self, msg: Any) -> None:
-        self.n_actions = [int(n) for n in json.loads(msg.data)["n_actions"]]
+        if self.stage is not None:
+            return
+        info = P.decode_env_info(msg.data)
+        if self.run_id is not None and info.run != self.run_id:
+            raise P.ForeignRun(f"env_info of run {info.run}; this node follows run {self.run_id}")
+        self.run_id = info.run
+        self.n_actions = info.n_actions
         self._build()
 
     def _on_clustering_info(self, msg: Any) -> None:
-        self.n_hidden = int(json.loads(msg.data)["n_hidden"])
+        if self.stage is not None:
+            return
+        run, hidden = P.decode_stage_info(msg.data, "clustering_info")
+        if self.run_id is not None and run != self.run_id:
+            raise P.ForeignRun(f"clustering_info of run {run}; this node follows run {self.run_id}")
+        self.run_id = run
+        self.n_hidden = hidden
         self._build()
 
     def _build(self) -> None:
@@ -94,18 +115,25 @@ class ActorCriticNode(LearnerNode):
         if path and checkpoint_exists(path):
             try:
                 arrays, meta, used = load_with_fallback(path)
+                if meta.get("kind") not in (None, "actor_critic_node", "agent"):
+                    raise CheckpointError(f"{used} is a checkpoint of {meta.get('kind')}, not of"
+                                          " actor_critic")
                 restore_actor_critic(stage, arrays, meta)
             except CheckpointError as exc:
                 self._fatal(f"{exc}; refusing to start (move the file away or fix the preset)")
                 return
             self.get_logger().info(f"restored {used} (episode {int(stage.episode[0])})")
+        stage.guard = True
+        stage.learning = self.settings.learning
         self.stage = stage
         for sub in self._info_subs:  # read once: keep the executor's wait set small
             self.destroy_subscription(sub)
         k = len(self.n_actions)
-        self._c_act = Codec(self._Int64MultiArray, P.ACTION.format(k), 2 + k)
-        self.get_logger().info(f"{self.n_hidden} hidden states, actions {self.n_actions},"
-                               f" {self.settings.timing}")
+        self._c_act = Codec(self._Int64MultiArray, P.ACTION.format(k), 3 + k)
+        self.info_pub.publish(info_msg(json.dumps({"run": self.run_id, "n_hidden": self.n_hidden,
+                                                   "n_actions": self.n_actions})))
+        self.get_logger().info(f"run {self.run_id}: {self.n_hidden} hidden states, actions"
+                               f" {self.n_actions}, {self.settings.timing}")
         self._process()
 
     def _fatal(self, text: str) -> None:
@@ -115,11 +143,10 @@ class ActorCriticNode(LearnerNode):
 
     # -- the loop ------------------------------------------------------------------------------
     def _on_spike(self, msg: Any) -> None:
-        try:
-            key, w = P.decode_spike(self._c_spike.decode(msg), self.n_hidden)
-        except P.ProtocolError as exc:
-            self.reject(exc)
+        if self.stage is None:
+            self.counters.add("early")
             return
+        key, w = P.decode_spike(self._c_spike.decode(msg), self.n_hidden, self.run_id)
         self._follow_restart(key)
         kind = self.seq.classify(key)
         if kind == "last":
@@ -128,6 +155,7 @@ class ActorCriticNode(LearnerNode):
                 pub.publish(m)
             self.counters.resent += bool(self.last_out)
             return
+        self._check_ahead(key, "spike")
         if key in self.spikes and self.lock_step and kind == "ahead":
             # The same later step again: clustering answers a re-sent observation, so the steps
             # between (lost with a node that stopped) will never come.  Go on from this one.
@@ -148,11 +176,13 @@ class ActorCriticNode(LearnerNode):
         self._process()
 
     def _on_reward(self, msg: Any) -> None:
-        try:
-            r = P.decode_reward(self._c_reward.decode(msg))
-        except P.ProtocolError as exc:
-            self.reject(exc)
+        if self.stage is None:
+            self.counters.add("early")
             return
+        r = P.decode_reward(self._c_reward.decode(msg), self.run_id)
+        if abs(r.reward) > self.settings.reward_limit:
+            raise P.ProtocolError(f"reward {r.key}: {r.reward:.6g} is beyond reward_limit"
+                                  f" {self.settings.reward_limit:g}")
         self._follow_restart(r.key)
         kind = self.seq.classify(r.key)
         if kind == "old":
@@ -161,22 +191,37 @@ class ActorCriticNode(LearnerNode):
         if kind == "last" or r.key in self.rewards:
             self.counters.duplicate += 1
             return
+        self._check_ahead(r.key, "reward")
         self.rewards[r.key] = r
         if r.ended:
             self.pending_end = r  # kept apart: the 64-entry buffer may trim it before its spike comes
         self._trim(self.rewards)
         self._process()
 
+    def _check_ahead(self, key: P.Key, what: str) -> None:
+        """Refuse a step too far ahead (see the clustering node's check of the same name)."""
+        exp = self.seq.expected
+        if exp is None:
+            return
+        if self.lock_step:
+            near = (key[0] == exp[0] and key[1] < exp[1] + MAX_BUFFER) or \
+                (key[0] == exp[0] + 1 and key[1] < MAX_BUFFER)
+            if not near:
+                raise P.ProtocolError(f"{what} {key} is too far ahead of the step waited for, {exp}")
+        elif key[0] - exp[0] > MAX_EPISODE_JUMP:
+            raise P.ProtocolError(f"{what} {key} jumps {key[0] - exp[0]} episodes ahead of {exp}"
+                                  f" (at most {MAX_EPISODE_JUMP})")
+
     def _follow_restart(self, key: P.Key) -> None:
         if self.seq.restarted(key):
-            self.get_logger().warning(f"step {key} after {self.seq.last}: the environment started"
-                                      " again (env_bridge restarted?); following it")
+            self.get_logger().warning(f"step {key} after {self.seq.last}: the environment of this"
+                                      " run started again (env_bridge restarted?); following it")
             self.seq, self.spikes, self.rewards, self.pending_end = P.Sequencer(), {}, {}, None
             self.counters.add("restarts")
 
     def _trim(self, d: dict) -> None:
-        while len(d) > MAX_BUFFER:
-            d.pop(min(d))
+        while len(d) > MAX_BUFFER:  # never the step waited for: the farthest one
+            d.pop(max(d))
             if self.lock_step:  # free-running: counted when a later step skips over it
                 self.counters.dropped += 1
 
@@ -204,7 +249,7 @@ class ActorCriticNode(LearnerNode):
         seen at all are closed without learning.  Otherwise the next episode's first step would
         bootstrap across the boundary and the episode count (epsilon) would fall behind."""
         last, end = self.seq.last, self.pending_end
-        n = self.seq.episodes_skipped(key)
+        n = min(self.seq.episodes_skipped(key), MAX_EPISODE_JUMP)
         if n == 1 and end is not None and end.key[0] == last[0]:
             older = [k for k in self.spikes if k < end.key]
             self.spikes[end.key] = self.spikes[max(older)] if older else int(self.stage.state.prev_j[0])
@@ -220,12 +265,21 @@ class ActorCriticNode(LearnerNode):
         p = self.take_pending()
         if "cfg" in p:
             self.stage.reconfigure(self.cfg)
-        delta, action = self.stage.step(np.asarray([winner]), np.asarray([r.reward]),
-                                        np.asarray([r.terminated]), np.asarray([r.truncated]))
+        if "settings" in p:
+            self.stage.learning = self.settings.learning
+        try:
+            delta, action = self.stage.step(np.asarray([winner]), np.asarray([r.reward]),
+                                            np.asarray([r.terminated]), np.asarray([r.truncated]))
+        except StateError as exc:
+            self.counters.add("state_refused")
+            self.warn(f"step {key}: {exc}")
+            return
         e, t = key
         # the action first: the env step it triggers and the TD modulation run in parallel
-        out = [] if r.ended else [(self.action_pub, self._c_act.encode([e, t, *action[0].tolist()]))]
-        out.append((self.td_pub, self._c_td.encode([float(e), float(t), float(delta[0])])))
+        out = [] if r.ended else [(self.action_pub, self._c_act.encode(
+            [self.run_id, e, t, *action[0].tolist()]))]
+        out.append((self.td_pub, self._c_td.encode([float(self.run_id), float(e), float(t),
+                                                    float(delta[0])])))
         for pub, m in out:
             self.send(pub, m)
         self.last_out = out
@@ -238,16 +292,28 @@ class ActorCriticNode(LearnerNode):
 
     def status(self) -> tuple[int, str, dict[str, Any]]:
         if self.stage is None:
-            return 1, "waiting for env_info and clustering_info", {}
-        return 0, f"step {self.seq.last}", {"epsilon": float(self.stage.eps[0]),
-                                            "schedule_episode": int(self.stage.episode[0])}
+            return 1, "waiting for env_info and clustering_info", {"run": self.run_id or 0}
+        s = self.stage.state
+        top = max(float(np.abs(s.w_v).max(initial=0.0)), float(np.abs(s.w_a).max(initial=0.0)))
+        level, text = 0, f"run {self.run_id}, step {self.seq.last}"
+        if not self.stage.learning:
+            text += " (learning off)"
+        if top > self.settings.value_limit:
+            level, text = 1, (f"the learner diverges: max |weight| = {top:.3g} > value_limit"
+                              f" {self.settings.value_limit:g} (lower critic_lr, actor_lr or gamma)")
+            if not self._diverged_warned:
+                self.get_logger().warning(text)
+                self._diverged_warned = True
+        return level, text, {"run": self.run_id, "epsilon": float(self.stage.eps[0]),
+                             "schedule_episode": int(self.stage.episode[0]),
+                             "learning": self.stage.learning, "max_abs_weight": top}
 
     # -- checkpoint ----------------------------------------------------------------------------
     def _save(self, path: Path) -> Path | None:
         if self.stage is None:
             return None
         arrays, meta = actor_critic_state(self.stage)
-        return save_arrays(path, arrays, {**meta, "kind": "actor_critic_node",
+        return save_arrays(path, arrays, {**meta, "kind": "actor_critic_node", "run": self.run_id,
                                           "last_step": list(self.seq.last or ())})
 
 

@@ -2,25 +2,27 @@
 
 Subscribes to ``observation`` and ``td_error`` (and the latched ``env_info``); publishes
 ``spikes`` (the winner of the last layer), ``first_layer_spikes`` (every group's winner of the
-first layer, with two layers), the latched ``clustering_info`` (hidden-layer size), the layer
-state on ``clustering_state`` and neuron markers on ``markers`` at ``state_period``.
+first layer, with two layers only), the latched ``clustering_info`` (its run and hidden-layer
+size: it is ready), the layer state on ``clustering_state`` and neuron markers on ``markers`` at
+``state_period``.
 
 Lock-step: observation ``(e, t+1)`` (or ``(e+1, 0)``) is held until the TD error of ``(e, t)`` has
 been applied, the order of :meth:`feast_rl_ros.core.agent.Agent.step`.  A repeated observation is
 answered by repeating its spike (the pipeline's recovery from a lost message).
 Free-running: each new observation is clustered at once; a TD error is applied when it arrives
-(counted ``late`` if a newer observation came first).
+(counted ``late`` if a newer observation came first).  Only messages of the node's run are used
+(see :mod:`feast_rl_ros.nodes.protocol`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rclpy.serialization import deserialize_message
 
 from ..core.checkpoint import (
     CheckpointError,
@@ -32,12 +34,17 @@ from ..core.checkpoint import (
 from ..core.checkpoint import exists as checkpoint_exists
 from ..core.clustering import ClusteringConfig
 from ..core.params import ParamError
+from ..core.stages import StateError
 from . import protocol as P
-from .common import LATCHED_QOS, LOOP_QOS, Codec, LearnerNode, check_layout, info_msg, run
+from .common import LATCHED_QOS, LOOP_QOS, Codec, LearnerNode, info_msg, run
 from .settings import ClusteringNodeSettings
 
 MAX_BUFFER = 64
 MAX_AWAITING = 1024  # clustered steps awaiting their TD error (free-running: ~1 s at 1 kHz)
+MAX_EPISODE_JUMP = 10
+"""A later observation may skip at most this many episodes (free-running): a bigger jump is a
+forged or broken message, and following it would advance the schedules for nothing."""
+RANGE_SUMMARY_PERIOD = 60.0
 
 
 class ClusteringNode(LearnerNode):
@@ -51,9 +58,11 @@ class ClusteringNode(LearnerNode):
         self.settings: ClusteringNodeSettings = self.declare_config("settings", ClusteringNodeSettings)
         self.start_params()
         self.lock_step = self.settings.timing == "lock_step"
+        self.run_id: int | None = self.settings.run_id or None
         self.stage: Any = None
         self.bounds: tuple[list[float], list[float]] | None = None
         self._range: tuple[Any, Any] | None = None  # observation values beyond: out of range
+        self._range_report = (0.0, 0, "")  # (time of the last line, count then, first case since)
         self.seq = P.Sequencer()
         self.buffer: dict[P.Key, P.Observation] = {}
         self.awaiting_td: dict[P.Key, bool] = {}   # processed steps whose TD error is due -> ended
@@ -62,18 +71,19 @@ class ClusteringNode(LearnerNode):
         # each held step came again since (see _give_up_td)
         self._asked: tuple[P.Key | None, dict[P.Key, int]] = (None, {})
         self.last_spike: list[Any] = []
+        self.counters.declare("out_of_range", "td_missed", "restarts", "early", "state_refused")
         self.spike_pub = self.create_publisher(Int64MultiArray, "spikes", LOOP_QOS)
-        self.first_pub = self.create_publisher(Int64MultiArray, "first_layer_spikes", LOOP_QOS)
+        self.first_pub: Any = None  # created once the layers are known to be two
         self.info_pub = self.create_publisher(String, "clustering_info", LATCHED_QOS)
         self._Float64MultiArray = Float64MultiArray
         self._Int64MultiArray = Int64MultiArray
         self.create_subscription(Float64MultiArray, "td_error", self._on_td, LOOP_QOS, raw=True)
         self.create_subscription(Float64MultiArray, "observation", self._on_obs, LOOP_QOS, raw=True)
-        self._c_td = Codec(Float64MultiArray, P.TD_ERROR, 3)
+        self._c_td = Codec(Float64MultiArray, P.TD_ERROR, 4)
         self._c_obs: Codec | None = None
         self._c_first: Codec | None = None
         self._info_sub = self.create_subscription(String, "env_info", self._on_env_info, LATCHED_QOS)
-        self._c_spike = Codec(Int64MultiArray, P.SPIKES, 3)
+        self._c_spike = Codec(Int64MultiArray, P.SPIKES, 4)
         self.start_common(self.settings)
         from .visual import StatePublisher
 
@@ -90,14 +100,22 @@ class ClusteringNode(LearnerNode):
             return
         from ..core.agent import ClusteringStage
 
-        info = json.loads(msg.data)
-        dim = int(info["obs_dim"])
-        if info.get("obs_low") is not None:
-            self.bounds = (info["obs_low"], info["obs_high"])
+        info = P.decode_env_info(msg.data)
+        if self.run_id is not None and info.run != self.run_id:
+            raise P.ForeignRun(f"env_info of run {info.run}; this node follows run {self.run_id}")
+        dim = info.obs_dim
+        if info.obs_low is not None:
+            self.bounds = (info.obs_low, info.obs_high)
         cfg = self._effective(self.cfg)
-        if not cfg.obs_low and self.bounds is None and info.get("env_id") != "topics":
-            self._fatal(f"{info.get('env_id')} has unbounded observations: set 'obs_low' and"
+        if not cfg.obs_low and self.bounds is None and info.env_id != "topics":
+            self._fatal(f"{info.env_id} has unbounded observations: set 'obs_low' and"
                         " 'obs_high' in the clustering section")
+            return
+        bad = [k for k in self.settings.marker_dims if k >= dim]
+        if bad and self.settings.state_period > 0 and "marker_dims" in self._parameter_overrides:
+            # given explicitly for dimensions that do not exist (the default draws what exists)
+            self._fatal(f"'marker_dims' {self.settings.marker_dims}: the observation has {dim}"
+                        f" dimensions, so {bad} do not exist")
             return
         try:
             stage = ClusteringStage(cfg, dim, 1)
@@ -109,22 +127,32 @@ class ClusteringNode(LearnerNode):
         if path and checkpoint_exists(path):
             try:
                 arrays, meta, used = load_with_fallback(path)
+                if meta.get("kind") not in (None, "clustering_node", "agent"):
+                    raise CheckpointError(f"{used} is a checkpoint of {meta.get('kind')}, not of"
+                                          " clustering")
                 restore_clustering(stage, arrays, meta)
             except CheckpointError as exc:
                 self._fatal(f"{exc}; refusing to start (move the file away or fix the preset)")
                 return
             self.get_logger().info(f"restored {used} (episode {int(stage.episode[0])})")
+        stage.guard = True
+        stage.learning = self.settings.learning
         self.stage = stage
+        self.run_id = info.run
         self.destroy_subscription(self._info_sub)  # read once: keep the executor's wait set small
-        self._c_obs = Codec(self._Float64MultiArray, P.OBSERVATION.format(dim), 4 + dim)
+        self._c_obs = Codec(self._Float64MultiArray, P.OBSERVATION.format(dim), 5 + dim)
         if len(stage.layers) > 1:
             g = stage.shapes[0][0]
-            self._c_first = Codec(self._Int64MultiArray, P.FIRST_LAYER.format(g), 2 + g)
+            self._c_first = Codec(self._Int64MultiArray, P.FIRST_LAYER.format(g), 3 + g)
+            self.first_pub = self.create_publisher(self._Int64MultiArray, "first_layer_spikes",
+                                                   LOOP_QOS)
         self.info_pub.publish(info_msg(json.dumps({
-            "n_hidden": stage.n_hidden, "obs_dim": dim, "layers": [list(s) for s in stage.shapes],
-            "obs_low": list(cfg.obs_low), "obs_high": list(cfg.obs_high)})))
-        self.get_logger().info(f"{len(stage.layers)} layer(s) {[s[1] for s in stage.shapes]} over"
-                               f" {dim}-dim observations, {self.settings.timing}")
+            "run": self.run_id, "n_hidden": stage.n_hidden, "obs_dim": dim,
+            "layers": [list(s) for s in stage.shapes], "obs_low": list(cfg.obs_low),
+            "obs_high": list(cfg.obs_high)})))
+        self.get_logger().info(f"run {self.run_id}: {len(stage.layers)} layer(s)"
+                               f" {[s[1] for s in stage.shapes]} over {dim}-dim observations,"
+                               f" {self.settings.timing}")
         self._process()
 
     def _fatal(self, text: str) -> None:
@@ -134,19 +162,15 @@ class ClusteringNode(LearnerNode):
 
     # -- the loop ------------------------------------------------------------------------------
     def _on_obs(self, msg: Any) -> None:
-        try:
-            if self._c_obs is not None:
-                data = self._c_obs.decode(msg)
-            else:
-                m = deserialize_message(msg, self._Float64MultiArray)
-                data = check_layout(m, P.OBSERVATION.format(len(m.data) - 4))
-            ob = P.decode_observation(data, self.stage.obs_dim if self.stage is not None else None)
-        except P.ProtocolError as exc:
-            self.reject(exc)
+        if self.stage is None:
+            self.counters.add("early")  # before env_info: the bridge sends it again
             return
+        data = self._c_obs.decode(msg)
+        ob = P.decode_observation(data, self.stage.obs_dim, self.run_id)
         if self.seq.restarted(ob.key):
             self.get_logger().warning(f"observation {ob.key} after {self.seq.last}: the environment"
-                                      " started again (env_bridge restarted?); following it")
+                                      " of this run started again (env_bridge restarted?);"
+                                      " following it")
             self.seq, self.buffer, self.awaiting_td = P.Sequencer(), {}, {}
             self.counters.add("restarts")
         kind = self.seq.classify(ob.key)
@@ -157,6 +181,7 @@ class ClusteringNode(LearnerNode):
         if kind == "old":
             self.counters.stale += 1
             return
+        self._check_ahead(ob.key)
         if ob.key in self.buffer:
             self.counters.duplicate += 1
             if self.lock_step and self.awaiting_td:
@@ -173,16 +198,33 @@ class ClusteringNode(LearnerNode):
         if not self.lock_step:
             self.buffer.clear()  # only the newest observation matters
         self.buffer[ob.key] = ob
-        if len(self.buffer) > MAX_BUFFER:
-            self.buffer.pop(min(self.buffer))
+        if len(self.buffer) > MAX_BUFFER:  # never the step waited for: the farthest one
+            self.buffer.pop(max(self.buffer))
             self.counters.dropped += 1
         self._process()
+
+    def _check_ahead(self, key: P.Key) -> None:
+        """Refuse a step too far ahead of the one expected: in lock-step more than the buffer
+        holds (it could only push out the step waited for), in free-running a jump of more than
+        :data:`MAX_EPISODE_JUMP` episodes."""
+        exp = self.seq.expected
+        if exp is None:
+            return
+        if self.lock_step:
+            near = (key[0] == exp[0] and key[1] < exp[1] + MAX_BUFFER) or \
+                (key[0] == exp[0] + 1 and key[1] < MAX_BUFFER)
+            if not near:
+                raise P.ProtocolError(f"observation {key} is too far ahead of the step waited for,"
+                                      f" {exp}")
+        elif key[0] - exp[0] > MAX_EPISODE_JUMP:
+            raise P.ProtocolError(f"observation {key} jumps {key[0] - exp[0]} episodes ahead of"
+                                  f" {exp} (at most {MAX_EPISODE_JUMP})")
 
     def _check_range(self, ob: P.Observation) -> P.Observation:
         """An observation more than ``out_of_range_margin`` range widths outside
         [obs_low, obs_high] is counted ``out_of_range``, then clipped to the bounds or rejected
         (``out_of_range``); values inside the margin go to the layers as they are (eq. 1 scales
-        and clips them)."""
+        and clips them).  Clipping is summarised in an INFO line at most every minute."""
         if self.stage.bounds is None:
             return ob
         if self._range is None:
@@ -201,8 +243,21 @@ class ClusteringNode(LearnerNode):
                 f" {hi[i]:.6g}]")
         if self.settings.out_of_range == "reject":
             raise P.ProtocolError(what + " (out_of_range: reject)")
-        self.warn(what + "; clipped to the bounds (out_of_range: clip)")
+        self._summarise_range(what)
         return dataclasses.replace(ob, x=np.clip(x, lo, hi).tolist())
+
+    def _summarise_range(self, what: str) -> None:
+        last, count, first = self._range_report
+        first = first or what
+        now = time.monotonic()
+        total = int(self.counters.extra["out_of_range"])
+        if last and now - last < RANGE_SUMMARY_PERIOD:
+            self._range_report = (last, count, first)
+            return
+        self.get_logger().info(f"{total - count} observation(s) far out of range clipped to the"
+                               f" bounds (out_of_range: clip) since the last such line; the first:"
+                               f" {first} (counted on /diagnostics as out_of_range)")
+        self._range_report = (now, total, "")
 
     def _give_up_td(self) -> None:
         """Lock-step: the bridge sent a step we hold a second time after our spike went out
@@ -249,20 +304,25 @@ class ClusteringNode(LearnerNode):
             self.stage.reconfigure(self._effective(self.cfg))
         if "settings" in p:
             self._range = None  # out_of_range_margin may have changed
+            self.stage.learning = self.settings.learning
 
     def _cluster(self, ob: P.Observation) -> None:
         self._apply_pending()
         try:
             ob = self._check_range(ob)  # once per step taken (not per re-sent copy)
             winner = int(self.stage.step(np.asarray([ob.x]))[0])
+        except StateError as exc:
+            self.counters.add("state_refused")
+            self.warn(f"observation {ob.key}: {exc}")
+            return
         except ValueError as exc:  # ProtocolError is one
             self.reject(exc)
             return
         e, t = ob.key
-        out = [(self.spike_pub, self._c_spike.encode([e, t, winner]))]
+        out = [(self.spike_pub, self._c_spike.encode([self.run_id, e, t, winner]))]
         if self._c_first is not None:
             out.append((self.first_pub, self._c_first.encode(
-                [e, t, *self.stage.first_layer_winners()[0].tolist()])))
+                [self.run_id, e, t, *self.stage.first_layer_winners()[0].tolist()])))
         for pub, m in out:
             self.send(pub, m)
         self.last_spike = out
@@ -281,7 +341,7 @@ class ClusteringNode(LearnerNode):
             del self.awaiting_td[k]
             self._episode_over()
             self.counters.late += 1
-        for _ in range(self.seq.episodes_skipped(key)):
+        for _ in range(min(self.seq.episodes_skipped(key), MAX_EPISODE_JUMP)):
             self._episode_over()
 
     def _episode_over(self) -> None:
@@ -290,11 +350,10 @@ class ClusteringNode(LearnerNode):
         self.maybe_periodic_save(self.counters.episodes)
 
     def _on_td(self, msg: Any) -> None:
-        try:
-            key, delta = P.decode_td(self._c_td.decode(msg))
-        except P.ProtocolError as exc:
-            self.reject(exc)
+        if self.stage is None:
+            self.counters.add("early")
             return
+        key, delta = P.decode_td(self._c_td.decode(msg), self.run_id)
         if key not in self.awaiting_td:
             if key == self.last_td:
                 self.counters.duplicate += 1
@@ -315,7 +374,11 @@ class ClusteringNode(LearnerNode):
                 break
             del self.awaiting_td[k]
             self.counters.add("td_missed")
-        self.stage.modulate(np.asarray([delta]))
+        try:
+            self.stage.modulate(np.asarray([delta]))
+        except StateError as exc:
+            self.counters.add("state_refused")
+            self.warn(f"TD error {key}: {exc}")
         self.last_td = key
         if ended:
             self._episode_over()
@@ -326,21 +389,25 @@ class ClusteringNode(LearnerNode):
 
     def status(self) -> tuple[int, str, dict[str, Any]]:
         if self.stage is None:
-            return 1, "waiting for env_info", {}
+            return 1, "waiting for env_info", {"run": self.run_id or 0}
         r = self.stage.rates[:, 0]
-        return 0, f"step {self.seq.last}", {"eta": float(r[0]), "eta_th": float(r[1]),
-                                            "theta_open": float(r[2]),
-                                            "schedule_episode": int(self.stage.episode[0]),
-                                            # clustered steps (not an episode's last) whose TD
-                                            # error has not come (yet): not counted td_missed
-                                            "awaiting_td": sum(not e for e in self.awaiting_td.values())}
+        level, text = 0, f"run {self.run_id}, step {self.seq.last}"
+        if not self.stage.learning:
+            text += " (learning off)"
+        return level, text, {"run": self.run_id, "eta": float(r[0]), "eta_th": float(r[1]),
+                             "theta_open": float(r[2]),
+                             "schedule_episode": int(self.stage.episode[0]),
+                             "learning": self.stage.learning,
+                             # clustered steps (not an episode's last) whose TD error has not
+                             # come (yet): not counted td_missed
+                             "awaiting_td": sum(not e for e in self.awaiting_td.values())}
 
     # -- checkpoint ------------------------------------------------------------------------------
     def _save(self, path: Path) -> Path | None:
         if self.stage is None:
             return None
         arrays, meta = clustering_state(self.stage)
-        return save_arrays(path, arrays, {**meta, "kind": "clustering_node",
+        return save_arrays(path, arrays, {**meta, "kind": "clustering_node", "run": self.run_id,
                                           "last_step": list(self.seq.last or ())})
 
 

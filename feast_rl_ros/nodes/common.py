@@ -15,7 +15,6 @@ import itertools
 import math
 import re
 import signal
-import struct
 import sys
 import threading
 import time
@@ -44,10 +43,6 @@ from rclpy.qos import (
 )
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import (
-    Float64MultiArray,
-    Int64MultiArray,
-    MultiArrayDimension,
-    MultiArrayLayout,
     String,
 )
 from std_srvs.srv import Trigger
@@ -55,7 +50,8 @@ from std_srvs.srv import Trigger
 from ..core.params import ParamError, check_value, field_default, param_fields
 from ..params_file import Value, node_values, read_file
 from ..params_file import ros_args as ros_args_of
-from .protocol import Counters, ProtocolError
+from .codec import Codec, check_layout, deserialize, floats, ints, layout  # noqa: F401 (re-exported)
+from .protocol import Counters, ForeignRun, ProtocolError
 
 _NUMBER = re.compile(r"-?\d+(\.\d*)?([eE][-+]?\d+)?")
 
@@ -68,91 +64,6 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 EPISODE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SENSOR_QOS = qos_profile_sensor_data
-
-
-def _cdr_prefix(label: str, n: int) -> bytes:
-    """The CDR (little-endian XCDR1) bytes of a one-dimension multi-array with ``n`` 8-byte
-    elements, up to its data, with zeroed padding (rclpy's serializer leaves padding bytes
-    unset, so its output differs between processes)."""
-    body = bytearray(struct.pack("<I", 1))  # one MultiArrayDimension
-    lab = label.encode() + b"\0"
-    body += struct.pack("<I", len(lab)) + lab
-    body += bytes(-len(body) % 4)
-    body += struct.pack("<III", n, n, 0)  # size, stride, data_offset
-    body += struct.pack("<I", n)  # data length
-    body += bytes(-len(body) % 8)
-    return b"\x00\x01\x00\x00" + bytes(body)
-
-
-class Codec:
-    """Serialized (CDR) loop messages of a fixed length, without building Python messages.
-
-    A loop topic's messages differ only in their numbers, so the bytes up to the numbers are
-    computed once and each message is ``prefix + numbers``: published as bytes, and read back
-    from a raw subscription by slicing.  A message that does not match the prefix (another
-    sender's padding, another length or label) is deserialized the ordinary way.
-    """
-
-    def __init__(self, msg_type: type, label: str, n: int) -> None:
-        from rclpy.serialization import deserialize_message
-
-        self.msg_type = msg_type
-        self.label = label
-        self.code = "d" if msg_type is Float64MultiArray else "q"
-        self.n = n
-        self.layout = layout(label, n)
-        self.prefix: bytes | None = _cdr_prefix(label, n)
-        self.size = len(self.prefix) + 8 * n
-        try:  # check the hand-made bytes against the real deserializer once
-            probe = deserialize_message(self.encode(list(range(n))), msg_type)
-            ok = (list(probe.data) == list(range(n)) and len(probe.layout.dim) == 1
-                  and probe.layout.dim[0].label == label and probe.layout.dim[0].size == n)
-        except Exception:
-            ok = False
-        if not ok:
-            self.prefix = None  # slow but safe: ordinary messages
-
-    def encode(self, values: list) -> bytes | Any:
-        if self.prefix is None:
-            return self.msg_type(layout=self.layout, data=array.array(self.code, values))
-        return self.prefix + array.array(self.code, values).tobytes()
-
-    def decode(self, raw: bytes) -> Any:
-        """The message's numbers (an ``array.array``).
-
-        Raises :class:`~feast_rl_ros.nodes.protocol.ProtocolError` for a message whose layout
-        names other fields (another topic's message, or a two-dimensional array); an empty
-        layout (``ros2 topic pub`` without one) is accepted, the fields are then taken in the
-        documented order."""
-        if self.prefix is not None and len(raw) == self.size and raw.startswith(self.prefix):
-            out = array.array(self.code)
-            out.frombytes(raw[self.size - 8 * self.n:])
-            return out
-        from rclpy.serialization import deserialize_message
-
-        return check_layout(deserialize_message(raw, self.msg_type), self.label)
-
-
-def check_layout(msg: Any, label: str) -> Any:
-    """``msg.data`` if ``msg.layout`` is empty or one dimension labelled ``label``."""
-    dims = msg.layout.dim
-    if dims and (len(dims) != 1 or dims[0].label != label):
-        got = ", ".join(f"'{d.label}' ({d.size})" for d in dims)
-        raise ProtocolError(f"layout {got} does not match this topic's '{label}'")
-    return msg.data
-
-
-def layout(label: str, n: int) -> MultiArrayLayout:
-    """``layout.dim[0]`` names the fields of a loop message (shared by every message of a topic)."""
-    return MultiArrayLayout(dim=[MultiArrayDimension(label=label, size=n, stride=n)], data_offset=0)
-
-
-def floats(lay: MultiArrayLayout, values: list[float]) -> Float64MultiArray:
-    return Float64MultiArray(layout=lay, data=array.array("d", values))
-
-
-def ints(lay: MultiArrayLayout, values: list[int]) -> Int64MultiArray:
-    return Int64MultiArray(layout=lay, data=array.array("q", values))
 
 
 def _descriptor(name: str, f: dataclasses.Field, info: Any) -> ParameterDescriptor:
@@ -219,6 +130,10 @@ class LearnerNode(Node):
         self._warned: dict[str, tuple[float, int]] = {}
         self._warn_clock: Callable[[], float] = time.monotonic  # of the warning throttle (tests set it)
         self._matched: set[Any] = set()
+        from rclpy.clock import Clock, ClockType
+
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        """Wall-clock timers (diagnostics, lock-step time-outs) that sim time must not stop."""
 
     # -- parameters ---------------------------------------------------------------------------
     def _values_from(self, ros_args: list[str] | None, explicit: list[Parameter]
@@ -352,9 +267,42 @@ class LearnerNode(Node):
         self.get_logger().warning(text + more)
 
     def reject(self, problem: object) -> None:
-        """A message that is not used: counted ``rejected`` and logged (throttled)."""
+        """A message that is not used: counted ``rejected`` (``foreign`` for another run's) and
+        logged (throttled)."""
+        if isinstance(problem, ForeignRun):
+            self.counters.foreign += 1
+            self.warn(f"refused: {problem}", period=10.0)
+            return
         self.counters.rejected += 1
         self.warn(f"rejected: {problem}")
+
+    def _guarded(self, topic: str, cb: Callable[..., Any]) -> Callable[..., Any]:
+        """``cb`` such that no message can kill the node: a protocol problem is a counted
+        refusal, any other failure on a message is counted ``errors`` and logged, and the node
+        goes on.  Keeps ``cb``'s arity (rclpy passes MessageInfo to two-argument callbacks)."""
+        import inspect
+
+        def run_cb(*args: Any) -> Any:
+            try:
+                return cb(*args)
+            except ProtocolError as exc:
+                self.reject(exc)
+            except (KeyboardInterrupt, SystemExit):
+                raise
+            except Exception as exc:
+                self.counters.errors += 1
+                self.warn(f"refused a message on '{topic}': {type(exc).__name__}:"
+                          f" {str(exc)[:160]} (the node goes on)")
+            return None
+
+        try:
+            inspect.signature(cb).bind(object(), object())
+            two = True
+        except TypeError:
+            two = False
+        if two:
+            return lambda msg, info: run_cb(msg, info)
+        return lambda msg: run_cb(msg)
 
     # -- topics ------------------------------------------------------------------------------
     def create_publisher(self, *args: Any, **kwargs: Any) -> Any:
@@ -365,11 +313,32 @@ class LearnerNode(Node):
         kwargs.setdefault("event_callbacks", PublisherEventCallbacks(use_default_callbacks=False))
         return super().create_publisher(*args, **kwargs)
 
-    def create_subscription(self, *args: Any, **kwargs: Any) -> Any:
+    def create_timer(self, period: float, callback: Callable[[], Any], *args: Any, **kwargs: Any
+                     ) -> Any:
+        """As Node's, with the callback guarded: an error in a timer is counted ``errors`` and
+        logged (throttled), and the node goes on."""
+        def tick() -> Any:
+            try:
+                return callback()
+            except (KeyboardInterrupt, SystemExit):
+                raise
+            except Exception as exc:
+                self.counters.errors += 1
+                self.warn(f"error in {getattr(callback, '__name__', 'a timer')}:"
+                          f" {type(exc).__name__}: {str(exc)[:160]} (the node goes on)")
+            return None
+
+        return super().create_timer(period, tick, *args, **kwargs)
+
+    def create_subscription(self, msg_type: Any, topic: str, callback: Callable[..., Any],
+                            *args: Any, **kwargs: Any) -> Any:
+        """As Node's, with the callback guarded (:meth:`_guarded`) and without the default
+        QoS-event handlers."""
         from rclpy.event_handler import SubscriptionEventCallbacks
 
         kwargs.setdefault("event_callbacks", SubscriptionEventCallbacks(use_default_callbacks=False))
-        return super().create_subscription(*args, **kwargs)
+        return super().create_subscription(msg_type, topic, self._guarded(topic, callback), *args,
+                                           **kwargs)
 
     # -- sending ------------------------------------------------------------------------------
     def send(self, pub: Any, msg: Any, limit: int = 1000) -> None:
@@ -386,7 +355,7 @@ class LearnerNode(Node):
         if box is None:
             box = self._outbox[pub] = []
             if not hasattr(self, "_outbox_timer"):
-                self._outbox_timer = self.create_timer(0.02, self._flush_outbox)
+                self._outbox_timer = self.create_timer(0.02, self._flush_outbox, clock=self.steady)
         box.append(msg)
         del box[:-limit]
 
@@ -403,7 +372,7 @@ class LearnerNode(Node):
     # -- diagnostics, services ------------------------------------------------------------------
     def start_common(self, settings: Any) -> None:
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(settings.diagnostics_period, self._publish_diagnostics)
+        self.create_timer(settings.diagnostics_period, self._publish_diagnostics, clock=self.steady)
         self.create_service(Trigger, "~/save", self._on_save)
 
     def status(self) -> tuple[int, str, dict[str, Any]]:
@@ -417,6 +386,7 @@ class LearnerNode(Node):
         level, message, extra = self.status()
         values = {**self.counters.as_dict(), "steps_per_s": round(rate, 1),
                   "uptime_s": round(now - self._t0, 1), **extra}
+        values = {k: _readable(v) for k, v in values.items()}
         if not isinstance(level, bytes):  # DiagnosticStatus.level is a byte: an int serializes garbage
             level = bytes([int(level)])
         st = DiagnosticStatus(level=level, name=f"feast_rl_ros: {self.get_fully_qualified_name()}",
@@ -463,6 +433,13 @@ class LearnerNode(Node):
             self.save_checkpoint()
         except Exception as exc:
             self.get_logger().error(f"could not save the checkpoint on shutdown: {exc}")
+
+
+def _readable(v: Any) -> Any:
+    """Diagnostic values as a person reads them: floats to 6 significant digits."""
+    if isinstance(v, float):
+        return int(v) if v.is_integer() and abs(v) < 1e15 else float(f"{v:.6g}")
+    return v
 
 
 def info_msg(text: str) -> String:

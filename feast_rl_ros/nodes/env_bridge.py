@@ -1,8 +1,10 @@
 """``env_bridge``: the environment side of the pipeline (a gymnasium env, or a robot's topics).
 
 Publishes ``observation``, ``reward`` and ``episode`` (see :mod:`feast_rl_ros.nodes.protocol`) and
-``env_info`` (latched JSON: observation size and bounds, actions per group); subscribes to
-``action``.
+``env_info`` (latched JSON: the run id, observation size, names and bounds, actions per group);
+subscribes to ``action`` and to the learners' latched ``clustering_info`` and
+``actor_critic_info``: the first observation goes out once both learners are ready for this run
+(no time-out while they start; after ``startup_timeout`` one line says who is missing).
 
 * ``timing: lock_step`` (default): the env is stepped only when the action for the current step
   has arrived.  Without it for ``action_timeout`` seconds the observation and reward of the step
@@ -11,14 +13,14 @@ Publishes ``observation``, ``reward`` and ``episode`` (see :mod:`feast_rl_ros.no
   the same, the episodes equal those of ``feast-rl train --seeds 1``: the env is reset with
   ``seed`` at the first episode and without a seed afterwards, exactly as the in-process runner.
 * ``timing: free_running``: ``rate_hz`` steps per second on the latest action (late actions
-  counted).
-* ``source: topics``: observations assembled from robot topics by :mod:`msg_adapters`, reward
-  from a Float32/Float64 topic, actions out through an action adapter (see ``BridgeSettings``).
+  counted), on the node's clock (``use_sim_time`` follows ``/clock``).
+* ``source: topics``: a robot's topics (:mod:`feast_rl_ros.nodes.robot`).
 """
 
 from __future__ import annotations
 
 import json
+import random
 import time
 from pathlib import Path
 from typing import Any
@@ -41,7 +43,6 @@ from .common import (
     EPISODE_QOS,
     LATCHED_QOS,
     LOOP_QOS,
-    SENSOR_QOS,
     Codec,
     LearnerNode,
     floats,
@@ -64,11 +65,15 @@ class EnvBridge(LearnerNode):
         self.start_params()
         s = self.settings
         self.lock_step = s.timing == "lock_step"
+        self.counters.declare("lost", "restarts")
         self.obs_pub = self.create_publisher(Float64MultiArray, "observation", LOOP_QOS)
         self.reward_pub = self.create_publisher(Float64MultiArray, "reward", LOOP_QOS)
         self.episode_pub = self.create_publisher(Float64MultiArray, "episode", EPISODE_QOS)
         self.info_pub = self.create_publisher(String, "env_info", LATCHED_QOS)
         self.create_subscription(Int64MultiArray, "action", self._on_action, LOOP_QOS, raw=True)
+        self.peers: dict[str, int] = {}  # learner -> run of its latched info
+        for peer in ("clustering", "actor_critic"):
+            self.create_subscription(String, f"{peer}_info", self._peer_callback(peer), LATCHED_QOS)
         # The TD error tells when an episode's last step was learned; for all but the run's last
         # episode the next action says so too, so the subscription exists only near the end
         # (a subscription costs a message per step).
@@ -76,17 +81,7 @@ class EnvBridge(LearnerNode):
         self._F64 = Float64MultiArray
         self.unlearned: dict[int, tuple[int, Any]] = {}  # lock-step: ended episodes -> (length, msg)
         self.env: Any = None
-        self.robot: RobotSource | None = None
-        if s.source == "gym":
-            self.env = make_env(self.env_cfg)
-            self.obs_dim = observation_dim(self.env.observation_space)
-            self.n_actions = action_sizes(self.env.action_space)
-            bounds = finite_bounds(self.env.observation_space)
-            names = None
-        else:
-            self.robot = RobotSource(self, s)
-            self.obs_dim, self.n_actions = self.robot.obs_dim, self.robot.n_actions
-            bounds, names = None, self.robot.names
+        self.robot: Any = None
         self.episode = 0           # index of the current episode
         self.step_t = 0            # step within it
         self.ep_return = 0.0
@@ -103,29 +98,79 @@ class EnvBridge(LearnerNode):
         self._env_rng: dict | None = None  # env RNG state at the last episode boundary
         self._resumed = False
         self._boundary_episode = 0
-        self._c_obs = Codec(Float64MultiArray, P.OBSERVATION.format(self.obs_dim), 4 + self.obs_dim)
-        self._c_rew = Codec(Float64MultiArray, P.REWARD, 5)
-        self._c_act = Codec(Int64MultiArray, P.ACTION.format(len(self.n_actions)), 2 + len(self.n_actions))
-        self._lay_ep = layout(P.EPISODE, 5)
+        self._t_start = time.monotonic()
+        self._startup_warned = False
+        self.run_id = s.run_id
+        if s.source == "gym":
+            self.env = make_env(self.env_cfg)
+            self.obs_dim = observation_dim(self.env.observation_space)
+            self.n_actions = action_sizes(self.env.action_space)
+            bounds = finite_bounds(self.env.observation_space)
+            names: list[str] | None = None
+        else:
+            from .robot import RobotSource
+
+            self.robot = RobotSource(self, s)
+            self.obs_dim, self.n_actions = self.robot.obs_dim, self.robot.n_actions
+            bounds, names = self.robot.bounds, self.robot.names
+        self._c_obs = Codec(Float64MultiArray, P.OBSERVATION.format(self.obs_dim), 5 + self.obs_dim)
+        self._c_rew = Codec(Float64MultiArray, P.REWARD, 6)
+        self._c_act = Codec(Int64MultiArray, P.ACTION.format(len(self.n_actions)), 3 + len(self.n_actions))
+        self._lay_ep = layout(P.EPISODE, 6)
         self._restore()
-        info = {"env_id": self.env_cfg.env_id if self.env is not None else "topics",
+        if not self.run_id:
+            self.run_id = random.SystemRandom().randrange(1, P.RUN_ID_LIMIT)
+        info = {"run": self.run_id, "env_id": self.env_cfg.env_id if self.env is not None else "topics",
                 "obs_dim": self.obs_dim, "n_actions": self.n_actions,
                 "obs_low": bounds[0] if bounds else None, "obs_high": bounds[1] if bounds else None,
                 "obs_names": names, "timing": s.timing}
+        if self.robot is not None:
+            info["topics"] = self.robot.topics()
+        self.info = info
         self.info_pub.publish(info_msg(json.dumps(info)))
         if self.robot is None:
             period = 0.02 if self.lock_step else 1.0 / s.rate_hz
-            self.create_timer(period, self._tick)
+            self.create_timer(period, self._tick, clock=self.steady if self.lock_step else None)
         self.start_common(s)
+        dims = ", ".join(f"x[{i}] {n}" for i, n in enumerate(names)) if names else \
+            f"{self.obs_dim} dimensions"
         self.get_logger().info(
-            f"{info['env_id']}: {self.obs_dim}-dim observations, actions {self.n_actions},"
+            f"run {self.run_id}: {info['env_id']}: observation {dims}; actions {self.n_actions},"
             f" {s.timing}" + (f", resuming at episode {self.episode}" if self._resumed else ""))
 
-    # -- gym env -------------------------------------------------------------------------------
+    # -- peers -----------------------------------------------------------------------------------
+    def _peer_callback(self, peer: str) -> Any:
+        def on_info(msg: Any) -> None:
+            self._on_peer_info(peer, msg)
+        return on_info
+
+    def _on_peer_info(self, peer: str, msg: Any) -> None:
+        what = f"{peer}_info"
+        r, _ = P.decode_stage_info(msg.data, what)
+        if r != self.run_id:
+            raise P.ForeignRun(f"{what} of run {r}; this is run {self.run_id}")
+        self.peers[peer] = r
+
     def _ready(self) -> bool:
-        return self.obs_pub.get_subscription_count() > 0 and \
+        """The learners of this run are up (their infos came) and subscribed to the loop."""
+        return len(self.peers) == 2 and self.obs_pub.get_subscription_count() > 0 and \
             self.reward_pub.get_subscription_count() > 0
 
+    def _waiting_for(self) -> str:
+        missing = [p for p in ("clustering", "actor_critic") if p not in self.peers]
+        if missing:
+            return (f"waiting for {' and '.join(missing)} of run {self.run_id}"
+                    f" ({', '.join(m + '_info' for m in missing)})")
+        return "waiting for subscribers of observation and reward"
+
+    def _check_startup(self) -> None:
+        if not self._startup_warned and time.monotonic() - self._t_start > \
+                self.settings.startup_timeout:
+            self._startup_warned = True
+            self.get_logger().warning(f"{self._waiting_for()} for {self.settings.startup_timeout:g} s"
+                                      " (are they running, in this namespace and run?)")
+
+    # -- gym env -------------------------------------------------------------------------------
     def _watch_td(self) -> None:
         """Subscribe to ``td_error`` for the run's last episode (lock-step with max_episodes)."""
         if self.td_sub is None and self.lock_step and self.settings.max_episodes > 0 and \
@@ -149,8 +194,8 @@ class EnvBridge(LearnerNode):
 
     def _publish_step(self, x: list[float], reward: float, term: bool, trunc: bool) -> None:
         key = (self.episode, self.step_t)
-        om = self._c_obs.encode(P.encode_observation(key, term, trunc, x))
-        rm = self._c_rew.encode(P.encode_reward(key, reward, term, trunc))
+        om = self._c_obs.encode(P.encode_observation(self.run_id, key, term, trunc, x))
+        rm = self._c_rew.encode(P.encode_reward(self.run_id, key, reward, term, trunc))
         self.send(self.obs_pub, om)  # the observation first: it starts the step's critical path
         self.send(self.reward_pub, rm)
         self.counters.steps += 1
@@ -181,8 +226,8 @@ class EnvBridge(LearnerNode):
             self._end_episode(bool(term), bool(trunc))
 
     def _end_episode(self, term: bool, trunc: bool) -> None:
-        msg = floats(self._lay_ep, P.encode_episode(self.episode, self.step_t, self.ep_return,
-                                                    term, trunc))
+        msg = floats(self._lay_ep, P.encode_episode(self.run_id, self.episode, self.step_t,
+                                                    self.ep_return, term, trunc))
         if self.lock_step:  # published once its last step has been learned (see _learned)
             self.unlearned[self.episode] = (self.step_t, msg)
             self.deadline = time.monotonic() + self.settings.action_timeout
@@ -214,6 +259,8 @@ class EnvBridge(LearnerNode):
         if not self.started:
             if self._ready():
                 self._begin_episode()
+            else:
+                self._check_startup()
             return
         if self.lock_step:
             if self.prev_ended:
@@ -243,10 +290,7 @@ class EnvBridge(LearnerNode):
     def _on_td(self, msg: Any) -> None:
         if not self.unlearned:
             return
-        try:
-            key, _ = P.decode_td(msg.data)
-        except P.ProtocolError:
-            return
+        key, _ = P.decode_td(msg.data, self.run_id)
         self._learned(key)
 
     def _resend(self, quiet: bool = False) -> None:
@@ -269,11 +313,7 @@ class EnvBridge(LearnerNode):
                   " observation again (are clustering and actor_critic running?)", period=5.0)
 
     def _on_action(self, msg: Any) -> None:
-        try:
-            key, acts = P.decode_action(self._c_act.decode(msg), self.n_actions)
-        except P.ProtocolError as exc:
-            self.reject(exc)
-            return
+        key, acts = P.decode_action(self._c_act.decode(msg), self.n_actions, self.run_id)
         if self.robot is not None:
             self.robot.act(key, acts)
             return
@@ -297,15 +337,24 @@ class EnvBridge(LearnerNode):
 
     def status(self) -> tuple[int, str, dict[str, Any]]:
         level = 0
-        msg = f"episode {self.episode}, step {self.step_t}"
+        msg = f"run {self.run_id}, episode {self.episode}, step {self.step_t}"
         if self.lock_step and self.awaiting is not None and \
                 time.monotonic() - self.awaiting_since > self.settings.action_timeout:
             level, msg = 1, f"waiting for the action of step {self.awaiting}"
         if not self.started:
-            level, msg = 1, ("waiting for the first sensor message" if self.robot is not None
-                             and self._ready() else "waiting for subscribers of observation and reward")
-        return level, msg, {"episode": self.episode, "mean_length_last_100":
-                            round(float(np.mean(self.lengths[-100:])), 2) if self.lengths else 0.0}
+            level, msg = 1, self._waiting_for() if not self._ready() else \
+                "waiting for the first sensor message"
+        extra: dict[str, Any] = {"run": self.run_id, "episode": self.episode,
+                                 "mean_length_last_100": round(float(np.mean(self.lengths[-100:])), 2)
+                                 if self.lengths else 0.0}
+        if self.robot is not None:
+            level, msg = self.robot.status(level, msg, extra)
+        return level, msg, extra
+
+    def on_shutdown(self) -> None:
+        if self.robot is not None:
+            self.robot.neutral("shutdown")
+        super().on_shutdown()
 
     # -- checkpoint: the env's RNG at the last episode boundary ---------------------------------
     def _save(self, path: Path) -> Path | None:
@@ -313,7 +362,7 @@ class EnvBridge(LearnerNode):
             return None
         if self._env_rng is None:
             return None  # no episode has ended yet: nothing to resume from
-        meta = {"kind": "env_bridge", "env_id": self.env_cfg.env_id,
+        meta = {"kind": "env_bridge", "env_id": self.env_cfg.env_id, "run": self.run_id,
                 "episode": self._boundary_episode, "env_rng": self._env_rng}
         return save_arrays(path, {"lengths": np.asarray(self.lengths, dtype=np.int64)}, meta)
 
@@ -328,135 +377,24 @@ class EnvBridge(LearnerNode):
         if meta.get("kind") != "env_bridge" or meta.get("env_id") != self.env_cfg.env_id:
             raise ValueError(f"env_bridge: {used} is not an env_bridge checkpoint of"
                              f" {self.env_cfg.env_id}")
-        rng = np.random.Generator(np.random.PCG64())
-        rng.bit_generator.state = meta["env_rng"]
+        try:
+            rng = np.random.Generator(np.random.PCG64())
+            rng.bit_generator.state = meta["env_rng"]
+            episode = int(meta["episode"])
+            saved_run = int(meta.get("run") or 0)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"env_bridge: {used}: its metadata is not valid ({exc})") from None
+        if not 0 <= episode < P.KEY_LIMIT or not 0 <= saved_run < P.RUN_ID_LIMIT:
+            raise ValueError(f"env_bridge: {used}: its episode or run id is out of range")
         self.env.unwrapped.np_random = rng
         self._env_rng = meta["env_rng"]
-        self.episode = self._boundary_episode = int(meta["episode"])
+        self.episode = self._boundary_episode = episode
+        if saved_run and self.run_id and saved_run != self.run_id:
+            self.get_logger().warning(f"{used} is of run {saved_run}; run_id says {self.run_id}:"
+                                      f" going on as run {self.run_id}")
+        self.run_id = self.run_id or saved_run
         self._resumed = True
         self.get_logger().info(f"restored the env's RNG from {used}; next episode {self.episode}")
-
-
-class RobotSource:
-    """``source: topics``: observations, reward and episode ends from robot topics."""
-
-    def __init__(self, node: EnvBridge, s: BridgeSettings) -> None:
-        from std_msgs.msg import Bool, Empty
-
-        import msg_adapters as ma
-
-        self.node = node
-        specs = s.observation_specs()
-        self.adapters: dict[str, Any] = {}
-        self.order: list[str] = []
-        for spec in specs:
-            opts = {k: v for k, v in spec.items() if k not in ("topic", "adapter")}
-            key = spec["topic"]
-            self.adapters[key] = ma.build_observation_adapter(spec["adapter"], **opts)
-            self.order.append(key)
-        self.assembler = ma.ObservationAssembler(self.adapters)
-        if self.assembler.size is None:
-            raise ValueError("observation_topics: every adapter needs a fixed size (e.g. joint_state"
-                             " with joints, float64_multi_array with expected_length)")
-        self.obs_dim = int(self.assembler.size)
-        self.names = self.assembler.names
-        self.reward_adapter = ma.build_reward_adapter(s.reward_adapter)
-        aspec = s.action_spec()
-        self.action_adapter = ma.build_action_adapter(aspec["adapter"], **{
-            k: v for k, v in aspec.items() if k != "adapter"})
-        self.n_actions = [int(n) for n in self.action_adapter.n_actions]
-        self.reward = 0.0
-        self.terminal = False
-        self.fresh = False
-        # reward and terminal first: when they arrive together with an observation, the executor
-        # handles them before it (subscriptions are served in creation order)
-        node.create_subscription(self.reward_adapter.msg_type(), s.reward_topic, self._on_reward,
-                                 SENSOR_QOS)
-        if s.terminal_topic:
-            node.create_subscription(Bool, s.terminal_topic, self._on_terminal, SENSOR_QOS)
-        self._seq: dict[tuple[str, bytes], int] = {}  # (topic, publisher) -> last sequence number
-        for i, key in enumerate(self.order):
-            node.create_subscription(self.adapters[key].msg_type(), key,
-                                     lambda m, info, k=key, first=(i == 0): self._on_obs(k, m, first, info),
-                                     SENSOR_QOS)
-        self.cmd_pub = node.create_publisher(self.action_adapter.msg_type(), s.action_topic, LOOP_QOS)
-        self.reset_pub = node.create_publisher(Empty, s.reset_topic, LOOP_QOS) if s.reset_topic \
-            else None
-        self._empty = Empty
-        self.pending_reward = 0.0
-        if s.rate_hz > 0:
-            node.create_timer(1.0 / s.rate_hz, self._step)
-
-    def _on_reward(self, msg: Any) -> None:
-        try:
-            self.pending_reward += self.reward_adapter(msg)
-        except ValueError as exc:
-            self.node.reject(f"reward: {exc}")
-
-    def _on_terminal(self, msg: Any) -> None:
-        self.terminal = self.terminal or bool(msg.data)
-
-    def _count_lost(self, key: str, info: Any) -> None:
-        """Messages of ``key`` this node never got (overwritten in its sensor-data queue of depth 5
-        while it was busy, or lost): gaps in the publisher's sequence numbers, counted ``lost``."""
-        seq = info.get("publication_sequence_number") if info else None
-        if not seq:
-            return  # the middleware does not number its messages
-        gid = (info.get("publisher_gid") or {}).get("data", b"")
-        last = self._seq.get((key, gid))
-        if last is not None and seq > last + 1:
-            c = self.node.counters
-            c.add("lost", seq - last - 1)
-        self._seq[(key, gid)] = seq
-
-    def _on_obs(self, key: str, msg: Any, first: bool, info: Any = None) -> None:
-        self._count_lost(key, info)
-        try:
-            self.assembler.update(key, msg)
-        except ValueError as exc:
-            self.node.reject(f"{key}: {exc}")
-            return
-        self.fresh = True
-        if first and self.node.settings.rate_hz <= 0:
-            self._step()
-
-    def _step(self) -> None:
-        n = self.node
-        n.take_pending()
-        if not self.assembler.ready or n._limit_reached():
-            return
-        if not n._ready():
-            return
-        if not self.fresh:
-            n.counters.dropped += 1  # no new observation since the last step
-        self.fresh = False
-        x = self.assembler.vector().tolist()
-        if not n.started or n.prev_ended:
-            n.started = True
-            n.step_t, n.ep_return, n.prev_ended = 0, 0.0, False
-            self.pending_reward, self.terminal = 0.0, False
-            n._publish_step(x, 0.0, False, False)
-            return
-        n.step_t += 1
-        r, self.pending_reward = self.pending_reward, 0.0
-        term, self.terminal = self.terminal, False
-        limit = n.env_cfg.max_episode_steps
-        trunc = (not term) and limit > 0 and n.step_t >= limit
-        n.ep_return += r
-        if term and n.env_cfg.replace_terminal_reward:
-            r = n.env_cfg.terminal_reward
-        n._publish_step(x, r, term, trunc)
-        if term or trunc:
-            n._end_episode(term, trunc)
-            if self.reset_pub is not None:
-                self.reset_pub.publish(self._empty())
-
-    def act(self, key: P.Key, acts: list[int]) -> None:
-        if key != (self.node.episode, self.node.step_t):
-            self.node.counters.late += 1
-            if key[0] != self.node.episode:
-                return  # an action of an episode that is over
-        self.cmd_pub.publish(self.action_adapter(np.asarray(acts, dtype=np.int64)))
 
 
 def main(args: list[str] | None = None) -> int:

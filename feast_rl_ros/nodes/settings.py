@@ -11,8 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import yaml
-
 from ..core.params import ParamError, param
 
 TIMINGS = ("lock_step", "free_running")
@@ -36,6 +34,10 @@ class NodeSettings:
     executor: str = param("single_threaded", "rclpy executor: single_threaded, or events"
                           " (rclpy.experimental.EventsExecutor, spun with spin_once)",
                           choices=EXECUTORS, live=False)
+    run_id: int = param(0, "the run this node takes part in (every loop message carries it; a"
+                        " message of another run is refused and counted 'foreign'); 0:"
+                        " env_bridge draws one (or keeps its checkpoint's), the learners follow the"
+                        " first valid env_info", low=0, high=10**9 - 1, live=False)
 
     def validate(self) -> None:
         pass
@@ -60,17 +62,44 @@ class BridgeSettings(NodeSettings):
                                     " options}, concatenated in this order, e.g. [{topic: joint_states,"
                                     " adapter: joint_state, joints: [slider], fields: [position]}]",
                                     live=False)
-    reward_topic: str = param("", "source topics: Float32/Float64 reward topic", live=False)
-    reward_adapter: str = param("float64", "source topics: reward adapter name (float32, float64)",
-                                choices=("float32", "float64"), live=False)
+    reward_topic: str = param("", "source topics: the reward topic", live=False)
+    reward_adapter: str = param("", "source topics: the reward adapter, a name (float32, float64,"
+                                " int32, int64) or a YAML mapping {adapter, scale, offset, nonfinite};"
+                                " '' or no 'adapter': from the topic's type on the ROS graph",
+                                live=False)
     terminal_topic: str = param("", "source topics: std_msgs/Bool topic; true ends the episode as"
-                                " terminated ('' = episodes end only by max_episode_steps)", live=False)
+                                " terminated", live=False)
+    end_topic: str = param("", "source topics: any message on this topic, of any type (read from the"
+                           " ROS graph), ends the episode, e.g. an Int32 'episode finished'",
+                           live=False)
+    end_topic_kind: str = param("terminated", "how an end_topic message ends the episode",
+                                choices=("terminated", "truncated"), live=False)
+    end_reward: str = param("", "source topics: a reward condition that ends the episode as"
+                            " terminated, e.g. '== 0' or '<= -1'", live=False)
+    end_observation: str = param("", "source topics: YAML list of {dim, low, high}; an observation"
+                                 " dimension (by name, e.g. pole_hinge.position, or index) leaving"
+                                 " [low, high] ends the episode as terminated", live=False)
     action_topic: str = param("", "source topics: topic the robot's commands go to", live=False)
     action_adapter: str = param("", "source topics: YAML mapping {adapter, ...options} of the action"
                                 " adapter, e.g. {adapter: int32, n_actions: 2} or {adapter: twist_table,"
                                 " table: [[0.2, 0.0], [0.0, 0.5]]}", live=False)
+    neutral_action: str = param("", "source topics: the command that stops the robot (on shutdown,"
+                                " when no action came for action_timeout, at each episode end): ''"
+                                " = a zero Twist for twist_table, none otherwise; 'zero', 'none',"
+                                " action indices [1] or message fields {data: 1}", live=False)
     reset_topic: str = param("", "source topics: std_msgs/Empty published when an episode ends ('' ="
                              " none)", live=False)
+    reset_service: str = param("", "source topics: a std_srvs/srv/Empty or Trigger service called"
+                               " when an episode ends ('' = none: the robot resets itself)",
+                               live=False)
+    reset_settle: float = param(0.0, "source topics: seconds after the reset before an observation"
+                                " may start the next episode", low=0.0, high=3600.0, live=False)
+    topic_timeout: float = param(10.0, "source topics: a configured topic or service with no peer"
+                                 " (or of another type) this long after start is reported (WARN,"
+                                 " /diagnostics)", low=0.1, high=3600.0, live=False)
+    startup_timeout: float = param(30.0, "seconds to wait for the learners of this run before one"
+                                   " line says who is missing (the first observation waits for"
+                                   " them either way)", low=0.1, high=86400.0, live=False)
 
     def validate(self) -> None:
         if self.source == "topics":
@@ -79,11 +108,25 @@ class BridgeSettings(NodeSettings):
                                  " for the learner)")
             self.observation_specs()
             self.action_spec()
+            self.reward_spec()
+            if self.end_reward:
+                from msg_adapters.ends import RewardCondition
+
+                try:
+                    RewardCondition.parse(self.end_reward)
+                except ValueError as exc:
+                    raise ParamError(f"'end_reward': {exc}") from None
+            if self.end_observation:
+                spec = yaml_value(self.end_observation, "end_observation")
+                if not isinstance(spec, list) or not spec:
+                    raise ParamError("'end_observation' must be a YAML list of {dim, low, high}")
+            if self.reset_topic and self.reset_service:
+                raise ParamError("set 'reset_topic' or 'reset_service', not both")
         elif self.timing == "free_running" and self.rate_hz <= 0:
             raise ParamError("timing 'free_running' with source 'gym' needs rate_hz > 0")
 
     def observation_specs(self) -> list[dict[str, Any]]:
-        specs = _yaml(self.observation_topics, "observation_topics")
+        specs = yaml_value(self.observation_topics, "observation_topics")
         if not isinstance(specs, list) or not specs:
             raise ParamError("'observation_topics' must be a non-empty YAML list of {topic, adapter,"
                              " ...options}")
@@ -91,13 +134,26 @@ class BridgeSettings(NodeSettings):
             if not isinstance(s, dict) or not isinstance(s.get("topic"), str) or \
                     not isinstance(s.get("adapter"), str):
                 raise ParamError(f"'observation_topics'[{i}] must be a mapping with 'topic' and"
-                                 f" 'adapter', got {s!r}")
+                                 f" 'adapter', got {str(s)[:80]}")
         if not self.reward_topic:
             raise ParamError("source 'topics' needs 'reward_topic'")
         return specs
 
+    def reward_spec(self) -> dict[str, Any]:
+        """The reward adapter as a mapping (``adapter`` may be missing: from the graph)."""
+        text = self.reward_adapter.strip()
+        if not text:
+            return {}
+        spec = yaml_value(text, "reward_adapter")
+        if isinstance(spec, str):
+            return {"adapter": spec}
+        if not isinstance(spec, dict):
+            raise ParamError("'reward_adapter' must be a name or a YAML mapping {adapter, scale,"
+                             " offset, nonfinite}")
+        return spec
+
     def action_spec(self) -> dict[str, Any]:
-        spec = _yaml(self.action_adapter, "action_adapter")
+        spec = yaml_value(self.action_adapter, "action_adapter")
         if not isinstance(spec, dict) or not isinstance(spec.get("adapter"), str):
             raise ParamError("'action_adapter' must be a YAML mapping {adapter, ...options}")
         if not self.action_topic:
@@ -106,7 +162,16 @@ class BridgeSettings(NodeSettings):
 
 
 @dataclass
-class ClusteringNodeSettings(NodeSettings):
+class LearnerSettings(NodeSettings):
+    """What the two learning nodes share."""
+
+    learning: bool = param(True, "false: nothing is learned (no weight, threshold, trace or schedule"
+                           " changes) and actions are greedy, to deploy what was learned; true again"
+                           " resumes from the state as it was")
+
+
+@dataclass
+class ClusteringNodeSettings(LearnerSettings):
     """``clustering``: what it shows of its layers."""
 
     state_period: float = param(2.0, "seconds between layer-state and marker messages (0: never)",
@@ -131,15 +196,22 @@ class ClusteringNodeSettings(NodeSettings):
 
 
 @dataclass
-class ActorCriticNodeSettings(NodeSettings):
-    """``actor_critic``: only the shared settings."""
+class ActorCriticNodeSettings(LearnerSettings):
+    """``actor_critic``: bounds on what it learns from."""
+
+    reward_limit: float = param(1e6, "a reward of larger magnitude is refused (counted 'rejected'):"
+                                " a sensor or driver fault, not something to learn", low=0.0,
+                                high=1e300)
+    value_limit: float = param(1e9, "critic or actor weights of larger magnitude are reported as a"
+                               " diverging learner (a WARN and /diagnostics), e.g. critic_lr too"
+                               " high with gamma 1", low=0.0, high=1e300)
 
 
-def _yaml(text: str, name: str) -> Any:
-    try:
-        return yaml.safe_load(text) if text else None
-    except yaml.YAMLError as exc:
-        raise ParamError(f"'{name}' is not valid YAML: {exc}") from None
+def yaml_value(text: str, name: str) -> Any:
+    """A YAML-valued parameter, read by the one parameter reader's rules."""
+    from ..params_file import parse_yaml
+
+    return parse_yaml(text, f"'{name}'", flat_lists=False) if text else None
 
 
 NODE_SETTINGS: dict[str, type] = {

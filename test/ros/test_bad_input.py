@@ -18,30 +18,32 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Log
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64MultiArray, Int64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray, Int64MultiArray, MultiArrayDimension, String
 
 from feast_rl_ros.core.params import ParamError
 from feast_rl_ros.nodes import protocol as P
 from feast_rl_ros.nodes.actor_critic import ActorCriticNode
 from feast_rl_ros.nodes.clustering import ClusteringNode
-from feast_rl_ros.nodes.common import floats, ints, layout
+from feast_rl_ros.nodes.common import ints, layout
 from feast_rl_ros.nodes.env_bridge import EnvBridge
 from test.ros.test_nodes import (
     CP_HIGH,
     CP_LOW,
+    RUN,
+    F,
+    I,
     Peer,
     actor_critic_loop,
     clustering,
     clustering_loop,
     env_info,
     obs_msg,
+    reward_msg,
+    stage_info,
 )
 
 pytestmark = pytest.mark.ros
 MODES = ["lock_step", "free_running"]
-TD = layout(P.TD_ERROR, 3)
-SP = layout(P.SPIKES, 3)
-RW = layout(P.REWARD, 5)
 
 
 class Watch:
@@ -122,22 +124,32 @@ def test_clustering_refuses_bad_observations(ros, timing):
     node, peer, watch = _clustering_peer(ros, timing)
     spikes = peer.got["spikes"]
     pub = peer.pub
+
+    def pub_raw(topic, data: bytes):  # serialized bytes as they come off the wire
+        peer.pubs[topic].publish(data)
+
     obs4 = P.OBSERVATION.format(4)
     cases = [
         ("nan", lambda: pub("observation", obs_msg((0, 0), [math.nan, 0, 0, 0])), "NaN or infinity"),
         ("inf", lambda: pub("observation", obs_msg((0, 0), [0, -math.inf, 0, 0])), "NaN or infinity"),
-        ("short", lambda: pub("observation", _raw([(obs4, 8)], [0, 0, 0, 0, 0.1, 0.2])),
-         "6 values, expected 8"),
-        ("no layout, long", lambda: pub("observation", _raw([], [0, 0, 0, 0, 1, 2, 3, 4, 5])),
-         "values, expected 8", False),  # the same kind as the one before: counted, not logged
-        ("another topic's layout", lambda: pub("observation", _raw([(P.TD_ERROR, 8)], [0] * 8)),
+        ("short", lambda: pub("observation", _raw([(obs4, 9)], [RUN, 0, 0, 0, 0, 0.1, 0.2])),
+         "7 values, expected 9"),
+        ("no layout, long", lambda: pub("observation", _raw([], [RUN, 0, 0, 0, 0, 1, 2, 3, 4, 5])),
+         "values, expected 9", False),  # the same kind as the one before: counted, not logged
+        ("another topic's layout", lambda: pub("observation", _raw([(P.TD_ERROR, 9)], [0] * 9)),
          "does not match this topic"),
-        ("two-dimensional", lambda: pub("observation", _raw([(obs4, 2), ("x", 4)], [0] * 8)),
+        ("two-dimensional", lambda: pub("observation", _raw([(obs4, 2), ("x", 4)], [0] * 9)),
          "does not match this topic"),
-        ("bad flag", lambda: pub("observation", _raw([(obs4, 8)], [0, 0, 0.5, 0, 0, 0, 0, 0])),
+        ("bad flag", lambda: pub("observation", _raw([(obs4, 9)], [RUN, 0, 0, 0.5, 0, 0, 0, 0, 0])),
          "'terminated' must be 0 or 1"),
         ("negative step", lambda: pub("observation", obs_msg((0, -1), [0, 0, 0, 0])),
-         "not non-negative integers"),
+         "are not integers in [0, 1000000000)"),
+        ("huge episode", lambda: pub("observation", obs_msg((2**63, 0), [0, 0, 0, 0])),
+         "are not integers in [0, 1000000000)", False),
+        ("undecodable bytes", lambda: pub_raw("observation", b"\x00\x01\x00\x00\xff\xff"),
+         "undecodable message"),
+        ("no run id", lambda: pub("observation", _raw([(obs4, 9)], [0.5, 0, 0, 0, 0, 0, 0, 0, 0])),
+         "run id 0.5 is not an integer"),
     ]
     for what, send, fragment, *new_kind in cases:
         check_case(ros, node, watch, send, "rejected", fragment, _layers(node),
@@ -157,14 +169,14 @@ def test_clustering_refuses_bad_td_errors(ros, timing):
     ros.wait(lambda: peer.got["spikes"], what="spike")
     state = _layers(node)
     for send, fragment in [
-        (lambda: peer.pub("td_error", floats(TD, [0, 0, math.nan])), "NaN or infinity"),
-        (lambda: peer.pub("td_error", floats(TD, [0, 0, math.inf])), "NaN or infinity"),
-        (lambda: peer.pub("td_error", _raw([(P.TD_ERROR, 3)], [0, 0])), "2 values, expected 3"),
-        (lambda: peer.pub("td_error", floats(TD, [0, 5, 0.5])), "which was not clustered"),
+        (lambda: peer.pub("td_error", F(P.TD_ERROR, [0, 0, math.nan])), "NaN or infinity"),
+        (lambda: peer.pub("td_error", F(P.TD_ERROR, [0, 0, math.inf])), "NaN or infinity"),
+        (lambda: peer.pub("td_error", _raw([(P.TD_ERROR, 4)], [RUN, 0, 0])), "3 values, expected 4"),
+        (lambda: peer.pub("td_error", F(P.TD_ERROR, [0, 5, 0.5])), "which was not clustered"),
     ]:
         check_case(ros, node, watch, send, "rejected", fragment, state)
     # the real TD error of (0, 0) is still applied, and the loop goes on
-    peer.pub("td_error", floats(TD, [0, 0, 2.0]))
+    peer.pub("td_error", F(P.TD_ERROR, [0, 0, 2.0]))
     ros.wait(lambda: node.last_td == (0, 0), what="the good TD error")
     peer.pub("observation", obs_msg((0, 1), [0.2, 0.0, 0.0, 0.0]))
     ros.wait(lambda: len(peer.got["spikes"]) == 2, what="the next spike")
@@ -180,8 +192,9 @@ def test_far_out_of_range_observation_is_clipped_by_default(ros):
     peer.pub("observation", obs_msg((0, 0), [1e6, 0.0, 0.0, 0.0]))  # re-sent after a timeout
     ros.wait(lambda: node.counters.duplicate == 1, what="the re-sent copy")
     assert node.counters.extra["out_of_range"] == 1  # counted once per step, not per copy
-    ros.wait(lambda: watch.count("range widths outside") > n, what="log line")
-    assert "clipped to the bounds" in watch.lines[-1] and "x[0] = 1e+06" in watch.lines[-1]
+    ros.wait(lambda: any("far out of range clipped" in line for line in watch.all), what="log line")
+    line = next(line for line in watch.all if "far out of range clipped" in line)
+    assert "x[0] = 1e+06" in line and watch.count("range widths outside") == n  # INFO, not WARN
     # clipped: the winner moved towards x = obs_high, as for an observation at the bound
     w = node.stage.layers[0].w[0, 0, int(peer.got["spikes"][0][2])]
     assert 0.0 < w[0] <= 1.0
@@ -232,21 +245,22 @@ def test_actor_critic_refuses_bad_spikes_and_rewards(ros, timing):
     assert len(state()) >= 3  # values, preferences, traces...
     pub = peer.pub
     for send, fragment, *new_kind in [
-        (lambda: pub("reward", floats(RW, P.encode_reward((0, 0), math.nan, False, False))),
+        (lambda: pub("reward", reward_msg((0, 0), math.nan, False, False)),
          "NaN or infinity"),
-        (lambda: pub("reward", floats(RW, P.encode_reward((0, 0), -math.inf, False, False))),
+        (lambda: pub("reward", reward_msg((0, 0), -math.inf, False, False)),
          "NaN or infinity"),
-        (lambda: pub("reward", _raw([(P.REWARD, 5)], [0, 0, 1.0])), "3 values, expected 5"),
-        (lambda: pub("spikes", ints(SP, [0, 0, 10])), "neuron 10 outside the hidden layer of 10"),
-        (lambda: pub("spikes", ints(SP, [0, 0, -1])), "neuron -1 outside", False),
-        (lambda: pub("spikes", ints(layout(P.SPIKES, 2), [0, 0])), "2 values, expected 3"),
-        (lambda: pub("spikes", ints(layout(P.ACTION.format(1), 3), [0, 0, 1])),
+        (lambda: pub("reward", _raw([(P.REWARD, 6)], [RUN, 0, 0, 1.0])), "4 values, expected 6"),
+        (lambda: pub("reward", reward_msg((0, 0), 1e12)), "beyond reward_limit"),
+        (lambda: pub("spikes", I(P.SPIKES, [0, 0, 10])), "neuron 10 outside the hidden layer of 10"),
+        (lambda: pub("spikes", I(P.SPIKES, [0, 0, -1])), "neuron -1 outside", False),
+        (lambda: pub("spikes", ints(layout(P.SPIKES, 3), [RUN, 0, 0])), "3 values, expected 4"),
+        (lambda: pub("spikes", ints(layout(P.ACTION.format(1), 4), [RUN, 0, 0, 1])),
          "does not match this topic"),
     ]:
         check_case(ros, node, watch, send, "rejected", fragment, state, new_kind=not new_kind or new_kind[0])
     assert not peer.got["action"] and not peer.got["td_error"]
-    pub("reward", floats(RW, P.encode_reward((0, 0), 0.0, False, False)))
-    pub("spikes", ints(SP, [0, 0, 3]))
+    pub("reward", reward_msg((0, 0), 0.0, False, False))
+    pub("spikes", I(P.SPIKES, [0, 0, 3]))
     ros.wait(lambda: peer.got["action"], what="the action of a good step")
     assert node.counters.steps == 1
 
@@ -254,19 +268,22 @@ def test_actor_critic_refuses_bad_spikes_and_rewards(ros, timing):
 # -- env_bridge: actions --------------------------------------------------------------------------
 def _bridge(ros, timing, **params):
     over = {"env_id": "CartPole-v1", "seed": 0, "timing": timing, "diagnostics_period": 0.05,
-            "action_timeout": 0.3, **params}
+            "action_timeout": 0.3, "run_id": RUN, **params}
     node = ros.add(EnvBridge(context=ros.ctx, parameter_overrides=[
         Parameter(k, value=v) for k, v in over.items()]))
-    peer = Peer(ros, {"action": Int64MultiArray},
+    peer = Peer(ros, {"action": Int64MultiArray, "clustering_info": String,
+                      "actor_critic_info": String},
                 {"observation": Float64MultiArray, "reward": Float64MultiArray})
     watch = Watch(peer, "env_bridge")
+    peer.pub("clustering_info", stage_info())  # the learners of this run are ready
+    peer.pub("actor_critic_info", stage_info())
     peer.ready("observation", "reward")
     ros.wait(lambda: peer.got["observation"], what="the first observation")
     return node, peer, watch
 
 
-def act(key, a):
-    return ints(layout(P.ACTION.format(1), 3), [key[0], key[1], a])
+def act(key, a, run=RUN):
+    return ints(layout(P.ACTION.format(1), 4), [run, key[0], key[1], a])
 
 
 def test_bridge_refuses_bad_actions_and_resends_after_a_timeout(ros):
@@ -276,8 +293,8 @@ def test_bridge_refuses_bad_actions_and_resends_after_a_timeout(ros):
     for send, name, fragment, *new_kind in [
         (lambda: peer.pub("action", act((0, 0), 2)), "rejected", "action 2 of group 0 outside [0, 1]"),
         (lambda: peer.pub("action", act((0, 0), -1)), "rejected", "action -1 of group 0", False),
-        (lambda: peer.pub("action", ints(layout(P.ACTION.format(2), 4), [0, 0, 1, 1])), "rejected",
-         "does not match this topic"),
+        (lambda: peer.pub("action", ints(layout(P.ACTION.format(2), 5), [RUN, 0, 0, 1, 1])),
+         "rejected", "does not match this topic"),
         (lambda: peer.pub("action", act((0, 7), 1)), "rejected", "action for step (0, 7) while"),
     ]:
         check_case(ros, node, watch, send, name, fragment, env_state,
@@ -353,7 +370,7 @@ def test_clustering_wrong_step_observations_and_td_errors(ros, timing):
         peer.pub("observation", obs_msg((0, t), [x, 0.0, 0.0, 0.0]))
 
     def td(t, d=0.1):
-        peer.pub("td_error", floats(TD, [0, t, d]))
+        peer.pub("td_error", F(P.TD_ERROR, [0, t, d]))
 
     def keys():
         return [tuple(s[:2]) for s in spikes]
@@ -413,9 +430,9 @@ def test_actor_critic_wrong_step_spikes_and_rewards(ros, timing):
 
     def step(t, spike=True, reward=True, w=1):
         if reward:
-            peer.pub("reward", floats(RW, P.encode_reward((0, t), 0.5, False, False)))
+            peer.pub("reward", reward_msg((0, t), 0.5, False, False))
         if spike:
-            peer.pub("spikes", ints(SP, [0, t, w]))
+            peer.pub("spikes", I(P.SPIKES, [0, t, w]))
 
     def keys():
         return [tuple(a[:2]) for a in actions]
@@ -548,9 +565,9 @@ def test_free_running_actor_critic_learns_an_episode_end_whose_spike_was_dropped
     td = peer.got["td_error"]
 
     def step(e, t, spike=True, ended=False, w=1):
-        peer.pub("reward", floats(RW, P.encode_reward((e, t), 1.0, ended, False)))
+        peer.pub("reward", reward_msg((e, t), 1.0, ended, False))
         if spike:
-            peer.pub("spikes", ints(SP, [e, t, w]))
+            peer.pub("spikes", I(P.SPIKES, [e, t, w]))
 
     step(0, 0)
     step(0, 1)
@@ -581,7 +598,7 @@ def test_lock_step_clustering_goes_on_when_a_td_error_cannot_come(ros):
     peer.pub("observation", obs_msg((0, 1), [0.2, 0.0, 0.0, 0.0]))  # the bridge's first re-send
     ros.wait(lambda: len(spikes) == 2, what="spike (0, 0) sent again")
     assert spikes[1] == spikes[0]
-    assert "td_missed" not in node.counters.extra
+    assert node.counters.extra["td_missed"] == 0  # declared from the start, shown as 0
     peer.pub("observation", obs_msg((0, 1), [0.2, 0.0, 0.0, 0.0]))  # and its second
     ros.wait(lambda: len(spikes) == 3, what="spike (0, 1) without the TD error of (0, 0)")
     assert spikes[2][:2] == [0, 1] and node.counters.extra["td_missed"] == 1

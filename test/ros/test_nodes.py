@@ -25,6 +25,20 @@ from feast_rl_ros.nodes.common import LATCHED_QOS, LOOP_QOS, floats, ints, layou
 
 pytestmark = pytest.mark.ros
 CP_LOW, CP_HIGH = [-2.4, -0.75, -0.2095, -0.75], [2.4, 0.75, 0.2095, 0.75]
+RUN = 7  # the run of every loop message here; recorders drop it (see Peer)
+
+
+def F(label: str, values: list) -> Float64MultiArray:
+    """A Float64MultiArray loop message of this run: ``[RUN, *values]``."""
+    return floats(layout(label, len(values) + 1), [RUN, *values])
+
+
+def I(label: str, values: list) -> Int64MultiArray:  # noqa: E743 - as F, for Int64MultiArray
+    return ints(layout(label, len(values) + 1), [RUN, *values])
+
+
+def reward_msg(key, reward, term=False, trunc=False, run=RUN):
+    return floats(layout(P.REWARD, 6), P.encode_reward(run, key, reward, term, trunc))
 
 
 class Peer:
@@ -36,9 +50,14 @@ class Peer:
         self.pubs = {t: self.node.create_publisher(ty, t, LATCHED_QOS if t.endswith("info") else LOOP_QOS)
                      for t, ty in inputs.items()}
         self.got: dict[str, list] = {t: [] for t in outputs}
+        self.runs: dict[str, set] = {t: set() for t in outputs}
         for t, ty in outputs.items():
-            self.node.create_subscription(ty, t, lambda m, t=t: self.got[t].append(list(m.data)),
+            self.node.create_subscription(ty, t, lambda m, t=t: self._got(t, list(m.data)),
                                           LOOP_QOS)
+
+    def _got(self, topic: str, data: list) -> None:
+        self.runs[topic].add(data[0])  # every loop message leads with its run id
+        self.got[topic].append(data[1:])
 
     def ready(self, *outputs: str) -> None:
         self.ros.wait(lambda: all(p.get_subscription_count() > 0 for t, p in self.pubs.items()
@@ -56,14 +75,18 @@ class Peer:
         return self.ros.call(cli, req).results
 
 
-def obs_msg(key, x, term=False, trunc=False):
-    return floats(layout(P.OBSERVATION.format(len(x)), 4 + len(x)),
-                  P.encode_observation(key, term, trunc, x))
+def obs_msg(key, x, term=False, trunc=False, run=RUN):
+    return floats(layout(P.OBSERVATION.format(len(x)), 5 + len(x)),
+                  P.encode_observation(run, key, term, trunc, x))
 
 
-def env_info(obs_dim=4, n_actions=(2,), low=None, high=None):
-    return String(data=json.dumps({"env_id": "CartPole-v1", "obs_dim": obs_dim,
+def env_info(obs_dim=4, n_actions=(2,), low=None, high=None, run=RUN):
+    return String(data=json.dumps({"run": run, "env_id": "CartPole-v1", "obs_dim": obs_dim,
                                    "n_actions": list(n_actions), "obs_low": low, "obs_high": high}))
+
+
+def stage_info(n_hidden=10, run=RUN):
+    return String(data=json.dumps({"run": run, "n_hidden": n_hidden}))
 
 
 def clustering(ros, **params):
@@ -91,7 +114,7 @@ def actor_critic_loop(ros, n_actions=(2,), **params):
                       "reward": Float64MultiArray},
                 {"td_error": Float64MultiArray, "action": Int64MultiArray})
     peer.pub("env_info", env_info(n_actions=n_actions))
-    peer.pub("clustering_info", String(data=json.dumps({"n_hidden": 10})))
+    peer.pub("clustering_info", stage_info(10))
     ros.wait(lambda: node.stage is not None, what="stage")
     peer.ready("td_error", "action")
     return node, peer
@@ -135,14 +158,13 @@ def test_parameters_have_descriptors_and_reject_bad_values(ros):
 
 def test_clustering_lock_step_order_and_rejections(ros):
     node, peer = clustering_loop(ros)
-    td = layout(P.TD_ERROR, 3)
     peer.pub("observation", obs_msg((0, 0), [0.1, 0.0, 0.0, 0.0]))
     peer.pub("observation", obs_msg((0, 1), [0.2, 0.0, 0.0, 0.0]))  # held until TD of (0, 0)
     ros.wait(lambda: len(peer.got["spikes"]) >= 1, what="first spike")
     for _ in range(20):
         ros.spin()
     assert [s[:2] for s in peer.got["spikes"]] == [[0, 0]]
-    peer.pub("td_error", floats(td, [0, 0, 0.5]))
+    peer.pub("td_error", F(P.TD_ERROR, [0, 0, 0.5]))
     ros.wait(lambda: len(peer.got["spikes"]) >= 2, what="second spike")
     assert peer.got["spikes"][1][:2] == [0, 1]
     # a repeated observation is answered with the same spike, nothing is learned
@@ -154,7 +176,7 @@ def test_clustering_lock_step_order_and_rejections(ros):
     # malformed input: counted, never learned from
     peer.pub("observation", obs_msg((0, 2), [math.nan, 0.0, 0.0, 0.0]))
     peer.pub("observation", obs_msg((0, 2), [0.0, 0.0]))
-    peer.pub("td_error", floats(td, [0, 7, 0.5]))
+    peer.pub("td_error", F(P.TD_ERROR, [0, 7, 0.5]))
     ros.wait(lambda: node.counters.rejected >= 3, what="rejections")
     assert node.counters.duplicate == 1 and node.counters.steps == 2
     assert np.array_equal(w, node.stage.layers[0].w)
@@ -162,20 +184,19 @@ def test_clustering_lock_step_order_and_rejections(ros):
 
 def test_actor_critic_joins_spikes_and_rewards(ros):
     node, peer = actor_critic_loop(ros, n_actions=(2, 3))
-    sp, rw = layout(P.SPIKES, 3), layout(P.REWARD, 5)
-    peer.pub("spikes", ints(sp, [0, 0, 4]))
+    peer.pub("spikes", I(P.SPIKES, [0, 0, 4]))
     for _ in range(10):
         ros.spin()
     assert not peer.got["action"]  # no reward for (0, 0) yet
-    peer.pub("reward", floats(rw, P.encode_reward((0, 0), 0.0, False, False)))
+    peer.pub("reward", reward_msg((0, 0), 0.0, False, False))
     ros.wait(lambda: peer.got["action"], what="action")
     e, t, *acts = peer.got["action"][0]
     assert (e, t) == (0, 0) and len(acts) == 2 and 0 <= acts[0] < 2 and 0 <= acts[1] < 3
     assert peer.got["td_error"][0] == [0.0, 0.0, 0.0]
-    peer.pub("spikes", ints(sp, [0, 1, 10]))  # outside the hidden layer of 10
+    peer.pub("spikes", I(P.SPIKES, [0, 1, 10]))  # outside the hidden layer of 10
     ros.wait(lambda: node.counters.rejected == 1, what="rejection")
-    peer.pub("reward", floats(rw, P.encode_reward((0, 1), 1.0, True, False)))
-    peer.pub("spikes", ints(sp, [0, 1, 9]))
+    peer.pub("reward", reward_msg((0, 1), 1.0, True, False))
+    peer.pub("spikes", I(P.SPIKES, [0, 1, 9]))
     ros.wait(lambda: len(peer.got["td_error"]) == 2, what="final TD error")
     for _ in range(10):
         ros.spin()
@@ -235,14 +256,13 @@ def test_layer_state_and_markers(ros):
 def test_periodic_checkpoint_after_each_episode(ros, tmp_path):
     path = tmp_path / "p.npz"
     _, peer = clustering_loop(ros, checkpoint_path=str(path), checkpoint_every=1)
-    td = layout(P.TD_ERROR, 3)
     peer.pub("observation", obs_msg((0, 0), [0.1, 0.0, 0.0, 0.0]))
     ros.wait(lambda: len(peer.got["spikes"]) == 1, what="spike 1")
-    peer.pub("td_error", floats(td, [0, 0, 0.0]))
+    peer.pub("td_error", F(P.TD_ERROR, [0, 0, 0.0]))
     peer.pub("observation", obs_msg((0, 1), [0.2, 0.0, 0.0, 0.0], term=True))
     ros.wait(lambda: len(peer.got["spikes"]) == 2, what="spike 2")
     assert not path.exists()
-    peer.pub("td_error", floats(td, [0, 1, 1.0]))
+    peer.pub("td_error", F(P.TD_ERROR, [0, 1, 1.0]))
     ros.wait(lambda: path.exists(), what="the checkpoint after the episode")
     assert int(load_arrays(path)[0]["episode"][0]) == 1
 
@@ -251,18 +271,17 @@ def test_actor_critic_goes_on_when_a_step_is_lost_for_good(ros):
     """A spike of a later step that comes twice means the expected step is gone (its clustering
     node was restarted): the actor-critic goes on from the later step instead of waiting."""
     node, peer = actor_critic_loop(ros)
-    sp, rw = layout(P.SPIKES, 3), layout(P.REWARD, 5)
-    peer.pub("reward", floats(rw, P.encode_reward((0, 0), 0.0, False, False)))
-    peer.pub("spikes", ints(sp, [0, 0, 1]))
+    peer.pub("reward", reward_msg((0, 0), 0.0, False, False))
+    peer.pub("spikes", I(P.SPIKES, [0, 0, 1]))
     ros.wait(lambda: len(peer.got["action"]) == 1, what="action (0, 0)")
     # (0, 1) is the final step; its spike is lost; the next episode's spike comes twice
-    peer.pub("reward", floats(rw, P.encode_reward((0, 1), 1.0, True, False)))
-    peer.pub("reward", floats(rw, P.encode_reward((1, 0), 0.0, False, False)))
-    peer.pub("spikes", ints(sp, [1, 0, 2]))
+    peer.pub("reward", reward_msg((0, 1), 1.0, True, False))
+    peer.pub("reward", reward_msg((1, 0), 0.0, False, False))
+    peer.pub("spikes", I(P.SPIKES, [1, 0, 2]))
     for _ in range(20):
         ros.spin()
     assert len(peer.got["action"]) == 1
-    peer.pub("spikes", ints(sp, [1, 0, 2]))
+    peer.pub("spikes", I(P.SPIKES, [1, 0, 2]))
     ros.wait(lambda: len(peer.got["action"]) == 2, what="action (1, 0)")
     assert peer.got["action"][1][:2] == [1, 0] and node.counters.dropped >= 1
 
@@ -275,12 +294,11 @@ def test_learners_follow_a_restarted_env_bridge(ros):
     peer.pub("env_info", env_info())
     ros.wait(lambda: cl.stage is not None and ac.stage is not None, what="stages")
     peer.ready("action")
-    rw = layout(P.REWARD, 5)
 
     def step(key):
         n = len(peer.got["action"])
         peer.pub("observation", obs_msg(key, [0.1 * key[1], 0.0, 0.0, 0.0]))
-        peer.pub("reward", floats(rw, P.encode_reward(key, 0.0, False, False)))
+        peer.pub("reward", reward_msg(key, 0.0, False, False))
         ros.wait(lambda: len(peer.got["action"]) > n, what=f"action {key}")
         assert peer.got["action"][-1][:2] == list(key)
 

@@ -51,7 +51,7 @@ class Watch:
                 (st.message, {kv.key: kv.value for kv in st.values}))
 
     def _on_episode(self, msg) -> None:
-        self.episodes[int(msg.data[0])] = int(msg.data[1])
+        self.episodes[int(msg.data[1])] = int(msg.data[2])  # run, episode, length, ...
 
     def last(self, node: str) -> tuple[str, dict[str, str]]:
         return (self.reports.get(node) or [("", {})])[-1]
@@ -60,6 +60,9 @@ class Watch:
         return float(self.last(node)[1].get(key, -1))
 
     def count(self, node: str, message: str) -> int:
+        """Reports of ``node`` whose message is ``message`` (or starts with it, for a ``...``)."""
+        if message.endswith("..."):
+            return sum(m.startswith(message[:-3]) for m, _ in self.reports.get(node, []))
         return sum(m == message for m, _ in self.reports.get(node, []))
 
     def stalled(self, node: str, since: int = 0) -> bool:
@@ -131,7 +134,7 @@ def _saved_episodes(name: str, path: Path) -> int:
 
 # -- 1. SIGKILL in the middle of an episode ------------------------------------------------------
 
-GATED = {"clustering": ("observation", 2), "actor_critic": ("reward", 3)}  # input, flags at
+GATED = {"clustering": ("observation", 3), "actor_critic": ("reward", 4)}  # input, flags at
 
 
 class Gate:
@@ -160,7 +163,7 @@ class Gate:
         from rclpy.serialization import deserialize_message
 
         d = deserialize_message(raw, Float64MultiArray).data
-        key, ended = (int(d[0]), int(d[1])), bool(d[self.flags] or d[self.flags + 1])
+        key, ended = (int(d[1]), int(d[2])), bool(d[self.flags] or d[self.flags + 1])
         if self.open and self.rule is not None and self.rule(key, ended):
             self.held, self.open, self.rule = key, False, None
         if self.open:
@@ -401,8 +404,8 @@ def test_env_bridge_first_waits_for_learners(ros, tmp_path):
     nodes = Nodes(tmp_path, ros.ctx.get_domain_id(), env_bridge={"max_episodes": 3})
     nodes.start("env_bridge")
     try:
-        w.wait(lambda: w.count("env_bridge", "waiting for subscribers of observation and reward")
-               >= 5, 60, "the bridge to report that it waits")
+        w.wait(lambda: w.count("env_bridge", "waiting for clustering and actor_critic of run...")
+               >= 5, 60, "the bridge to report that it waits for the learners")
         nodes.start("clustering", "actor_critic")
         w.wait(lambda: len(w.episodes) >= 3, 60, "3 episodes")
     finally:

@@ -1,0 +1,147 @@
+"""Episode ends from what robots publish, and the neutral command: pure functions, no rclpy.
+
+A robot driver rarely publishes a ``std_msgs/Bool`` "episode over".  It publishes a reward that
+takes a special value on the step it fails, a message on some topic when an episode is over, or
+nothing at all, and the end must be read from the state.  Each kind is a small object here::
+
+    RewardCondition.parse("== 0")(0.0)                     # True: the reward says it fell
+    limits = ObservationLimits([{"dim": "pole_hinge.position", "low": -0.4, "high": 0.4}],
+                               names=["cart.position", "pole_hinge.position"])
+    limits(np.array([0.1, 0.5]))                           # "pole_hinge.position = 0.5 > 0.4"
+    end_kind("truncated")                                  # each end is terminated or truncated
+
+:func:`neutral_command` builds the command a robot gets when it must not keep moving (shutdown,
+a stalled learner, an episode end): a zero Twist for a Twist table, else what ``neutral_action``
+says (``"zero"``, action indices ``[1]``, or message fields ``{data: 1}``).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from msg_adapters.errors import AdapterError
+
+END_KINDS = ("terminated", "truncated")
+
+
+def end_kind(value: str) -> str:
+    """``terminated`` (a true end: V(t+1) = 0) or ``truncated`` (cut short: V(t+1) bootstrapped)."""
+    if value not in END_KINDS:
+        raise AdapterError(f"an episode end is one of {list(END_KINDS)}, got {value!r}")
+    return value
+
+
+_CONDITION = re.compile(r"^\s*(==|<=|>=|<|>)\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*$")
+
+
+@dataclass(frozen=True)
+class RewardCondition:
+    """The episode ends when the reward ``op`` ``value`` (``==`` within 1e-9 relative)."""
+
+    op: str
+    value: float
+
+    @classmethod
+    def parse(cls, text: str) -> RewardCondition:
+        m = _CONDITION.match(str(text))
+        if m is None:
+            raise AdapterError(f"reward condition {text!r}: write an operator and a number, e.g."
+                               " '== 0', '<= -1' or '>= 10'")
+        return cls(m.group(1), float(m.group(2)))
+
+    def __call__(self, reward: float) -> bool:
+        r, v = float(reward), self.value
+        if self.op == "==":
+            return abs(r - v) <= 1e-9 * max(1.0, abs(v))
+        return {"<=": r <= v, ">=": r >= v, "<": r < v, ">": r > v}[self.op]
+
+    def __str__(self) -> str:
+        return f"reward {self.op} {self.value:g}"
+
+
+class ObservationLimits:
+    """The episode ends when a named (or numbered) observation dimension leaves ``[low, high]``.
+
+    ``spec``: a list of ``{dim, low, high}`` (either bound may be left out), ``dim`` a name of
+    ``names`` (``pole_hinge.position``) or an index.  Calling it with an observation returns
+    ``None`` (inside) or the text of the first violation."""
+
+    def __init__(self, spec: Sequence[dict[str, Any]], names: Sequence[str] | None, size: int) -> None:
+        if not isinstance(spec, (list, tuple)) or not spec:
+            raise AdapterError("end_observation must be a list of {dim, low, high}")
+        self.rules: list[tuple[int, str, float, float]] = []
+        for i, rule in enumerate(spec):
+            if not isinstance(rule, dict) or "dim" not in rule or set(rule) - {"dim", "low", "high"}:
+                raise AdapterError(f"end_observation[{i}] must be a mapping {{dim, low, high}},"
+                                   f" got {rule!r}")
+            dim = rule["dim"]
+            if isinstance(dim, str):
+                if not names or dim not in names:
+                    raise AdapterError(f"end_observation[{i}]: no observation dimension {dim!r};"
+                                       f" the dimensions are {list(names or [])}")
+                index = list(names).index(dim)
+            elif isinstance(dim, numbers.Integral) and not isinstance(dim, bool) and 0 <= dim < size:
+                index = int(dim)
+            else:
+                raise AdapterError(f"end_observation[{i}]: dim {dim!r} is not a name or an index"
+                                   f" below {size}")
+            low, high = float(rule.get("low", -math.inf)), float(rule.get("high", math.inf))
+            if not low < high:
+                raise AdapterError(f"end_observation[{i}]: low {low} must be below high {high}")
+            label = names[index] if names else f"x[{index}]"
+            self.rules.append((index, label, low, high))
+
+    def __call__(self, x: np.ndarray) -> str | None:
+        for index, label, low, high in self.rules:
+            v = float(x[index])
+            if v < low:
+                return f"{label} = {v:.6g} < {low:g}"
+            if v > high:
+                return f"{label} = {v:.6g} > {high:g}"
+        return None
+
+    def __str__(self) -> str:
+        return ", ".join(f"{label} outside [{lo:g}, {hi:g}]" for _, label, lo, hi in self.rules)
+
+
+def neutral_command(spec: Any, adapter: Any) -> Any:
+    """The command that stops the robot, or ``None`` when there is none to send.
+
+    ``spec``: ``None``/``""`` (the default: a zero Twist for a ``twist_table`` adapter, nothing
+    for the others, whose zero may be a real action), ``"zero"`` (the message with every field
+    0), ``"none"``, a list of action indices (encoded by the adapter), or a mapping of message
+    fields (``{data: 1}``, ``{linear.x: 0.0}``)."""
+    if spec in (None, ""):
+        spec = "zero" if getattr(adapter, "adapter_name", "") == "twist_table" else "none"
+    if spec == "none":
+        return None
+    msg_type = adapter.msg_type()
+    if spec == "zero":
+        return msg_type()
+    if isinstance(spec, (list, tuple)):
+        return adapter.encode(np.asarray(spec, dtype=np.int64))
+    if isinstance(spec, dict):
+        msg = msg_type()
+        for path, value in spec.items():
+            obj = msg
+            parts = str(path).split(".")
+            for part in parts[:-1]:
+                if not hasattr(obj, part):
+                    raise AdapterError(f"neutral_action: {msg_type.__name__} has no field {path!r}")
+                obj = getattr(obj, part)
+            if not hasattr(obj, parts[-1]):
+                raise AdapterError(f"neutral_action: {msg_type.__name__} has no field {path!r}")
+            try:
+                setattr(obj, parts[-1], type(getattr(obj, parts[-1]))(value))
+            except (TypeError, ValueError, AssertionError) as exc:
+                raise AdapterError(f"neutral_action: {path} = {value!r}: {exc}") from None
+        return msg
+    raise AdapterError(f"neutral_action {spec!r}: '', 'zero', 'none', action indices [..] or"
+                       " message fields {field: value}")
