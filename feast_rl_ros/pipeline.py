@@ -112,7 +112,8 @@ class Pipeline:
     def __init__(self, params_file: Path, episodes: int, seed: int, domain_id: int | None = None,
                  node_params: dict[str, dict[str, Any]] | None = None, log_dir: Path | None = None,
                  log: Callable[[str], None] | None = None, stall_timeout: float = 60.0,
-                 namespace: str = "", run_id: int | None = None) -> None:
+                 namespace: str = "", run_id: int | None = None,
+                 episode_timeout: float | None = None) -> None:
         self.params_file = Path(params_file)
         self.episodes = episodes
         self.seed = seed
@@ -123,6 +124,7 @@ class Pipeline:
         self.log_dir = log_dir
         self.log = log or (lambda line: print(line, file=sys.stderr, flush=True))
         self.stall_timeout = stall_timeout
+        self.episode_timeout = episode_timeout  # also fail when no episode ends for this long
         self.procs: dict[str, subprocess.Popen] = {}
         self.result = PipelineRun()  # filled as episodes arrive, also when a run is interrupted
         self.namespace = "/" + namespace.strip("/") if namespace.strip("/") else ""
@@ -203,7 +205,7 @@ class Pipeline:
             if e in seen:
                 return
             seen[e] = (n, ret)
-            progress["t"] = time.monotonic()
+            progress["t"] = progress["episode_t"] = time.monotonic()
             if on_episode is not None:
                 on_episode(len(seen) - 1, n, ret)
 
@@ -230,6 +232,9 @@ class Pipeline:
                     break  # in lock-step an episode is announced once its last step was learned
                 if time.monotonic() - progress["t"] > self.stall_timeout:
                     raise PipelineError(f"no progress for {self.stall_timeout:.0f} s")
+                if self.episode_timeout is not None and \
+                        time.monotonic() - progress.get("episode_t", t0) > self.episode_timeout:
+                    raise PipelineError(f"no episode ended for {self.episode_timeout:.0f} s")
         finally:
             result.seconds = time.monotonic() - t0
             result.exit_codes = self.stop()

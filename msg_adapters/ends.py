@@ -83,10 +83,7 @@ class ObservationLimits:
                                    f" got {rule!r}")
             dim = rule["dim"]
             if isinstance(dim, str):
-                if not names or dim not in names:
-                    raise AdapterError(f"end_observation[{i}]: no observation dimension {dim!r};"
-                                       f" the dimensions are {list(names or [])}")
-                index = list(names).index(dim)
+                index = _dimension(dim, names, f"end_observation[{i}]")
             elif isinstance(dim, numbers.Integral) and not isinstance(dim, bool) and 0 <= dim < size:
                 index = int(dim)
             else:
@@ -109,6 +106,19 @@ class ObservationLimits:
 
     def __str__(self) -> str:
         return ", ".join(f"{label} outside [{lo:g}, {hi:g}]" for _, label, lo, hi in self.rules)
+
+
+def _dimension(dim: str, names: Sequence[str] | None, where: str) -> int:
+    """The index of dimension ``dim``: a full name (``/joint_states:pole_hinge.position``) or,
+    when only one dimension ends so, the name without its topic (``pole_hinge.position``)."""
+    names = list(names or [])
+    if dim in names:
+        return names.index(dim)
+    hits = [i for i, n in enumerate(names) if n.split(":", 1)[-1] == dim]
+    if len(hits) == 1:
+        return hits[0]
+    why = "more than one" if hits else "no"
+    raise AdapterError(f"{where}: {why} observation dimension {dim!r}; the dimensions are {names}")
 
 
 def neutral_command(spec: Any, adapter: Any) -> Any:

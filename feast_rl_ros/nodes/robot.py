@@ -38,6 +38,10 @@ from .common import LOOP_QOS, SENSOR_QOS
 from .settings import BridgeSettings, yaml_value
 
 LATENCY_WINDOW = 5000
+PIPELINE_TOPICS = ("observation", "reward", "episode", "env_info", "action", "spikes", "td_error",
+                   "first_layer_spikes", "clustering_info", "actor_critic_info", "clustering_state",
+                   "markers")
+"""The three nodes' own topics (relative: in the nodes' namespace)."""
 
 
 class RobotSource:
@@ -50,6 +54,7 @@ class RobotSource:
         self.node = node
         self.s = s
         node.counters.declare("no_fresh", "neutral")
+        self._check_names()
         self.adapters: dict[str, Any] = {}
         self.order: list[str] = []
         for spec in s.observation_specs():
@@ -91,6 +96,7 @@ class RobotSource:
         self.last_action_time = self._now()
         self.watchdog_fired = False
         self.obs_stamp_ns = 0          # source time of the newest sensor message
+        self.episode_start_ns = 0      # that of the observation the current episode started at
         self.step_stamps: dict[P.Key, tuple[int, int]] = {}  # step -> (sensor ns, tick ns)
         self.latency_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
         self.late_flags: deque[bool] = deque(maxlen=LATENCY_WINDOW)
@@ -128,6 +134,23 @@ class RobotSource:
             node.get_logger().info("no neutral command for this action adapter: set neutral_action"
                                    " to stop the robot on shutdown, stalls and episode ends")
 
+    def _check_names(self) -> None:
+        """A robot topic must not be one of the pipeline's own (a driver's ``reward`` is not
+        the loop's ``reward``): the agent then runs in a namespace of its own."""
+        s, n = self.s, self.node
+        own = {n.resolve_topic_name(t): t for t in PIPELINE_TOPICS}
+        wired = [t["topic"] for t in s.observation_specs()] + [
+            t for t in (s.reward_topic, s.terminal_topic, s.end_topic, s.action_topic,
+                        s.reset_topic) if t]
+        for t in wired:
+            full = n.resolve_topic_name(t)
+            if full in own:
+                raise ValueError(f"robot topic '{t}' is {full}, the pipeline's own '{own[full]}'"
+                                 " topic: run the three nodes in a namespace of their own (feast-rl"
+                                 " pipeline --namespace agent, ros2 launch ... namespace:=agent,"
+                                 " ros2 run ... -r __ns:=/agent) and give the robot's topics as"
+                                 f" absolute names ('/{t.lstrip('/')}')")
+
     def topics(self) -> dict[str, Any]:
         """The wiring, for ``env_info`` and a run's header."""
         s = self.s
@@ -159,9 +182,10 @@ class RobotSource:
         return {i.topic_type for i in infos if i.node_name != n.get_name()
                 or i.node_namespace != n.get_namespace()}
 
-    def _report(self, topic: str, text: str) -> None:
-        if self.problems.get(topic) != text:
-            self.problems[topic] = text
+    def _report(self, key: str, text: str) -> None:
+        """One WARN line per problem (``key``: what is wrong where), kept for /diagnostics."""
+        if self.problems.get(key) != text:
+            self.problems[key] = text
             self.node.get_logger().warning(text)
 
     def _check(self, topic: str, expected: str | None, role: str, subscribers: bool = False
@@ -170,18 +194,19 @@ class RobotSource:
         ``expected`` or a silent topic after ``topic_timeout`` is reported once."""
         types = self._graph_types(topic, subscribers)
         late = time.monotonic() - self._t0 > self.s.topic_timeout
+        key = f"{role} {topic}"
         if not types:
             if late:
-                self._report(topic, f"{role} '{topic}': no {'subscriber' if subscribers else 'publisher'}"
-                                    f" after {self.s.topic_timeout:g} s")
+                self._report(key, f"{role} '{topic}': no {'subscriber' if subscribers else 'publisher'}"
+                                  f" after {self.s.topic_timeout:g} s")
             return None
         actual = sorted(types)[0]
         if expected is not None and expected not in types:
-            self._report(topic, f"{role} '{topic}' is {', '.join(sorted(types))} on the ROS graph,"
-                                f" but the adapter expects {expected}: nothing will arrive (set the"
-                                " adapter that fits the topic's type)")
+            self._report(key, f"{role} '{topic}' is {', '.join(sorted(types))} on the ROS graph,"
+                              f" but the adapter expects {expected}: nothing will arrive (set the"
+                              " adapter that fits the topic's type)")
             return actual
-        self.problems.pop(topic, None)
+        self.problems.pop(key, None)
         return actual
 
     def _check_graph(self) -> None:
@@ -198,8 +223,8 @@ class RobotSource:
                 try:
                     self.reward_adapter = ma.build_reward_adapter(actual, **self.reward_options)
                 except (KeyError, ValueError) as exc:
-                    self._report(s.reward_topic, f"reward topic '{s.reward_topic}' is {actual}:"
-                                                 f" no reward adapter reads it ({exc})")
+                    self._report(f"reward topic {s.reward_topic}", f"reward topic"
+                                 f" '{s.reward_topic}' is {actual}: no reward adapter reads it ({exc})")
                 else:
                     self._subscribe_reward()
                     self.node.get_logger().info(f"reward topic '{s.reward_topic}': {actual},"
@@ -213,16 +238,27 @@ class RobotSource:
                 try:
                     msg_type = import_message(actual)
                 except (ImportError, ValueError, AttributeError) as exc:
-                    self._report(s.end_topic, f"end topic '{s.end_topic}' is {actual}, which this"
-                                              f" installation cannot read: {exc}")
-                else:
-                    self.end_sub = self.node.create_subscription(msg_type, s.end_topic,
-                                                                 self._on_end_topic, SENSOR_QOS)
+                    self._report(f"end topic {s.end_topic}", f"end topic '{s.end_topic}' is"
+                                 f" {actual}, which this installation cannot read: {exc}")
+                else:  # an end must not be lost: reliable if its publishers are
+                    self.end_sub = self.node.create_subscription(
+                        msg_type, s.end_topic, self._on_end_topic, self._event_qos(s.end_topic))
                     self.node.get_logger().info(f"end topic '{s.end_topic}': {actual}; any message"
                                                 f" ends the episode ({s.end_topic_kind})")
         self._check(s.action_topic, self.action_adapter.type_name, "action topic", subscribers=True)
         if s.reset_service and self.reset_client is None:
             self._find_reset_service()
+
+    def _event_qos(self, topic: str) -> Any:
+        """QoS for an event topic: reliable, depth 10, when every publisher is reliable (a
+        reliable subscription would not match a best-effort publisher), else sensor-data QoS."""
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        n = self.node
+        infos = n.get_publishers_info_by_topic(n.resolve_topic_name(topic))
+        if infos and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos):
+            return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        return SENSOR_QOS
 
     def _find_reset_service(self) -> None:
         s, n = self.s, self.node
@@ -231,38 +267,48 @@ class RobotSource:
         known = {"std_srvs/srv/Empty", "std_srvs/srv/Trigger"}
         if not types:
             if time.monotonic() - self._t0 > s.topic_timeout:
-                self._report(s.reset_service, f"reset service '{s.reset_service}': nobody offers it"
-                                              f" after {s.topic_timeout:g} s")
+                self._report(f"reset service {s.reset_service}", f"reset service"
+                             f" '{s.reset_service}': nobody offers it after {s.topic_timeout:g} s")
             return
         usable = sorted(types & known)
         if not usable:
-            self._report(s.reset_service, f"reset service '{s.reset_service}' is"
-                                          f" {', '.join(sorted(types))}; a reset service must be"
-                                          " std_srvs/srv/Empty or Trigger")
+            self._report(f"reset service {s.reset_service}", f"reset service"
+                         f" '{s.reset_service}' is {', '.join(sorted(types))}; a reset service"
+                         " must be std_srvs/srv/Empty or Trigger")
             return
         from msg_adapters import import_message
 
-        self.problems.pop(s.reset_service, None)
+        self.problems.pop(f"reset service {s.reset_service}", None)
         self.reset_client = n.create_client(import_message(usable[0]), s.reset_service)
         self._reset_request = self.reset_client.srv_type.Request
 
     # -- inputs -------------------------------------------------------------------------------
-    def _on_reward(self, msg: Any) -> None:
+    def _before_episode(self, info: Any) -> bool:
+        """The message was sent before the current episode's first observation: it belongs to
+        the episode before (topics are ordered apart, so it may arrive after the new start)."""
+        stamp = info.get("source_timestamp") if info else None
+        return bool(stamp) and int(stamp) < self.episode_start_ns
+
+    def _on_reward(self, msg: Any, info: Any = None) -> None:
         try:
             r = self.reward_adapter(msg)
         except ValueError as exc:
             self.node.reject(f"reward: {exc}")
             return
+        if self._before_episode(info):
+            return
         self.pending_reward += r
         if self.end_reward is not None and self.end_reward(r):
             self._end_signal(True, str(self.end_reward))
 
-    def _on_terminal(self, msg: Any) -> None:
-        if bool(msg.data):
+    def _on_terminal(self, msg: Any, info: Any = None) -> None:
+        if bool(msg.data) and not self._before_episode(info):
             self._end_signal(True, f"{self.s.terminal_topic} is true")
 
-    def _on_end_topic(self, msg: Any) -> None:
-        self._end_signal(self.s.end_topic_kind == "terminated", f"a message on {self.s.end_topic}")
+    def _on_end_topic(self, msg: Any, info: Any = None) -> None:
+        if not self._before_episode(info):
+            self._end_signal(self.s.end_topic_kind == "terminated",
+                             f"a message on {self.s.end_topic}")
 
     def _end_signal(self, terminated: bool, why: str) -> None:
         if not self.node.started or self.node.prev_ended:
@@ -297,10 +343,21 @@ class RobotSource:
             self._step()
 
     # -- steps --------------------------------------------------------------------------------
+    def wired(self) -> str | None:
+        """None when every input is subscribed, else what is still waited for (the reward's and
+        the end topic's types come from the graph: no step may go without them)."""
+        if self.reward_adapter is None:
+            return f"waiting for a publisher of the reward topic '{self.s.reward_topic}' (its type)"
+        if self.s.end_topic and self.end_sub is None:
+            return f"waiting for a publisher of the end topic '{self.s.end_topic}' (its type)"
+        if not self.assembler.ready:
+            return f"waiting for the observation topics {self.assembler.missing()}"
+        return None
+
     def _step(self) -> None:
         n = self.node
         n.take_pending()
-        if not self.assembler.ready or n._limit_reached():
+        if self.wired() is not None or n._limit_reached():
             return
         if not n._ready():
             n._check_startup()
@@ -314,9 +371,12 @@ class RobotSource:
             if time.monotonic() < self.resetting_until or self.reset_pending or \
                     self.last_obs_time < self.resetting_until:
                 return  # the reset is not done: wait for a fresh observation after it
+            if self.end_obs is not None and self.end_obs(x) is not None:
+                return  # still outside the bounds that ended the last episode: not a start
             n.started = True
             n.step_t, n.ep_return, n.prev_ended = 0, 0.0, False
             self.pending_reward, self.pending_end = 0.0, None
+            self.episode_start_ns = self.obs_stamp_ns
             self.last_action_time = self._now()  # the watchdog counts from the episode's start
             self._stamp((n.episode, 0))
             n._publish_step(x.tolist(), 0.0, False, False)
@@ -414,10 +474,13 @@ class RobotSource:
                      latency_p99_ms=float(np.percentile(lat, 99)),
                      late_share=float(np.mean(self.late_flags)) if self.late_flags else 0.0,
                      watchdog=self.watchdog_fired)
-        for topic, text in self.problems.items():
-            extra[f"problem {topic}"] = text
+        for key, text in self.problems.items():
+            extra[f"problem: {key}"] = text
         if self.problems:
             return max(level, 1), next(iter(self.problems.values()))
+        waiting = self.wired()
+        if waiting is not None:
+            return max(level, 1), waiting
         if self.watchdog_fired:
             return max(level, 1), f"no action for {self.s.action_timeout:g} s: robot stopped"
         return level, msg

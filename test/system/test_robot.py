@@ -1,0 +1,258 @@
+"""A robot wired by parameters alone (config/robot_example.yaml and variants of it), against the
+test robot of ``pole_robot.py`` in a process of its own: every kind of episode end is detected,
+rewards and actions flow, the robot gets a neutral command on SIGTERM and on a stalled learner,
+and wiring mistakes (a topic of another type, a topic nobody publishes) are said in one line."""
+
+from __future__ import annotations
+
+import re
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
+from rcl_interfaces.msg import Log
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from feast_rl_ros.pipeline import Pipeline
+from test.rosutil import ROOT, node_proc, ros_env, stop
+
+pytestmark = pytest.mark.ros
+EXAMPLE = ROOT / "config" / "robot_example.yaml"
+NS = "agent"
+
+
+def variant(tmp_path: Path, **bridge: object) -> Path:
+    """config/robot_example.yaml with some env_bridge settings changed (None: removed)."""
+    doc = yaml.safe_load(EXAMPLE.read_text())
+    params = doc["/**/env_bridge"]["ros__parameters"]
+    for k, v in bridge.items():
+        if v is None:
+            params.pop(k, None)
+        else:
+            params[k] = v
+    f = tmp_path / "robot.yaml"
+    f.write_text(yaml.safe_dump(doc))
+    return f
+
+
+class Robot:
+    """The test robot in its own process; ``lengths``/``commands`` from what it prints at exit."""
+
+    def __init__(self, tmp_path: Path, domain: int, *args: str) -> None:
+        self.log = tmp_path / "robot.log"
+        self.fh = open(self.log, "w")  # noqa: SIM115 - closed in stop()
+        # 20 Hz: a control period of 50 ms, room for a loaded 2-core machine
+        self.p = subprocess.Popen([sys.executable, str(ROOT / "test" / "system" / "pole_robot.py"),
+                                   "--rate", "20", *args], env=ros_env(tmp_path, domain), stdout=self.fh,
+                                  stderr=subprocess.STDOUT, start_new_session=True)
+
+    def stop(self) -> str:
+        self.p.send_signal(signal.SIGINT)
+        self.p.wait(timeout=20)
+        self.fh.close()
+        return self.log.read_text()
+
+    @staticmethod
+    def parse(text: str) -> tuple[list[int], int, int]:
+        lengths = [int(x) for x in re.search(r"LENGTHS \[([^\]]*)\]", text).group(1).split(",")
+                   if x.strip()]
+        m = re.search(r"COMMANDS (\d+) NEUTRAL (\d+)", text)
+        return lengths, int(m.group(1)), int(m.group(2))
+
+
+def run_pipeline(tmp_path: Path, params: Path, episodes: int, domain: int, *robot_args: str,
+                 node_params: dict | None = None, ros=None):
+    """A pipeline run (in the namespace NS) against a fresh robot; ``ros``: a test context to
+    spin meanwhile (its subscriptions see the run)."""
+    import threading
+
+    robot = Robot(tmp_path, domain, *robot_args)
+    lines: list[str] = []
+    pipe = Pipeline(params, episodes, 0, domain, node_params=node_params, log_dir=tmp_path / "log",
+                    log=lines.append, stall_timeout=40, namespace=NS, episode_timeout=40)
+    done = threading.Event()
+    spinner = threading.Thread(target=lambda: [ros.spin() for _ in iter(done.is_set, True)]) \
+        if ros is not None else None
+    if spinner is not None:
+        spinner.start()
+    try:
+        run = pipe.run()
+    finally:
+        done.set()
+        if spinner is not None:
+            spinner.join()
+        text = robot.stop()
+    assert run.exit_codes == {"env_bridge": 0, "clustering": 0, "actor_critic": 0}, lines
+    return run, Robot.parse(text), lines
+
+
+def contiguous(sub: list[int], seq: list[int], slack: tuple[int, int]) -> bool:
+    """``sub`` is a run of ``seq``, each ``a`` within ``b + slack[0] <= a <= b + slack[1]``."""
+    return any(all(b + slack[0] <= a <= b + slack[1]
+                   for a, b in zip(sub, seq[i:i + len(sub)], strict=True))
+               for i in range(len(seq) - len(sub) + 1))
+
+
+# Our step 0 is the robot's first state after its reset and its fall our last: an episode has one
+# step fewer than the robot counts.  An end signal on another topic than the observation may be
+# delivered a step apart from it (DDS orders messages per topic, not across topics): each
+# episode within a step of that; an event topic comes after the state it ends, so its end and
+# the next start may both be late; after a reset topic the agent waits reset_settle (0.15 s: 3
+# of the robot's steps at 20 Hz) before it takes a state as the next episode's first.
+@pytest.mark.parametrize("case, bridge, robot_args, slack", [
+    # the example: the fall from the reward (== 0), the time limit from episode_done (truncated)
+    ("reward condition", {}, (), (-2, 0)),
+    ("any message on an event topic (Int32)", {"end_reward": None, "end_topic_kind": "terminated"},
+     (), (-3, 1)),
+    ("a Bool terminal topic", {"end_reward": None, "end_topic": None, "terminal_topic": "/fallen"},
+     ("--bool",), (-2, 0)),
+    ("a reset topic", {"reset_topic": "/reset", "reset_settle": 0.15}, ("--reset", "topic"), (-6, 0)),
+    ("a reset service", {"reset_service": "/reset_robot"}, ("--reset", "service"), (-2, 0)),
+])
+def test_episode_ends_from_what_the_robot_publishes(ros, tmp_path, case, bridge, robot_args, slack):
+    params = variant(tmp_path, **bridge)
+    run, (robot_lengths, commands, neutral), _ = run_pipeline(
+        tmp_path, params, 6, ros.ctx.get_domain_id(), *robot_args)
+    ours = run.lengths[1:]  # the first episode started wherever the robot was
+    assert contiguous(ours, robot_lengths, slack), (case, run.lengths, str(robot_lengths))
+    assert all(r > 0 for r in run.returns[1:]), run.returns  # the rewards arrive, not zeros
+    assert commands > len(run.lengths) and neutral >= len(run.lengths) - 1  # a stop at each end
+
+
+def test_episode_ends_from_observation_bounds_and_a_step_limit(ros, tmp_path):
+    """Ends the robot knows nothing of: a dimension leaving bounds (checked on every observation
+    the agent got: inside until the final one), and a step limit (every episode 5 steps)."""
+    from std_msgs.msg import Float64MultiArray
+
+    from feast_rl_ros.nodes.common import LOOP_QOS
+
+    seen: list[list[float]] = []
+    me = ros.node("obs_watch")
+    me.create_subscription(Float64MultiArray, f"/{NS}/observation", lambda m: seen.append(
+        list(m.data)), LOOP_QOS)
+    bounds = {"end_observation": "[{dim: pole_hinge.position, low: -0.05, high: 0.05}]",
+              "end_reward": None, "end_topic": None}
+    run, _, _ = run_pipeline(tmp_path, variant(tmp_path, **bounds), 10, ros.ctx.get_domain_id(),
+                             ros=ros)
+    assert len(run.lengths) == 10
+    for _, _, _, term, trunc, *x in seen:  # run, episode, step, flags, x[4]
+        assert (abs(x[2]) > 0.05) == bool(term) and not trunc, (term, x)
+    assert sum(1 for o in seen if o[3]) >= 4  # (the first ones may go before discovery)
+    limit = {"max_episode_steps": 5, "end_reward": None, "end_topic": None}
+    run, _, _ = run_pipeline(tmp_path, variant(tmp_path, **limit), 6, ros.ctx.get_domain_id())
+    assert run.lengths == [5] * 6
+
+
+class CommandWatch:
+    """The commands on the robot's /cmd_vel, as the robot sees them."""
+
+    def __init__(self, ros) -> None:
+        self.got: list[Twist] = []
+        self.node = ros.node("cmd_watch")
+        self.node.create_subscription(Twist, "/cmd_vel", self.got.append, 50)
+
+    @staticmethod
+    def zero(m: Twist) -> bool:
+        return not any((m.linear.x, m.linear.y, m.linear.z, m.angular.x, m.angular.y, m.angular.z))
+
+
+def _nodes(tmp_path: Path, domain: int, params: Path) -> dict[str, subprocess.Popen]:
+    env = ros_env(tmp_path, domain)
+    procs = {}
+    for n in ("env_bridge", "clustering", "actor_critic"):
+        p = node_proc(n, env, params, {"diagnostics_period": 0.2}, tmp_path / f"{n}.log")
+        procs[n] = p
+    return procs
+
+
+def test_neutral_command_on_a_stalled_learner_and_on_sigterm(ros, tmp_path):
+    domain = ros.ctx.get_domain_id()
+    params = variant(tmp_path)
+    robot = Robot(tmp_path, domain)
+    watch = CommandWatch(ros)
+    env = ros_env(tmp_path, domain)
+    run_id = ["-p", "run_id:=4242"]  # a restarted bridge goes on with the run of the learners
+    procs = {n: subprocess.Popen(
+        [sys.executable, "-m", f"feast_rl_ros.nodes.{n}", "--ros-args", "-r", f"__ns:=/{NS}",
+         "--params-file", str(params), "-p", "diagnostics_period:=0.2", *run_id], env=env,
+        stdout=open(tmp_path / f"{n}.log", "w"), stderr=subprocess.STDOUT, cwd=ROOT,  # noqa: SIM115
+        start_new_session=True) for n in ("env_bridge", "clustering", "actor_critic")}
+    try:
+        ros.wait(lambda: sum(not CommandWatch.zero(m) for m in watch.got) > 30, 60,
+                 what="the learner driving the robot")
+        procs["actor_critic"].send_signal(signal.SIGSTOP)  # a stalled learner
+        n = len(watch.got)
+        ros.wait(lambda: any(CommandWatch.zero(m) for m in watch.got[n:]), 10,
+                 what="the watchdog's neutral command")
+        assert all(CommandWatch.zero(m) for m in watch.got[n + 2:]), "moved on while stalled"
+        procs["actor_critic"].send_signal(signal.SIGCONT)
+        n = len(watch.got)
+        ros.wait(lambda: sum(not CommandWatch.zero(m) for m in watch.got[n:]) > 10, 30,
+                 what="commands again once the learner is back")
+        assert stop([procs["env_bridge"]]) == [0]  # SIGINT: a neutral command on the way out
+        ros.wait(lambda: CommandWatch.zero(watch.got[-1]), 10, what="the neutral command on exit")
+        n = len(watch.got)
+        procs["env_bridge"] = subprocess.Popen(
+            [sys.executable, "-m", "feast_rl_ros.nodes.env_bridge", "--ros-args", "-r",
+             f"__ns:=/{NS}", "--params-file", str(params), *run_id], env=env, cwd=ROOT,
+            stdout=open(tmp_path / "env_bridge2.log", "w"), stderr=subprocess.STDOUT,  # noqa: SIM115
+            start_new_session=True)
+        ros.wait(lambda: sum(not CommandWatch.zero(m) for m in watch.got[n:]) > 10, 60,
+                 what="a new bridge driving the robot")
+        procs["env_bridge"].send_signal(signal.SIGTERM)
+        assert procs["env_bridge"].wait(20) == 0
+        ros.wait(lambda: CommandWatch.zero(watch.got[-1]), 10, what="the neutral command on SIGTERM")
+    finally:
+        for p in procs.values():
+            p.send_signal(signal.SIGCONT)
+        stop(list(procs.values()))
+        robot.stop()
+
+
+@pytest.mark.parametrize("bridge, fragment", [
+    ({"reward_adapter": "float64"}, "reward topic '/reward' is std_msgs/msg/Float32 on the ROS graph,"
+     " but the adapter expects std_msgs/msg/Float64"),
+    ({"terminal_topic": "/episode_done"}, "terminal topic '/episode_done' is std_msgs/msg/Int32 on"
+     " the ROS graph, but the adapter expects std_msgs/msg/Bool"),
+    ({"end_topic": "/nobody_publishes_this", "topic_timeout": 1.0},
+     "end topic '/nobody_publishes_this': no publisher after 1 s"),
+])
+def test_wiring_mistakes_are_one_clear_line(ros, tmp_path, bridge, fragment):
+    domain = ros.ctx.get_domain_id()
+    params = variant(tmp_path, **bridge)
+    robot = Robot(tmp_path, domain)
+    me = ros.node("wiring_watch")
+    lines: list[str] = []
+    diag: dict[str, str] = {}
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    me.create_subscription(Log, "/rosout", lambda m: lines.append(m.msg)
+                           if m.level >= Log.WARN else None, qos)
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.hardware_id == f"/{NS}/env_bridge":
+                diag["level"], diag["message"] = st.level, st.message
+
+    me.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+    proc = subprocess.Popen([sys.executable, "-m", "feast_rl_ros.nodes.env_bridge", "--ros-args",
+                             "-r", f"__ns:=/{NS}", "--params-file", str(params), "-p",
+                             "diagnostics_period:=0.2"], env=ros_env(tmp_path, domain), cwd=ROOT,
+                            stdout=open(tmp_path / "bridge.log", "w"),  # noqa: SIM115
+                            stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        ros.wait(lambda: any(fragment in x for x in lines), 30, what=f"the line {fragment!r}")
+        assert sum(fragment in x for x in lines) == 1  # once, not every check
+        ros.wait(lambda: diag.get("level") == b"\x01" and fragment in diag.get("message", ""), 10,
+                 what=f"the problem as a WARN on /diagnostics (last: {diag})")
+    finally:
+        stop([proc])
+        robot.stop()
