@@ -19,9 +19,8 @@ def _progress(total: int, initial: int = 0, desc: str = "episodes"):
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .clitools import StopOnSignal, merge, prepare_out, seed_overrides, state_warnings
+    from .clitools import StopOnSignal, checked_env, merge, prepare_out, seed_overrides, state_warnings
     from .config import set_overrides
-    from .envs import make_env
     from .experiments.plots import learning_curves
     from .experiments.runner import check_algo, default_workers, train
     from .experiments.store import save_run, seed_checkpoint
@@ -32,7 +31,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         overrides["env_bridge"]["env_id"] = Value(args.env_id, f"--env-id {args.env_id}")
     preset = load_preset(args.preset, overrides, namespace=args.namespace)
     algo = check_algo(preset, args.algo)
-    make_env(preset.env).close()  # an unknown env id fails here, before anything is written
+    checked_env(preset.env).close()  # an unknown env id fails here, before anything is written
     out = Path(args.out)
     prepare_out(out, resume=args.resume, force=args.force)
     resume = out if args.resume else None

@@ -20,6 +20,21 @@ MAX_SEEDS = 10_000
 MAX_EPISODES = 10**8
 
 
+def checked_env(cfg: Any) -> Any:
+    """``make_env(cfg)``, with any failure to make it (an unknown id, a module that cannot be
+    imported) a one-line :class:`~feast_rl_ros.core.params.ParamError`, not a traceback."""
+    from .core.params import ParamError, clip
+    from .envs import make_env
+
+    try:
+        return make_env(cfg)
+    except ParamError:
+        raise
+    except Exception as exc:
+        raise ParamError(f"'env_id': cannot make {cfg.env_id!r} ({type(exc).__name__}:"
+                         f" {clip(str(exc).splitlines()[0] if str(exc) else '', 160)})") from None
+
+
 def bounded_int(low: int, high: int) -> Any:
     """An argparse type: an integer in ``[low, high]``, else a one-line usage error."""
     def parse(text: str) -> int:

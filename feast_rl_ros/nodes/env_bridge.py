@@ -34,7 +34,6 @@ from ..envs import (
     action_sizes,
     end_flags,
     finite_bounds,
-    make_env,
     observation_dim,
     to_env_action,
 )
@@ -102,7 +101,9 @@ class EnvBridge(LearnerNode):
         self._startup_warned = False
         self.run_id = s.run_id
         if s.source == "gym":
-            self.env = make_env(self.env_cfg)
+            from ..clitools import checked_env
+
+            self.env = checked_env(self.env_cfg)
             self.obs_dim = observation_dim(self.env.observation_space)
             self.n_actions = action_sizes(self.env.action_space)
             bounds = finite_bounds(self.env.observation_space)

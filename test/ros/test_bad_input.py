@@ -227,8 +227,8 @@ def test_reject_needs_free_running(ros):
 
 
 # -- actor_critic: spikes and rewards ----------------------------------------------------------
-def _ac_peer(ros, timing):
-    node, peer = actor_critic_loop(ros, timing=timing, diagnostics_period=0.05)
+def _ac_peer(ros, timing, **params):
+    node, peer = actor_critic_loop(ros, timing=timing, diagnostics_period=0.05, **params)
     return node, peer, Watch(peer, "actor_critic")
 
 

@@ -53,7 +53,7 @@ def test_available_lists_every_builtin_adapter():
         "odometry",
         "twist",
     ]
-    assert av["reward"] == ["float32", "float64"]
+    assert av["reward"] == ["float32", "float64", "int32", "int64"]
     assert av["action"] == [
         "float32_multi_array",
         "float64_multi_array",

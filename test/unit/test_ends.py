@@ -1,0 +1,69 @@
+"""Episode-end conditions and the neutral command (msg_adapters/ends.py), without a graph."""
+
+import numpy as np
+import pytest
+
+import msg_adapters as ma
+from msg_adapters.ends import ObservationLimits, RewardCondition, end_kind, neutral_command
+
+
+@pytest.mark.parametrize("text, hits, misses", [
+    ("== 0", [0.0, -0.0, 1e-12], [1.0, -1.0]),
+    ("<= -1", [-1.0, -5.0], [0.0, -0.5]),
+    (">= 10", [10.0, 11.0], [9.99]),
+    ("< 0.5", [0.0], [0.5]),
+    ("> 1e3", [1001.0], [1000.0]),
+])
+def test_reward_conditions(text, hits, misses):
+    c = RewardCondition.parse(text)
+    assert all(c(r) for r in hits) and not any(c(r) for r in misses)
+
+
+@pytest.mark.parametrize("bad", ["0", "= 0", "== zero", "~ 1", ""])
+def test_bad_reward_conditions_say_how(bad):
+    with pytest.raises(ma.AdapterError, match="operator and a number"):
+        RewardCondition.parse(bad)
+
+
+def test_observation_limits_by_name_or_index():
+    names = ["/joint_states:cart.position", "/joint_states:pole_hinge.position"]
+    lim = ObservationLimits([{"dim": "pole_hinge.position", "low": -0.2, "high": 0.2},
+                             {"dim": 0, "high": 2.4}], names, 2)
+    assert lim(np.array([0.0, 0.1])) is None
+    assert lim(np.array([0.0, 0.3])) == "/joint_states:pole_hinge.position = 0.3 > 0.2"
+    assert lim(np.array([2.5, 0.0])) == "/joint_states:cart.position = 2.5 > 2.4"
+    assert "outside" in str(lim)
+    for spec, match in [([{"dim": "elbow"}], "no observation dimension 'elbow'"),
+                        ([{"dim": 5}], "not a name or an index"),
+                        ([{"dim": 0, "low": 1, "high": 0}], "must be below"),
+                        ([{"dim": 0, "lo": 1}], "must be a mapping"), ([], "must be a list")]:
+        with pytest.raises(ma.AdapterError, match=match):
+            ObservationLimits(spec, names, 2)
+    two = ["/a:x.position", "/b:x.position"]
+    with pytest.raises(ma.AdapterError, match="more than one"):
+        ObservationLimits([{"dim": "x.position"}], two, 2)
+
+
+def test_end_kinds():
+    assert end_kind("terminated") == "terminated" and end_kind("truncated") == "truncated"
+    with pytest.raises(ma.AdapterError):
+        end_kind("done")
+
+
+def test_neutral_commands():
+    pytest.importorskip("geometry_msgs")
+    table = ma.build_action_adapter("twist_table", table=[[1.0], [-1.0]], fields=["linear.x"])
+    zero = neutral_command("", table)  # a Twist table: a zero Twist by default
+    assert zero.linear.x == 0.0 and zero.angular.z == 0.0
+    assert neutral_command([1], table).linear.x == -1.0
+    assert neutral_command({"angular.z": 0.5}, table).angular.z == 0.5
+    assert neutral_command("none", table) is None
+    pytest.importorskip("std_msgs")
+    ints = ma.build_action_adapter("int32", n_actions=3)
+    assert neutral_command("", ints) is None  # 0 may be a real action: only when asked
+    assert neutral_command([1], ints).data == 1 and neutral_command("zero", ints).data == 0
+    assert neutral_command({"data": 2}, ints).data == 2
+    with pytest.raises(ma.AdapterError, match="no field"):
+        neutral_command({"speed": 1}, ints)
+    with pytest.raises(ma.AdapterError):
+        neutral_command([3], ints)  # outside the action group
