@@ -30,6 +30,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.env_id:
         overrides["env_bridge"]["env_id"] = Value(args.env_id, f"--env-id {args.env_id}")
     preset = load_preset(args.preset, overrides, namespace=args.namespace)
+    if preset.extra["env_bridge"][0].source == "topics":
+        raise PresetError(f"{preset.path} wires a robot (source: topics): it runs with feast-rl"
+                          " pipeline, not in process")
     algo = check_algo(preset, args.algo)
     checked_env(preset.env).close()  # an unknown env id fails here, before anything is written
     out = Path(args.out)
@@ -78,6 +81,25 @@ def cmd_train(args: argparse.Namespace) -> int:
           f" (per seed last 500: min {per_seed.min():.1f}, max {per_seed.max():.1f});"
           f" wrote {out}/{wrote}")
     return stopper.exit_code if result.interrupted else 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from .experiments import evaluate as ev
+
+    preset = load_preset(args.preset, namespace=args.namespace)
+    paths = ev.checkpoints(Path(args.checkpoints))
+    if args.through_nodes:
+        results = ev.evaluate_through_nodes(preset.path, paths, args.episodes, args.seed)
+    else:
+        results = ev.evaluate_in_process(preset, paths, args.episodes, args.seed)
+    out = Path(args.out) if args.out else Path(args.checkpoints)
+    out.mkdir(parents=True, exist_ok=True)
+    text = ev.write(out, results, {"preset": str(preset.path), "checkpoints": str(args.checkpoints),
+                                   "through_nodes": args.through_nodes, "seed": args.seed})
+    print(f"{preset.env.env_id}: greedy episodes, nothing learned"
+          f"{' (through the three ROS nodes)' if args.through_nodes else ''}\n{text}"
+          f"wrote {out}/evaluation.json, evaluation.md")
+    return 0
 
 
 def cmd_readings(args: argparse.Namespace) -> int:
@@ -154,9 +176,20 @@ def cmd_presets(args: argparse.Namespace) -> int:
 
 def cmd_show(args: argparse.Namespace) -> int:
     from .config import to_yaml
+    from .dims import describe, gym_names, robot_names
 
-    p = load_preset(args.preset)
-    print(to_yaml(p, f"# resolved from {p.path}"), end="")
+    p = load_preset(args.preset, namespace=args.namespace)
+    bridge = p.extra["env_bridge"][0]
+    names = robot_names(bridge) if bridge.source == "topics" else None
+    dim = len(names) if names else len(p.clustering.obs_low)
+    if names is None and dim:
+        names = gym_names(p.env.env_id, dim)
+    head = [f"# resolved from {p.path}"]
+    if dim:
+        head.append("# observation dimensions and the bounds eq. 1 maps to [0, 1]:")
+        head += [f"#   {line}" for line in describe(names, p.clustering.obs_low,
+                                                      p.clustering.obs_high, dim)]
+    print(to_yaml(p, "\n".join(head)), end="")
     return 0
 
 
@@ -190,6 +223,20 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--workers", type=bounded_int(0, 256), default=0,
                    help="processes sharing the seeds (0: one per core, at most one per seed)")
     t.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser("evaluate", help="greedy episodes from saved agents, nothing learned (mean"
+                        " and std of the return per seed, as Stable-Baselines3's evaluate_policy)")
+    ev.add_argument("--preset", default="cart_pole", help="the preset the agents were trained with")
+    ev.add_argument("--checkpoints", required=True, help="a feast-rl train --out folder (its"
+                    " checkpoints/seed_<s>.npz)")
+    ev.add_argument("--episodes", type=bounded_int(1, MAX_EPISODES), default=10)
+    ev.add_argument("--seed", type=bounded_int(0, 2**31 - MAX_SEEDS - 1), default=None,
+                    help="first seed of the evaluation envs (default: each agent's seed + 100000)")
+    ev.add_argument("--through-nodes", action="store_true", help="play them through the three ROS"
+                    " nodes (lock-step, learning: false)")
+    ev.add_argument("--namespace", default="/")
+    ev.add_argument("--out", default=None, help="where evaluation.json goes (default: --checkpoints)")
+    ev.set_defaults(func=cmd_evaluate)
 
     r = sub.add_parser("readings", help="measure the readings of the paper's open points on a preset"
                        " (resumable)")
@@ -272,8 +319,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("presets", help="list the preset names")
     p.set_defaults(func=cmd_presets)
-    s = sub.add_parser("show", help="print a preset with every default filled in")
+    s = sub.add_parser("show", help="print a preset with every default filled in, and its"
+                       " observation dimensions by name beside their bounds")
     s.add_argument("preset")
+    s.add_argument("--namespace", default="/", help="the namespace whose sections apply")
     s.set_defaults(func=cmd_show)
     return ap
 

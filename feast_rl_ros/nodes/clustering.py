@@ -150,9 +150,12 @@ class ClusteringNode(LearnerNode):
             "run": self.run_id, "n_hidden": stage.n_hidden, "obs_dim": dim,
             "layers": [list(s) for s in stage.shapes], "obs_low": list(cfg.obs_low),
             "obs_high": list(cfg.obs_high)})))
+        from ..dims import describe
+
         self.get_logger().info(f"run {self.run_id}: {len(stage.layers)} layer(s)"
                                f" {[s[1] for s in stage.shapes]} over {dim}-dim observations,"
-                               f" {self.settings.timing}")
+                               f" {self.settings.timing}; inputs: "
+                               + "; ".join(describe(info.obs_names, cfg.obs_low, cfg.obs_high, dim)))
         self._process()
 
     def _fatal(self, text: str) -> None:

@@ -104,10 +104,12 @@ class EnvBridge(LearnerNode):
             from ..clitools import checked_env
 
             self.env = checked_env(self.env_cfg)
+            from ..dims import gym_names
+
             self.obs_dim = observation_dim(self.env.observation_space)
             self.n_actions = action_sizes(self.env.action_space)
             bounds = finite_bounds(self.env.observation_space)
-            names: list[str] | None = None
+            names: list[str] | None = gym_names(self.env_cfg.env_id, self.obs_dim)
         else:
             from .robot import RobotSource
 

@@ -126,3 +126,28 @@ def test_error_messages_cut_long_values(tmp_path):
     with pytest.raises(PresetError, match="trace_on") as err:
         load_preset(f)
     assert len(str(err.value)) < 400
+
+
+def test_show_names_every_observation_dimension_beside_its_bounds():
+    import contextlib
+    import io
+
+    from feast_rl_ros.cli import main
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["show", "robot_example"]) == 0
+    text = buf.getvalue()
+    assert "x[2] /joint_states:pole_hinge.position in [-0.2095, 0.2095]" in text
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["show", "cart_pole"]) == 0
+    assert "x[3] pole.angular_velocity in [-0.75, 0.75]" in buf.getvalue()
+    assert "/**/clustering:" in buf.getvalue()  # valid under any namespace
+
+
+def test_train_refuses_a_robot_preset(capsys):
+    from feast_rl_ros.cli import main
+
+    assert main(["train", "--preset", "robot_example", "--out", "/tmp/never"]) == 2
+    assert "wires a robot (source: topics)" in capsys.readouterr().err

@@ -1,0 +1,139 @@
+"""``feast-rl evaluate``: greedy episodes from saved agents, nothing learned (deploying what was
+learned), as Stable-Baselines3's ``evaluate_policy``: the mean and standard deviation of the
+episode return (and length) for each seed.
+
+Every agent of ``--checkpoints DIR`` (``DIR/checkpoints/seed_<s>.npz`` of a ``feast-rl train``
+run, or the folder of the ``.npz`` files itself) plays ``--episodes`` episodes with learning off
+(:attr:`~feast_rl_ros.core.agent.Agent.learning`: greedy actions, no weight, threshold, trace or
+schedule changes), in one batch, on envs seeded ``seed + EVAL_SEED_OFFSET`` (episodes it never
+trained on) unless ``--seed`` says otherwise.  ``--through-nodes`` plays the same episodes
+through the three ROS nodes (``learning: false``, each node restoring a copy of the checkpoint):
+in lock-step they are the same episodes, step for step.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+EVAL_SEED_OFFSET = 100_000
+"""Evaluation envs are seeded ``training seed + EVAL_SEED_OFFSET`` by default."""
+
+
+def checkpoints(folder: Path) -> dict[int, Path]:
+    """``{seed: path}`` of the agents of a run folder (or of a folder of ``seed_<s>.npz``)."""
+    d = folder / "checkpoints" if (folder / "checkpoints").is_dir() else folder
+    out = {}
+    for p in sorted(d.glob("seed_*.npz")):
+        m = re.fullmatch(r"seed_(\d+)\.npz", p.name)
+        if m:
+            out[int(m.group(1))] = p
+    if not out:
+        raise ValueError(f"{folder}: no checkpoints/seed_<s>.npz (a feast-rl train --out folder)")
+    return out
+
+
+def evaluate_in_process(preset: Any, paths: dict[int, Path], episodes: int,
+                        seed: int | None = None) -> dict[int, dict[str, list[float]]]:
+    """Greedy episodes of every agent, batched; ``{seed: {"lengths", "returns"}}``."""
+    import dataclasses
+
+    from ..core.checkpoint import CheckpointError, load_agents
+    from ..envs import EnvBatch
+
+    seeds = sorted(paths)
+    agent, metas = load_agents([paths[s] for s in seeds])
+    env_ids = {m.get("env_id") for m in metas}
+    if env_ids - {None, preset.env.env_id}:
+        raise CheckpointError(f"the checkpoints are for {sorted(env_ids)}, the preset's env is"
+                              f" {preset.env.env_id}")
+    agent.learning = False
+    # each agent on its own env; seeds consecutive from the first one's (as a training batch)
+    firsts = [s + EVAL_SEED_OFFSET if seed is None else seed + i for i, s in enumerate(seeds)]
+    envs = [EnvBatch(dataclasses.replace(preset.env, seed=f), 1) for f in firsts]
+    if agent.clustering.obs_dim != envs[0].obs_dim:
+        raise CheckpointError(f"the checkpoints observe {agent.clustering.obs_dim} dimensions,"
+                              f" {preset.env.env_id} has {envs[0].obs_dim}")
+    out: dict[int, dict[str, list[float]]] = {s: {"lengths": [], "returns": []} for s in seeds}
+    obs = np.stack([e.reset()[0] for e in envs])
+    reward = np.zeros(len(seeds))
+    term = np.zeros(len(seeds), dtype=bool)
+    trunc = np.zeros(len(seeds), dtype=bool)
+    active = np.ones(len(seeds), dtype=bool)
+    while active.any():
+        actions = agent.step(obs, reward, term, trunc, None if active.all() else active)[0]
+        for b, env in enumerate(envs):
+            if not active[b]:
+                continue
+            for _, length, ret in env.finished:
+                out[seeds[b]]["lengths"].append(length)
+                out[seeds[b]]["returns"].append(ret)
+            if len(out[seeds[b]]["lengths"]) >= episodes:
+                active[b] = False
+                continue
+            o, r, te, tr = env.step(actions[b:b + 1], np.ones(1, dtype=bool))
+            obs[b], reward[b], term[b], trunc[b] = o[0], r[0], te[0], tr[0]
+    return out
+
+
+def evaluate_through_nodes(preset_path: Path, paths: dict[int, Path], episodes: int,
+                           seed: int | None = None, log: Any = None
+                           ) -> dict[int, dict[str, list[float]]]:
+    """The same greedy episodes through the three ROS nodes (lock-step), one seed at a time."""
+    from ..pipeline import Pipeline
+
+    out = {}
+    for i, s in enumerate(sorted(paths)):
+        env_seed = s + EVAL_SEED_OFFSET if seed is None else seed + i
+        with tempfile.TemporaryDirectory(prefix="feast_eval_") as tmp:
+            params: dict[str, dict[str, Any]] = {"env_bridge": {"seed": env_seed}}
+            for node in ("clustering", "actor_critic"):
+                copy = Path(tmp) / f"{node}.npz"  # a copy: nodes save on exit, never over the run
+                shutil.copy(paths[s], copy)
+                params[node] = {"checkpoint_path": str(copy), "learning": False}
+            pipe = Pipeline(preset_path, episodes, env_seed, node_params=params,
+                            log=log or (lambda _: None))
+            run = pipe.run()
+        out[s] = {"lengths": list(map(float, run.lengths)), "returns": list(run.returns)}
+    return out
+
+
+def summary(results: dict[int, dict[str, list[float]]]) -> dict[str, Any]:
+    """Per seed and over all seeds: mean and standard deviation of returns and lengths."""
+    def stats(x: list[float]) -> tuple[float, float]:
+        a = np.asarray(x, dtype=np.float64)
+        return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
+
+    per_seed = {}
+    for s, r in results.items():
+        (mr, sr), (ml, sl) = stats(r["returns"]), stats(r["lengths"])
+        per_seed[s] = {"mean_return": mr, "std_return": sr, "mean_length": ml, "std_length": sl,
+                       "episodes": len(r["lengths"])}
+    allr = [x for r in results.values() for x in r["returns"]]
+    alll = [x for r in results.values() for x in r["lengths"]]
+    (mr, sr), (ml, sl) = stats(allr), stats(alll)
+    return {"per_seed": per_seed, "mean_return": mr, "std_return": sr, "mean_length": ml,
+            "std_length": sl}
+
+
+def write(out: Path, results: dict[int, dict[str, list[float]]], info: dict[str, Any]) -> str:
+    sm = summary(results)
+    (out / "evaluation.json").write_text(json.dumps({**info, **sm, "episodes": results}, indent=1)
+                                         + "\n")
+    lines = ["| seed | episodes | return: mean (std) | length: mean (std) |",
+             "| ---: | ---: | ---: | ---: |"]
+    for s, r in sm["per_seed"].items():
+        lines.append(f"| {s} | {r['episodes']} | {r['mean_return']:.1f} ({r['std_return']:.1f}) |"
+                     f" {r['mean_length']:.1f} ({r['std_length']:.1f}) |")
+    lines.append(f"| all | {sum(r['episodes'] for r in sm['per_seed'].values())} |"
+                 f" {sm['mean_return']:.1f} ({sm['std_return']:.1f}) | {sm['mean_length']:.1f}"
+                 f" ({sm['std_length']:.1f}) |")
+    text = "\n".join(lines) + "\n"
+    (out / "evaluation.md").write_text(text)
+    return text
