@@ -61,6 +61,11 @@ def write_report(results: Path, out: Path, readme: Path | None = None,
                  readings: Path | None = None) -> Path:
     """``out`` (docs/results.md) from the experiments in ``results``; with ``readme``, also the
     README's generated blocks (the presets table and the readings tables)."""
+    ros_doc = out.parent / "ros.md"
+    if ros_doc.exists():
+        from ..nodes.settings import settings_table
+
+        update_block(ros_doc, "node-settings", settings_table())
     if readme is not None:
         if (results / "presets.md").exists():
             body = (results / "presets.md").read_text().split("\n", 2)[2]

@@ -94,6 +94,8 @@ def cached(out: Path, tag: str, settings: dict[str, Any], run: Callable[[], RunR
     if path.exists() and meta.exists():
         stored = json.loads(meta.read_text())
         have = {k: stored.get(k) for k in want}
+        if isinstance(stored.get("settings"), dict):  # the key by the current rules
+            have["settings_hash"] = settings_hash(stored["settings"])
         missing = [s for s in needs if not path.with_suffix(s).exists()]
         if have == want and not missing:
             result = read_csv(path)

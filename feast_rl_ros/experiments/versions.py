@@ -62,17 +62,27 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
+NODE_ONLY = ("env_bridge", "clustering", "actor_critic")
+"""Sections of ``Preset.extra`` that hold the nodes' own settings (timing, checkpoints, ...):
+they do not decide an in-process run's numbers, so they are not part of its key."""
+
+
 def settings_of(preset: Any, algo: str, seeds: list[int], episodes: int) -> dict[str, Any]:
-    """Everything a run depends on besides the code: every resolved setting of every section
-    (defaults filled in), the algorithm, the seeds and the number of episodes."""
+    """Everything a run's numbers depend on besides the code: every resolved learning setting
+    (defaults filled in; the baselines' sections too), the algorithm, the seeds and the number of
+    episodes."""
     return {"algo": algo, "seeds": list(seeds), "episodes": int(episodes),
             "env": _plain(preset.env), "clustering": _plain(preset.clustering),
             "actor_critic": _plain(preset.actor_critic),
-            "extra": {k: _plain(v) for k, v in sorted(preset.extra.items())}}
+            "extra": {k: _plain(v) for k, v in sorted(preset.extra.items()) if k not in NODE_ONLY}}
 
 
 def settings_hash(settings: dict[str, Any]) -> str:
-    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
+    """16 hex digits of ``settings`` under the current rules (node-only sections left out, so a
+    run stored with them keeps its key)."""
+    kept = {**settings, "extra": {k: v for k, v in (settings.get("extra") or {}).items()
+                                  if k not in NODE_ONLY}}
+    return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def package_versions(algo: str) -> dict[str, str]:

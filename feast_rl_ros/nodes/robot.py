@@ -99,8 +99,10 @@ class RobotSource:
         self.episode_start_ns = 0      # that of the observation the current episode started at
         self.step_stamps: dict[P.Key, tuple[int, int]] = {}  # step -> (sensor ns, tick ns)
         self.latency_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
-        self.late_flags: deque[bool] = deque(maxlen=LATENCY_WINDOW)
-        self.period = 1.0 / s.rate_hz if s.rate_hz > 0 else 0.0
+        self.late_flags: deque[bool] = deque(maxlen=LATENCY_WINDOW)  # command after its period
+        self.period = 1.0 / s.rate_hz if s.rate_hz > 0 else 0.0  # else: the sensor's, measured
+        self._intervals: deque[float] = deque(maxlen=200)
+        self._last_first = 0.0
         self.problems: dict[str, str] = {}  # topic -> what is wrong with it (on /diagnostics)
         self.resolved: set[str] = set()
         self._t0 = time.monotonic()
@@ -340,6 +342,11 @@ class RobotSource:
         stamp = info.get("source_timestamp") if info else None
         self.obs_stamp_ns = int(stamp) if stamp else time.time_ns()
         if first and self.s.rate_hz <= 0:
+            if self._last_first:  # the control period is the sensor's: its median interval
+                self._intervals.append(self.last_obs_time - self._last_first)
+                if len(self._intervals) >= 20:
+                    self.period = float(np.median(self._intervals))
+            self._last_first = self.last_obs_time
             self._step()
 
     # -- steps --------------------------------------------------------------------------------
@@ -473,7 +480,7 @@ class RobotSource:
         extra.update(latency_p50_ms=float(np.percentile(lat, 50)),
                      latency_p99_ms=float(np.percentile(lat, 99)),
                      late_share=float(np.mean(self.late_flags)) if self.late_flags else 0.0,
-                     watchdog=self.watchdog_fired)
+                     control_period_ms=self.period * 1e3, watchdog=self.watchdog_fired)
         for key, text in self.problems.items():
             extra[f"problem: {key}"] = text
         if self.problems:

@@ -219,3 +219,22 @@ NODE_SETTINGS: dict[str, type] = {
     "clustering": ClusteringNodeSettings,
     "actor_critic": ActorCriticNodeSettings,
 }
+
+
+def settings_table() -> str:
+    """The nodes' own parameters as a markdown table (docs/ros.md's generated block)."""
+    from ..core.params import field_default, param_fields
+
+    rows = ["| parameter | node | default | meaning |", "| --- | --- | --- | --- |"]
+    seen: dict[str, list[str]] = {}
+    docs: dict[str, tuple[str, str]] = {}
+    for node, cls in NODE_SETTINGS.items():
+        for name, (f, info) in param_fields(cls).items():
+            seen.setdefault(name, []).append(node)
+            ro = "" if info.live else " (read-only)"
+            docs[name] = (repr(field_default(f)), info.doc.replace("|", "/") + ro)
+    for name, nodes in seen.items():
+        where = "all three" if len(nodes) == 3 else ", ".join(nodes)
+        default, doc = docs[name]
+        rows.append(f"| `{name}` | {where} | `{default}` | {doc} |")
+    return "\n".join(rows) + "\n"
