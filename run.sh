@@ -13,7 +13,7 @@ VENV=${VENV:-.venv}
 # make_venv DIR [REQUIREMENTS...]: DIR with the pinned core and test dependencies, the extra
 # requirement files and this package (editable); reinstalled whenever one of the files changes.
 make_venv() {
-  local dir=$1 stamp reqs=(requirements/core.txt requirements/test.txt)
+  local dir=$1 stamp reqs=(requirements/build.txt requirements/core.txt requirements/test.txt)
   shift
   reqs+=("$@")
   if [ ! -x "$dir/bin/python" ]; then

@@ -76,3 +76,12 @@ def test_integer_lists_for_decimal_parameters_are_read_alike(ros, tmp_path):
     finally:
         stop([p])
     assert load_preset(f).clustering.obs_low == [-2.0, -1.0, 0.0, -1.0]
+
+
+def test_a_shared_checkpoint_path_is_refused(ros, tmp_path):
+    f = tmp_path / "shared.yaml"
+    f.write_text("/**:\n  ros__parameters:\n    checkpoint_path: one.npz\n")
+    p = subprocess.run([sys.executable, "-m", "feast_rl_ros.nodes.clustering", "--ros-args",
+                        "--params-file", str(f)], env=ros_env(tmp_path, ros.ctx.get_domain_id()),
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "would make every node write the same file" in p.stderr, p.stderr

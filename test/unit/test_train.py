@@ -4,6 +4,7 @@ import csv
 import json
 
 import numpy as np
+import pytest
 
 from feast_rl_ros.cli import main
 from feast_rl_ros.config import load_preset
@@ -55,3 +56,29 @@ def test_cart_pole_learns_clearly_better_than_random():
     assert theirs < 30  # a random policy balances ~22 steps
     assert ours > 3 * theirs, (ours, theirs)
     assert np.all(learned.per_seed_last_mean(100) > 2 * theirs)
+
+
+def test_a_full_disk_during_a_save_leaves_the_run_as_it_was(tmp_path, monkeypatch):
+    """Every file of a run is written first and moved into place only when all are: a write that
+    fails (ENOSPC) leaves the previous episodes.csv, checkpoints and run.json untouched."""
+    import errno
+
+    from feast_rl_ros.experiments import store
+
+    p = load_preset("cart_pole")
+    first = train(p, 10, seeds=2)
+    store.save_run(tmp_path, p, first)
+    before = {f.relative_to(tmp_path): f.read_bytes() for f in tmp_path.rglob("*") if f.is_file()}
+    more = train(p, 20, seeds=2)
+    real = store._fsync_write
+
+    def full(path, text):  # the checkpoints went through; the CSV does not fit
+        if path.name == "episodes.csv":
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(path, text)
+
+    monkeypatch.setattr(store, "_fsync_write", full)
+    with pytest.raises(store.RunWriteError, match="No space left on device.*as they were"):
+        store.save_run(tmp_path, p, more)
+    after = {f.relative_to(tmp_path): f.read_bytes() for f in tmp_path.rglob("*") if f.is_file()}
+    assert after == before  # no half-written run, no leftover temporary folder
