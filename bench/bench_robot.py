@@ -53,7 +53,8 @@ def robot(rate: float, env: dict[str, str], log: Path) -> subprocess.Popen:
                             start_new_session=True)
 
 
-def latency_at(rate: float, seconds: float, warmup: float, tmp: Path) -> dict[str, Any]:
+def latency_at(rate: float, seconds: float, warmup: float, tmp: Path,
+               executor: str = "events") -> dict[str, Any]:
     """One rate: the robot, the three nodes, the bridge's diagnostics over ``seconds``."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -66,7 +67,8 @@ def latency_at(rate: float, seconds: float, warmup: float, tmp: Path) -> dict[st
     for n in NODES:
         procs[n] = subprocess.Popen(
             [sys.executable, "-m", f"feast_rl_ros.nodes.{n}", "--ros-args", "-r", f"__ns:=/{NS}",
-             "--params-file", str(PRESET), "-p", "diagnostics_period:=0.5"], env=env, cwd=ROOT,
+             "--params-file", str(PRESET), "-p", "diagnostics_period:=0.5", "-p",
+             f"executor:={executor if n != 'env_bridge' else 'single_threaded'}"], env=env, cwd=ROOT,
             stdout=open(tmp / f"{n}{rate:g}.log", "w"), stderr=subprocess.STDOUT,  # noqa: SIM115
             start_new_session=True)
     os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
@@ -110,7 +112,8 @@ def latency_at(rate: float, seconds: float, warmup: float, tmp: Path) -> dict[st
         return float(d.get(k, 0))
 
     steps = num(end, "steps") - num(start, "steps")
-    return {"rate_hz": rate, "seconds": seconds, "steps": steps, "steps_per_s": steps / seconds,
+    return {"rate_hz": rate, "executor": executor, "seconds": seconds, "steps": steps,
+            "steps_per_s": steps / seconds,
             "latency_p50_ms": num(end, "latency_p50_ms"), "latency_p99_ms": num(end, "latency_p99_ms"),
             "late_share": num(end, "late_share"), "control_period_ms": num(end, "control_period_ms"),
             "lost": num(end, "lost") - num(start, "lost"),
@@ -147,13 +150,16 @@ def main() -> int:
     ap.add_argument("--warmup", type=float, default=5.0)
     ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--skip-learning", action="store_true")
+    ap.add_argument("--executor", choices=("events", "single_threaded"), default="events",
+                    help="the learners' rclpy executor (the preset's; env_bridge with robot topics"
+                         " needs single_threaded)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     import tempfile
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_robot_"))
     load = os.getloadavg()[0]
-    rows = [latency_at(r, args.seconds, args.warmup, tmp) for r in args.rates]
+    rows = [latency_at(r, args.seconds, args.warmup, tmp, args.executor) for r in args.rates]
     print(f"sensor -> command latency, free-running, one step per sensor message (load average"
           f" {load:.1f} at the start, {len(os.sched_getaffinity(0))} cores):")
     print(f"{'rate':>7} {'period':>7} {'steps/s':>8} {'p50 ms':>7} {'p99 ms':>7} {'late':>6}"

@@ -29,6 +29,8 @@
     reset_topic: ""                # the robot resets itself
 /**/clustering:
   ros__parameters:
+    executor: events               # the learners: rclpy's faster executor (env_bridge cannot: it
+                                   # needs each sensor message's MessageInfo)
     n_neurons: [100]
     obs_low: [-2.4, -0.75, -0.2095, -0.75]   # by dimension, in the order above
     obs_high: [2.4, 0.75, 0.2095, 0.75]
@@ -43,6 +45,7 @@
     eta_td_decay_episodes: 500.0
 /**/actor_critic:
   ros__parameters:
+    executor: events
     gamma: 0.95
     actor_lr: 0.1
     critic_lr: 0.1

@@ -13,8 +13,47 @@ INTRO = """# Results
 
 Every table and figure below was produced by `feast-rl experiment NAME --out {results}` on this
 project's 2-core machine and assembled by `feast-rl report`; the paper's numbers stand beside ours
-where the paper gives them.  Missing sections have not been run yet.
+where the paper gives them.  Every experiment runs on the paper's seeds and again on a held-out
+block of seeds (1000-1029) that no choice of ours ever saw: the held-out numbers are the
+headline ones (see "Which seeds chose what").  Missing sections have not been run yet.
 """
+
+
+def seeds_text() -> str:
+    """Which block of seeds chose what (:mod:`feast_rl_ros.experiments.seeds`)."""
+    from .seeds import BLOCKS
+
+    lines = ["## Which seeds chose what\n", "| block | seeds | what was chosen on it |",
+             "| --- | --- | --- |"]
+    for name, (first, n, what) in BLOCKS.items():
+        lines.append(f"| {name} | {first}-{first + n - 1} | {what} |")
+    return "\n".join(lines) + ("\n\nA choice is never made on the held-out block: `feast-rl tune`,"
+                               " `validate`, `readings` and `experiment td_readings` refuse its"
+                               " seeds.\n")
+
+
+def stale_text(results: Path) -> str:
+    """A warning for stored runs made by other learner code than this checkout's."""
+    import json as _json
+
+    from .versions import code_version
+
+    stale = []
+    for meta in sorted((results / "runs").glob("*.json")):
+        if meta.name.endswith(".diag.json"):
+            continue
+        try:
+            m = _json.loads(meta.read_text())
+        except ValueError:
+            continue
+        algo = (m.get("settings") or {}).get("algo")
+        if algo and m.get("code_version") != code_version(algo):
+            stale.append(meta.stem)
+    if not stale:
+        return ""
+    return (f"**{len(stale)} stored run(s) were made by other learner code than this checkout's**"
+            f" (the next `feast-rl experiment` computes them again): {', '.join(stale[:20])}"
+            f"{' ...' if len(stale) > 20 else ''}\n")
 
 
 def update_block(path: Path, name: str, text: str) -> bool:
@@ -77,7 +116,8 @@ def write_report(results: Path, out: Path, readme: Path | None = None,
     figures.mkdir(exist_ok=True)
     from .claims import claims_text
 
-    parts = [INTRO.format(results=results), claims_text(results)]
+    parts = [INTRO.format(results=results), stale_text(results), claims_text(results),
+             seeds_text()]
     timing = ["| experiment | run | seconds (this call) | seconds to compute its runs |",
               "| --- | --- | ---: | ---: |"]
     for name in EXPERIMENTS:

@@ -122,6 +122,11 @@ class BridgeSettings(NodeSettings):
                     raise ParamError("'end_observation' must be a YAML list of {dim, low, high}")
             if self.reset_topic and self.reset_service:
                 raise ParamError("set 'reset_topic' or 'reset_service', not both")
+            if self.executor == "events":
+                raise ParamError("executor 'events' with source 'topics': rclpy's EventsExecutor"
+                                 " cannot pass a message's MessageInfo to its callback (the robot"
+                                 " topics' source timestamps and lost-message counts need it); use"
+                                 " 'single_threaded'")
         elif self.timing == "free_running" and self.rate_hz <= 0:
             raise ParamError("timing 'free_running' with source 'gym' needs rate_hz > 0")
 

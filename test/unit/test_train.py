@@ -78,7 +78,7 @@ def test_a_full_disk_during_a_save_leaves_the_run_as_it_was(tmp_path, monkeypatc
         real(path, text)
 
     monkeypatch.setattr(store, "_fsync_write", full)
-    with pytest.raises(store.RunWriteError, match="No space left on device.*as they were"):
+    with pytest.raises(store.RunWriteError, match=r"No space left on device.*as they were"):
         store.save_run(tmp_path, p, more)
     after = {f.relative_to(tmp_path): f.read_bytes() for f in tmp_path.rglob("*") if f.is_file()}
     assert after == before  # no half-written run, no leftover temporary folder
