@@ -36,8 +36,8 @@ from . import protocol as P
 from .common import LATCHED_QOS, LOOP_QOS, Codec, LearnerNode, info_msg, run
 from .settings import ActorCriticNodeSettings
 
-MAX_BUFFER = 64
-MAX_EPISODE_JUMP = 10  # as the clustering node's (see there)
+MAX_BUFFER = P.MAX_BUFFER
+MAX_EPISODE_JUMP = P.MAX_EPISODE_JUMP
 
 
 class ActorCriticNode(LearnerNode):
@@ -155,7 +155,7 @@ class ActorCriticNode(LearnerNode):
                 pub.publish(m)
             self.counters.resent += bool(self.last_out)
             return
-        self._check_ahead(key, "spike")
+        self.seq.check_ahead(key, self.lock_step, "spike")
         if key in self.spikes and self.lock_step and kind == "ahead":
             # The same later step again: clustering answers a re-sent observation, so the steps
             # between (lost with a node that stopped) will never come.  Go on from this one.
@@ -191,26 +191,12 @@ class ActorCriticNode(LearnerNode):
         if kind == "last" or r.key in self.rewards:
             self.counters.duplicate += 1
             return
-        self._check_ahead(r.key, "reward")
+        self.seq.check_ahead(r.key, self.lock_step, "reward")
         self.rewards[r.key] = r
         if r.ended:
             self.pending_end = r  # kept apart: the 64-entry buffer may trim it before its spike comes
         self._trim(self.rewards)
         self._process()
-
-    def _check_ahead(self, key: P.Key, what: str) -> None:
-        """Refuse a step too far ahead (see the clustering node's check of the same name)."""
-        exp = self.seq.expected
-        if exp is None:
-            return
-        if self.lock_step:
-            near = (key[0] == exp[0] and key[1] < exp[1] + MAX_BUFFER) or \
-                (key[0] == exp[0] + 1 and key[1] < MAX_BUFFER)
-            if not near:
-                raise P.ProtocolError(f"{what} {key} is too far ahead of the step waited for, {exp}")
-        elif key[0] - exp[0] > MAX_EPISODE_JUMP:
-            raise P.ProtocolError(f"{what} {key} jumps {key[0] - exp[0]} episodes ahead of {exp}"
-                                  f" (at most {MAX_EPISODE_JUMP})")
 
     def _follow_restart(self, key: P.Key) -> None:
         if self.seq.restarted(key):

@@ -39,11 +39,9 @@ from . import protocol as P
 from .common import LATCHED_QOS, LOOP_QOS, Codec, LearnerNode, info_msg, run
 from .settings import ClusteringNodeSettings
 
-MAX_BUFFER = 64
+MAX_BUFFER = P.MAX_BUFFER
 MAX_AWAITING = 1024  # clustered steps awaiting their TD error (free-running: ~1 s at 1 kHz)
-MAX_EPISODE_JUMP = 10
-"""A later observation may skip at most this many episodes (free-running): a bigger jump is a
-forged or broken message, and following it would advance the schedules for nothing."""
+MAX_EPISODE_JUMP = P.MAX_EPISODE_JUMP
 RANGE_SUMMARY_PERIOD = 60.0
 
 
@@ -184,7 +182,7 @@ class ClusteringNode(LearnerNode):
         if kind == "old":
             self.counters.stale += 1
             return
-        self._check_ahead(ob.key)
+        self.seq.check_ahead(ob.key, self.lock_step, "observation")
         if ob.key in self.buffer:
             self.counters.duplicate += 1
             if self.lock_step and self.awaiting_td:
@@ -205,23 +203,6 @@ class ClusteringNode(LearnerNode):
             self.buffer.pop(max(self.buffer))
             self.counters.dropped += 1
         self._process()
-
-    def _check_ahead(self, key: P.Key) -> None:
-        """Refuse a step too far ahead of the one expected: in lock-step more than the buffer
-        holds (it could only push out the step waited for), in free-running a jump of more than
-        :data:`MAX_EPISODE_JUMP` episodes."""
-        exp = self.seq.expected
-        if exp is None:
-            return
-        if self.lock_step:
-            near = (key[0] == exp[0] and key[1] < exp[1] + MAX_BUFFER) or \
-                (key[0] == exp[0] + 1 and key[1] < MAX_BUFFER)
-            if not near:
-                raise P.ProtocolError(f"observation {key} is too far ahead of the step waited for,"
-                                      f" {exp}")
-        elif key[0] - exp[0] > MAX_EPISODE_JUMP:
-            raise P.ProtocolError(f"observation {key} jumps {key[0] - exp[0]} episodes ahead of"
-                                  f" {exp} (at most {MAX_EPISODE_JUMP})")
 
     def _check_range(self, ob: P.Observation) -> P.Observation:
         """An observation more than ``out_of_range_margin`` range widths outside

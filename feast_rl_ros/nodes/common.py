@@ -276,33 +276,31 @@ class LearnerNode(Node):
         self.counters.rejected += 1
         self.warn(f"rejected: {problem}")
 
+    def _survive(self, what: str, fn: Callable[..., Any], *args: Any) -> Any:
+        """``fn(*args)``, such that nothing it raises kills the node: a protocol problem is a
+        counted refusal, any other failure is counted ``errors`` and logged (throttled)."""
+        try:
+            return fn(*args)
+        except ProtocolError as exc:
+            self.reject(exc)
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except Exception as exc:
+            self.counters.errors += 1
+            self.warn(f"{what}: {type(exc).__name__}: {str(exc)[:160]} (the node goes on)")
+        return None
+
     def _guarded(self, topic: str, cb: Callable[..., Any]) -> Callable[..., Any]:
-        """``cb`` such that no message can kill the node: a protocol problem is a counted
-        refusal, any other failure on a message is counted ``errors`` and logged, and the node
-        goes on.  Keeps ``cb``'s arity (rclpy passes MessageInfo to two-argument callbacks)."""
+        """``cb`` under :meth:`_survive`, keeping its arity (rclpy passes MessageInfo to
+        two-argument callbacks)."""
         import inspect
 
-        def run_cb(*args: Any) -> Any:
-            try:
-                return cb(*args)
-            except ProtocolError as exc:
-                self.reject(exc)
-            except (KeyboardInterrupt, SystemExit):
-                raise
-            except Exception as exc:
-                self.counters.errors += 1
-                self.warn(f"refused a message on '{topic}': {type(exc).__name__}:"
-                          f" {str(exc)[:160]} (the node goes on)")
-            return None
-
+        what = f"refused a message on '{topic}'"
         try:
             inspect.signature(cb).bind(object(), object())
-            two = True
         except TypeError:
-            two = False
-        if two:
-            return lambda msg, info: run_cb(msg, info)
-        return lambda msg: run_cb(msg)
+            return lambda msg: self._survive(what, cb, msg)
+        return lambda msg, info: self._survive(what, cb, msg, info)
 
     # -- topics ------------------------------------------------------------------------------
     def create_publisher(self, *args: Any, **kwargs: Any) -> Any:
@@ -315,20 +313,10 @@ class LearnerNode(Node):
 
     def create_timer(self, period: float, callback: Callable[[], Any], *args: Any, **kwargs: Any
                      ) -> Any:
-        """As Node's, with the callback guarded: an error in a timer is counted ``errors`` and
-        logged (throttled), and the node goes on."""
-        def tick() -> Any:
-            try:
-                return callback()
-            except (KeyboardInterrupt, SystemExit):
-                raise
-            except Exception as exc:
-                self.counters.errors += 1
-                self.warn(f"error in {getattr(callback, '__name__', 'a timer')}:"
-                          f" {type(exc).__name__}: {str(exc)[:160]} (the node goes on)")
-            return None
-
-        return super().create_timer(period, tick, *args, **kwargs)
+        """As Node's, with the callback under :meth:`_survive`: an error in a timer is counted
+        ``errors`` and logged (throttled), and the node goes on."""
+        what = f"error in {getattr(callback, '__name__', 'a timer')}"
+        return super().create_timer(period, lambda: self._survive(what, callback), *args, **kwargs)
 
     def create_subscription(self, msg_type: Any, topic: str, callback: Callable[..., Any],
                             *args: Any, **kwargs: Any) -> Any:

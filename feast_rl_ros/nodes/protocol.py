@@ -48,6 +48,10 @@ RUN_ID_LIMIT = 10**9
 """Run ids are integers in [1, RUN_ID_LIMIT): exact in every message type, readable in an echo."""
 KEY_LIMIT = 10**9
 """Episode and step numbers must be below this (a bigger one is a forged or broken message)."""
+MAX_BUFFER = 64
+"""Steps a receiver holds ahead of the one it waits for (lock-step)."""
+MAX_EPISODE_JUMP = 10
+"""Episodes a later step may skip (free-running): a bigger jump is a forged or broken message."""
 MAX_GROUPS = 64
 MAX_ACTIONS = 100_000
 MAX_OBS_DIM = 100_000
@@ -369,3 +373,20 @@ class Sequencer:
     def advance(self, key: Key, ended: bool) -> None:
         self.last = key
         self.last_ended = ended
+
+    def check_ahead(self, key: Key, lock_step: bool, what: str) -> None:
+        """Refuse (:class:`ProtocolError`) a step too far ahead of the one expected: in lock-step
+        more than a receiver's buffer holds (:data:`MAX_BUFFER`; it could only push out the step
+        waited for), in free-running a jump of more than :data:`MAX_EPISODE_JUMP` episodes
+        (following it would advance the schedules for nothing)."""
+        exp = self.expected
+        if exp is None:
+            return
+        if lock_step:
+            near = (key[0] == exp[0] and key[1] < exp[1] + MAX_BUFFER) or \
+                (key[0] == exp[0] + 1 and key[1] < MAX_BUFFER)
+            if not near:
+                raise ProtocolError(f"{what} {key} is too far ahead of the step waited for, {exp}")
+        elif key[0] - exp[0] > MAX_EPISODE_JUMP:
+            raise ProtocolError(f"{what} {key} jumps {key[0] - exp[0]} episodes ahead of {exp}"
+                                f" (at most {MAX_EPISODE_JUMP})")

@@ -128,3 +128,17 @@ def test_sequencer_sees_a_restarted_environment():
     s.advance((7, 4), False)
     assert s.restarted((0, 0)) and s.restarted((7, 0)) and s.restarted((3, 0))
     assert not s.restarted((7, 3)) and not s.restarted((8, 0)) and not s.restarted((7, 4))
+
+
+def test_steps_too_far_ahead_are_refused():
+    s = P.Sequencer()
+    s.check_ahead((10**6, 0), True, "observation")  # nothing taken yet: anything starts
+    s.advance((3, 5), False)
+    s.check_ahead((3, 5 + P.MAX_BUFFER), True, "observation")  # within what a buffer holds
+    s.check_ahead((4, P.MAX_BUFFER - 1), True, "observation")
+    for key in ((3, 6 + P.MAX_BUFFER), (5, 0), (10**6, 1)):
+        with pytest.raises(P.ProtocolError, match="too far ahead of the step waited for, \\(3, 6\\)"):
+            s.check_ahead(key, True, "observation")
+    s.check_ahead((3 + P.MAX_EPISODE_JUMP, 0), False, "spike")  # free-running: jumps within bound
+    with pytest.raises(P.ProtocolError, match="jumps 11 episodes"):
+        s.check_ahead((3 + P.MAX_EPISODE_JUMP + 1, 0), False, "spike")

@@ -66,43 +66,35 @@ def test_without_the_guard_nothing_is_checked():
     assert not np.isfinite(ac.state.w_v).all()
 
 
-@pytest.mark.parametrize("key, value, match", [
-    ("layer0.w", np.nan, "NaN or infinity"),
-    ("layer0.theta", np.inf, "NaN or infinity"),
-    ("layer0.trace", 2.0, "outside"),
-    ("layer0.winner", 10**9, "outside"),
-])
-def test_a_clustering_checkpoint_with_bad_values_is_refused(key, value, match):
-    cs, _ = stages()
-    arrays, meta = clustering_state(cs)
-    arrays = {k: v.copy() for k, v in arrays.items()}
-    arrays[key].flat[0] = value
-    fresh, _ = stages()
-    before = copy(fresh)
-    with pytest.raises(CheckpointError, match=match):
-        restore_clustering(fresh, arrays, meta)
-    assert same(before, copy(fresh))
+KINDS = {  # what makes a stage's state, and how it is loaded back
+    "clustering": (lambda: stages()[0], clustering_state, restore_clustering),
+    "actor_critic": (lambda: stages()[1], actor_critic_state, restore_actor_critic),
+}
 
 
-@pytest.mark.parametrize("key, value, match", [
-    ("ac.prev_j", 10**9, "outside"),
-    ("ac.prev_j", -1, "outside"),
-    ("ac.w_v", np.nan, "NaN"),
-    ("ac.prev_a", 5, "action outside"),
-    ("ac.noise_pos", 10**6, "outside"),
-    ("ac.live", 10**7, "outside the hidden layer"),
-    ("ac.slot", 3, "does not match"),
-    ("ac.n_live", 10**6, "outside"),
+@pytest.mark.parametrize("kind, key, value, match", [
+    ("clustering", "layer0.w", np.nan, "NaN or infinity"),
+    ("clustering", "layer0.theta", np.inf, "NaN or infinity"),
+    ("clustering", "layer0.trace", 2.0, "outside"),
+    ("clustering", "layer0.winner", 10**9, "outside"),
+    ("actor_critic", "ac.prev_j", 10**9, "outside"),
+    ("actor_critic", "ac.prev_j", -1, "outside"),
+    ("actor_critic", "ac.w_v", np.nan, "NaN"),
+    ("actor_critic", "ac.prev_a", 5, "action outside"),
+    ("actor_critic", "ac.noise_pos", 10**6, "outside"),
+    ("actor_critic", "ac.live", 10**7, "outside the hidden layer"),
+    ("actor_critic", "ac.slot", 3, "does not match"),
+    ("actor_critic", "ac.n_live", 10**6, "outside"),
 ])
-def test_an_actor_critic_checkpoint_with_bad_indices_is_refused(key, value, match):
-    _, ac = stages()
-    arrays, meta = actor_critic_state(ac)
+def test_a_checkpoint_with_bad_values_or_indices_is_refused(kind, key, value, match):
+    make, state_of, restore = KINDS[kind]
+    arrays, meta = state_of(make())
     arrays = {k: v.copy() for k, v in arrays.items()}
     arrays[key].flat[0] = value
-    _, fresh = stages()
+    fresh = make()
     before = copy(fresh)
     with pytest.raises(CheckpointError, match=match):
-        restore_actor_critic(fresh, arrays, meta)
+        restore(fresh, arrays, meta)
     assert same(before, copy(fresh))
 
 
