@@ -329,6 +329,39 @@ def exp_td_modulation(out: Path, scale: Scale) -> str:
     return "\n\n".join(parts) + "\n"
 
 
+TAC_CHECKS = {  # (label, overrides of the TAC preset)
+    "table1": ("Table 1 (c): epsilon 1 -> 0.05 over 200 episodes", {}),
+    "epsilon_1": ("epsilon fixed at 1", {"actor_critic": {"epsilon_min": 1.0,
+                                                          "epsilon_decay_episodes": 0.0}}),
+    "epsilon_0.05": ("epsilon fixed at 0.05 from the start", {"actor_critic": {
+        "epsilon_decay_episodes": 0.0}}),
+}
+
+
+def exp_tac_check(out: Path, scale: Scale) -> str:
+    """Is the TAC baseline on Acrobot right?  The same code path as ``feast-rl train --preset
+    tac_acrobot``; with epsilon fixed at 1 it must be the random agent, step for step; and the
+    share of episodes that reach the goal, by phase, shows where its 500s come from."""
+    n, e = scale.seeds, scale.episodes
+    rnd = run_algo("acrobot", "random", scale, out).matrix()
+    rows = ["| TAC variant | goal reached: first 50 episodes | all | last 100 | mean length, last 100"
+            " |", "| --- | ---: | ---: | ---: | ---: |"]
+    same = None
+    for name, (label, ov) in TAC_CHECKS.items():
+        tag = "acrobot_tac" if name == "table1" else f"acrobot_tac_{name}"
+        m = run_algo("acrobot", "tac", scale, out, overrides=ov, tag=f"{tag}_{n}x{e}").matrix()
+        if name == "epsilon_1":
+            same = bool(np.array_equal(m, rnd))
+        goal = m < 500
+        rows.append(f"| {label} | {goal[:, :50].mean():.1%} | {goal.mean():.1%} |"
+                    f" {goal[:, -100:].mean():.1%} | {m[:, -100:].mean():.1f} |")
+    rows.append(f"| the random agent | {(rnd[:, :50] < 500).mean():.1%} | {(rnd < 500).mean():.1%} |"
+                f" {(rnd[:, -100:] < 500).mean():.1%} | {rnd[:, -100:].mean():.1f} |")
+    return (f"{n} runs x {e} episodes of Acrobot-v1, seeds 0-{n - 1}.  TAC with epsilon fixed at 1"
+            f" {'equals' if same else 'DIFFERS FROM'} the random agent episode for episode (the same"
+            " draws: a sanity check of the baseline, also a test).\n\n" + "\n".join(rows) + "\n")
+
+
 def exp_toy(out: Path, scale: Scale) -> str:
     import matplotlib
 
@@ -401,6 +434,7 @@ EXPERIMENTS: dict[str, Callable[[Path, Scale], str]] = {
     "ablation_acrobot": lambda out, s: exp_ablation("acrobot", out, s),
     "td_modulation": exp_td_modulation,
     "td_readings": lambda out, s: _td_readings(out, s),
+    "tac_check": exp_tac_check,
     "toy": exp_toy,
     "compute": exp_compute,
 }
