@@ -3,7 +3,9 @@
 
 The three nodes (node names = executable names) read the preset
 ``share/feast_rl_ros/config/<preset>.yaml`` or ``params_file``; ``seed`` overrides every node's
-seed, and a ``namespace`` runs several agents side by side (all topics are relative).
+seed, a ``namespace`` runs several agents side by side (all topics are relative, and the presets'
+``/**/node`` sections apply in any namespace), and all three get one ``run_id`` (drawn when the
+launch file is loaded, or given): only this run's messages drive it.
 """
 
 from __future__ import annotations
@@ -23,11 +25,15 @@ def preset_launch_description(preset: str) -> LaunchDescription:
     """``env_bridge``, ``clustering`` and ``actor_critic`` with the parameter file of ``preset``."""
     default_params = PathJoinSubstitution([FindPackageShare("feast_rl_ros"), "config", preset + ".yaml"])
     params_file = LaunchConfiguration("params_file")
+    import random
+
     seed = ParameterValue(LaunchConfiguration("seed"), value_type=int)
+    run_id = ParameterValue(LaunchConfiguration("run_id"), value_type=int)
     nodes = [
         Node(package="feast_rl_ros", executable=name, name=name,
              namespace=LaunchConfiguration("namespace"),
-             parameters=[params_file, {"seed": seed}], output="screen", emulate_tty=True)
+             parameters=[params_file, {"seed": seed, "run_id": run_id}], output="screen",
+             emulate_tty=True)
         for name in NODES
     ]
     return LaunchDescription([
@@ -35,5 +41,7 @@ def preset_launch_description(preset: str) -> LaunchDescription:
                               description="ROS parameter file with env_bridge/clustering/actor_critic"),
         DeclareLaunchArgument("seed", default_value="0", description="seed of every node"),
         DeclareLaunchArgument("namespace", default_value="", description="namespace of the three nodes"),
+        DeclareLaunchArgument("run_id", default_value=str(random.SystemRandom().randrange(1, 10**9)),
+                              description="the run id of all three nodes (default: drawn now)"),
         *nodes,
     ])

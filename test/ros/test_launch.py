@@ -57,6 +57,11 @@ def test_launch_file(preset, fake_launch):
     default = next(e for e in entities if e.args and e.args[0] == "params_file").kwargs["default_value"]
     assert default.args[0][1:] == ["config", f"{preset}.yaml"]
     assert (ROOT / "config" / f"{preset}.yaml").is_file()
+    # one run id for the three nodes, drawn when the file is loaded
+    run_ids = {id(n.kwargs["parameters"][1]["run_id"]) for n in nodes}
+    assert len(run_ids) == 1
+    arg = next(e for e in entities if e.args and e.args[0] == "run_id")
+    assert 1 <= int(arg.kwargs["default_value"]) < 10**9
 
 
 def test_every_executable_is_installed():
