@@ -49,3 +49,14 @@ def test_events_executor_equal_train(tmp_path):
     ros = _pipeline(tmp_path, "cart_pole", 10, 8, "--executor", "events")
     ref = train(load_preset("cart_pole").with_seed(8), 10, 1).lengths[0]
     assert ros == ref
+
+
+def test_seed_and_set_win_over_a_wildcard_section_that_comes_first(tmp_path):
+    """A robot-style file with ``/**`` first: ``--seed 3`` and ``--set`` still reach every node
+    (they used to be ignored: seed 3 ran seed 0's episodes while the header said seed 3)."""
+    f = tmp_path / "wild_first.yaml"
+    f.write_text("/**:\n  ros__parameters:\n    seed: 0\n    diagnostics_period: 1.0\n"
+                 + (ROOT / "config" / "cart_pole.yaml").read_text())
+    ros = _pipeline(tmp_path, str(f), 10, 3, "--set", "clustering.eta=2e-3")
+    ref = train(load_preset("cart_pole", {"clustering": {"eta": 2e-3}}).with_seed(3), 10, 1).lengths[0]
+    assert ros == ref
