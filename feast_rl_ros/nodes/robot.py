@@ -80,6 +80,7 @@ class RobotSource:
         except (KeyError, ValueError) as exc:
             raise ValueError(f"action_adapter / neutral_action: {exc}") from None
         self.n_actions = [int(n) for n in self.action_adapter.n_actions]
+        self._commands: dict[tuple[int, ...], Any] = {}
         self.reward_options = {k: v for k, v in s.reward_spec().items() if k != "adapter"}
         self.reward_adapter: Any = None
         if s.reward_spec().get("adapter"):
@@ -442,7 +443,10 @@ class RobotSource:
             n.counters.late += 1
             if key[0] != n.episode or n.prev_ended:
                 return  # an action of an episode that is over: the robot stays neutral
-        self.cmd_pub.publish(self.action_adapter(np.asarray(acts, dtype=np.int64)))
+        cmd = self._commands.get(tuple(acts))
+        if cmd is None:  # each action's message is built once (it never changes)
+            cmd = self._commands[tuple(acts)] = self.action_adapter(np.asarray(acts, dtype=np.int64))
+        self.cmd_pub.publish(cmd)
         self.last_action_time = self._now()
         self.watchdog_fired = False
         stamps = self.step_stamps.pop(key, None)
