@@ -115,6 +115,9 @@ def latency_at(rate: float, seconds: float, warmup: float, tmp: Path,
     return {"rate_hz": rate, "executor": executor, "seconds": seconds, "steps": steps,
             "steps_per_s": steps / seconds,
             "latency_p50_ms": num(end, "latency_p50_ms"), "latency_p99_ms": num(end, "latency_p99_ms"),
+            "in_p50_ms": num(end, "latency_in_p50_ms"), "in_p99_ms": num(end, "latency_in_p99_ms"),
+            "loop_p50_ms": num(end, "latency_loop_p50_ms"),
+            "loop_p99_ms": num(end, "latency_loop_p99_ms"),
             "late_share": num(end, "late_share"), "control_period_ms": num(end, "control_period_ms"),
             "lost": num(end, "lost") - num(start, "lost"),
             "no_fresh": num(end, "no_fresh") - num(start, "no_fresh"),
@@ -163,11 +166,12 @@ def main() -> int:
     print(f"sensor -> command latency, free-running, one step per sensor message (load average"
           f" {load:.1f} at the start, {len(os.sched_getaffinity(0))} cores):")
     print(f"{'rate':>7} {'period':>7} {'steps/s':>8} {'p50 ms':>7} {'p99 ms':>7} {'late':>6}"
-          f" {'lost':>6} {'no_fresh':>8}")
+          f" {'lost':>6}   sensor->bridge p50/p99   learners' loop p50/p99")
     for r in rows:
         print(f"{r['rate_hz']:>5.0f}Hz {r['control_period_ms']:>6.2f} {r['steps_per_s']:>8.1f}"
               f" {r['latency_p50_ms']:>7.2f} {r['latency_p99_ms']:>7.2f} {r['late_share']:>6.1%}"
-              f" {r['lost']:>6.0f} {r['no_fresh']:>8.0f}")
+              f" {r['lost']:>6.0f}   {r['in_p50_ms']:>9.2f} / {r['in_p99_ms']:<9.2f}"
+              f" {r['loop_p50_ms']:>9.2f} / {r['loop_p99_ms']:.2f}")
     result: dict[str, Any] = {"latency": rows, "load_average": load}
     if not args.skip_learning:
         lr = learning(args.episodes, tmp)

@@ -31,6 +31,7 @@
   ros__parameters:
     executor: events               # the learners: rclpy's faster executor (env_bridge cannot: it
                                    # needs each sensor message's MessageInfo)
+    state_period: 10.0             # layer state and markers: milliseconds of work, rarely
     n_neurons: [100]
     obs_low: [-2.4, -0.75, -0.2095, -0.75]   # by dimension, in the order above
     obs_high: [2.4, 0.75, 0.2095, 0.75]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import array
 import dataclasses
+import gc
 import itertools
 import math
 import re
@@ -497,6 +498,8 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
             return _fatal(text)
         executor = make_executor(node.settings.executor)
         executor.add_node(node)
+        gc.collect()
+        gc.freeze()  # the start-up objects: later collections need not walk them (latency)
         while not stop.is_set() and rclpy.ok() and not node.finished:
             executor.spin_once(timeout_sec=0.1)
         # before saving, handle what has arrived or is due (e.g. the TD error of the last step)

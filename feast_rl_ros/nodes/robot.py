@@ -99,7 +99,9 @@ class RobotSource:
         self.obs_stamp_ns = 0          # source time of the newest sensor message
         self.episode_start_ns = 0      # that of the observation the current episode started at
         self.step_stamps: dict[P.Key, tuple[int, int]] = {}  # step -> (sensor ns, tick ns)
-        self.latency_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
+        self.latency_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)    # sensor -> command
+        self.latency_in_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)  # sensor -> this node
+        self.latency_loop_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)  # learners' round trip
         self.late_flags: deque[bool] = deque(maxlen=LATENCY_WINDOW)  # command after its period
         self.period = 1.0 / s.rate_hz if s.rate_hz > 0 else 0.0  # else: the sensor's, measured
         self._intervals: deque[float] = deque(maxlen=200)
@@ -129,7 +131,10 @@ class RobotSource:
             self.reset_pub = node.create_publisher(Empty, s.reset_topic, LOOP_QOS)
             self._empty = Empty
         self.reset_client: Any = None
-        node.create_timer(0.5, self._check_graph, clock=node.steady)
+        # the graph: every 0.5 s until every configured topic is resolved, then every 10 s (a
+        # graph query costs the executor milliseconds: at 200 Hz it would show in the latency)
+        self._graph_timer = node.create_timer(0.5, self._check_graph, clock=node.steady)
+        self._graph_slow = False
         node.create_timer(min(0.1, s.action_timeout / 4), self._watchdog)
         if s.rate_hz > 0:
             node.create_timer(1.0 / s.rate_hz, self._step)
@@ -251,6 +256,13 @@ class RobotSource:
         self._check(s.action_topic, self.action_adapter.type_name, "action topic", subscribers=True)
         if s.reset_service and self.reset_client is None:
             self._find_reset_service()
+        settled = self.wired() is None and not self.problems and (
+            not s.reset_service or self.reset_client is not None)
+        if settled != self._graph_slow:  # slow down once all is well, speed up on a problem
+            self._graph_slow = settled
+            self.node.destroy_timer(self._graph_timer)
+            self._graph_timer = self.node.create_timer(10.0 if settled else 0.5, self._check_graph,
+                                                       clock=self.node.steady)
 
     def _event_qos(self, topic: str) -> Any:
         """QoS for an event topic: reliable, depth 10, when every publisher is reliable (a
@@ -453,6 +465,8 @@ class RobotSource:
         if stamps is not None:
             now = time.time_ns()
             self.latency_ms.append((now - stamps[0]) / 1e6)
+            self.latency_in_ms.append((stamps[1] - stamps[0]) / 1e6)
+            self.latency_loop_ms.append((now - stamps[1]) / 1e6)
             if self.period > 0:
                 self.late_flags.append((now - stamps[1]) / 1e9 > self.period)
 
@@ -480,10 +494,12 @@ class RobotSource:
                    " actor_critic running?)", period=10.0)
 
     def status(self, level: int, msg: str, extra: dict[str, Any]) -> tuple[int, str]:
-        lat = np.asarray(self.latency_ms) if self.latency_ms else np.zeros(1)
-        extra.update(latency_p50_ms=float(np.percentile(lat, 50)),
-                     latency_p99_ms=float(np.percentile(lat, 99)),
-                     late_share=float(np.mean(self.late_flags)) if self.late_flags else 0.0,
+        for name, window in (("latency", self.latency_ms), ("latency_in", self.latency_in_ms),
+                             ("latency_loop", self.latency_loop_ms)):
+            lat = np.asarray(window) if window else np.zeros(1)
+            extra[f"{name}_p50_ms"] = float(np.percentile(lat, 50))
+            extra[f"{name}_p99_ms"] = float(np.percentile(lat, 99))
+        extra.update(late_share=float(np.mean(self.late_flags)) if self.late_flags else 0.0,
                      control_period_ms=self.period * 1e3, watchdog=self.watchdog_fired)
         for key, text in self.problems.items():
             extra[f"problem: {key}"] = text
