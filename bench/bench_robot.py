@@ -47,10 +47,21 @@ def env_for(domain: int, log_dir: Path) -> dict[str, str]:
 
 
 def robot(rate: float, env: dict[str, str], log: Path) -> subprocess.Popen:
+    from feast_rl_ros.pipeline import die_with_parent
+
     return subprocess.Popen([sys.executable, str(ROOT / "test" / "system" / "pole_robot.py"),
                              "--rate", str(rate), "--limit", str(10**6)], env=env,
                             stdout=open(log, "w"), stderr=subprocess.STDOUT,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=die_with_parent)
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far (Linux ``/proc``; 0 elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def latency_at(rate: float, seconds: float, warmup: float, tmp: Path,
@@ -59,7 +70,7 @@ def latency_at(rate: float, seconds: float, warmup: float, tmp: Path,
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from feast_rl_ros.pipeline import stop_processes
+    from feast_rl_ros.pipeline import die_with_parent, stop_processes
 
     domain = random.randint(1, 232)
     env = env_for(domain, tmp / f"log{rate:g}")
@@ -70,7 +81,7 @@ def latency_at(rate: float, seconds: float, warmup: float, tmp: Path,
              "--params-file", str(PRESET), "-p", "diagnostics_period:=0.5", "-p",
              f"executor:={executor if n != 'env_bridge' else 'single_threaded'}"], env=env, cwd=ROOT,
             stdout=open(tmp / f"{n}{rate:g}.log", "w"), stderr=subprocess.STDOUT,  # noqa: SIM115
-            start_new_session=True)
+            start_new_session=True, preexec_fn=die_with_parent)
     os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain, args=[])
@@ -100,8 +111,10 @@ def latency_at(rate: float, seconds: float, warmup: float, tmp: Path,
             ex.spin_once(timeout_sec=0.05)
         spin(time.monotonic() + warmup)
         start = dict(last[bridge])
+        cpu0 = {k: cpu_seconds(p.pid) for k, p in procs.items()} | {"bench": time.process_time()}
         spin(time.monotonic() + seconds)
         end = dict(last[bridge])
+        cpu1 = {k: cpu_seconds(p.pid) for k, p in procs.items()} | {"bench": time.process_time()}
     finally:
         ex.shutdown()
         node.destroy_node()
@@ -121,7 +134,8 @@ def latency_at(rate: float, seconds: float, warmup: float, tmp: Path,
             "late_share": num(end, "late_share"), "control_period_ms": num(end, "control_period_ms"),
             "lost": num(end, "lost") - num(start, "lost"),
             "no_fresh": num(end, "no_fresh") - num(start, "no_fresh"),
-            "episodes": num(end, "episodes") - num(start, "episodes")}
+            "episodes": num(end, "episodes") - num(start, "episodes"),
+            "cpu_share": {k: round((cpu1[k] - cpu0[k]) / seconds, 3) for k in cpu0}}
 
 
 def learning(episodes: int, tmp: Path) -> dict[str, Any]:
@@ -172,6 +186,9 @@ def main() -> int:
               f" {r['latency_p50_ms']:>7.2f} {r['latency_p99_ms']:>7.2f} {r['late_share']:>6.1%}"
               f" {r['lost']:>6.0f}   {r['in_p50_ms']:>9.2f} / {r['in_p99_ms']:<9.2f}"
               f" {r['loop_p50_ms']:>9.2f} / {r['loop_p99_ms']:.2f}")
+    print("CPU per process (share of one core): " + "; ".join(
+        f"{r['rate_hz']:.0f} Hz " + ", ".join(f"{k} {v:.0%}" for k, v in r["cpu_share"].items())
+        for r in rows))
     result: dict[str, Any] = {"latency": rows, "load_average": load}
     if not args.skip_learning:
         lr = learning(args.episodes, tmp)

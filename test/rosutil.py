@@ -48,11 +48,12 @@ def wait_for(cond: Callable[[], bool], timeout: float, spin: Callable[[], None] 
 
 def node_proc(name: str, env: dict[str, str], params_file: Path, params: dict[str, object],
               log: Path) -> subprocess.Popen:
-    from feast_rl_ros.pipeline import node_command
+    from feast_rl_ros.pipeline import die_with_parent, node_command
 
     fh = open(log, "w")  # noqa: SIM115 - closed by the process owner via stop()
     return subprocess.Popen(node_command(name, params_file, params), env=env, stdout=fh,
-                            stderr=subprocess.STDOUT, cwd=ROOT, start_new_session=True)
+                            stderr=subprocess.STDOUT, cwd=ROOT, start_new_session=True,
+                            preexec_fn=die_with_parent)
 
 
 def stop(procs: list[subprocess.Popen], timeout: float = 15.0) -> list[int]:

@@ -15,6 +15,7 @@ pytest.importorskip("rclpy")
 from rcl_interfaces.srv import GetParameters
 
 from feast_rl_ros.config import load_preset, set_overrides
+from feast_rl_ros.pipeline import die_with_parent
 from test.rosutil import ROOT, ros_env, stop
 
 pytestmark = pytest.mark.ros
@@ -33,7 +34,7 @@ def start(ros, tmp_path, args: list[str], name: str = "clustering") -> subproces
     log = open(tmp_path / f"{name}.log", "w")  # noqa: SIM115 - closed with the process
     return subprocess.Popen([sys.executable, "-m", f"feast_rl_ros.nodes.{name}", "--ros-args",
                              *args], env=env, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=die_with_parent)
 
 
 @pytest.mark.parametrize("wildcard_first", [True, False])

@@ -22,7 +22,7 @@ from std_msgs.msg import Float64MultiArray
 
 from feast_rl_ros.core.checkpoint import load_arrays, load_with_fallback
 from feast_rl_ros.nodes.common import EPISODE_QOS
-from feast_rl_ros.pipeline import node_command
+from feast_rl_ros.pipeline import die_with_parent, node_command
 from test.rosutil import ROOT, alive, domain_node_pids, ros_env, session_pids, stop, wait_for
 
 pytestmark = pytest.mark.ros
@@ -111,7 +111,7 @@ class Nodes:
             with open(self.logs[n], "w") as log:
                 self.procs[n] = subprocess.Popen(cmd, env=self.env, stdout=log,
                                                  stderr=subprocess.STDOUT, cwd=ROOT,
-                                                 start_new_session=True)
+                                                 start_new_session=True, preexec_fn=die_with_parent)
 
     def log(self, name: str) -> str:
         return self.logs[name].read_text()
@@ -317,7 +317,7 @@ def _pipeline(ros, tmp_path) -> tuple[subprocess.Popen, list[int], Path]:
     w = Watch(ros)
     with open(tmp_path / "pipeline.err", "w") as err:
         p = subprocess.Popen(cmd, env=ros_env(tmp_path, 0), cwd=ROOT, stdout=subprocess.DEVNULL,
-                             stderr=err)
+                             stderr=err, preexec_fn=die_with_parent)
     try:
         w.wait(lambda: len(w.episodes) >= 1 or p.poll() is not None, 60, "one episode")
         assert p.poll() is None, (tmp_path / "pipeline.err").read_text()

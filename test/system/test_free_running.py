@@ -11,7 +11,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from feast_rl_ros.pipeline import Pipeline
+from feast_rl_ros.pipeline import Pipeline, die_with_parent
 from test.rosutil import ROOT, domain_id, ros_env
 
 pytestmark = pytest.mark.ros
@@ -64,7 +64,8 @@ def test_fake_robot_learns_to_reach_the_goal(tmp_path, monkeypatch):
     params.write_text(ROBOT_PARAMS)
     pipe, d = _pipeline(tmp_path, params, 60, monkeypatch)
     robot = subprocess.Popen([sys.executable, str(ROOT / "test" / "system" / "fake_robot.py"), "5"],
-                             env=ros_env(tmp_path, d), start_new_session=True)
+                             env=ros_env(tmp_path, d), start_new_session=True,
+                             preexec_fn=die_with_parent)
     try:
         run = pipe.run()
     finally:

@@ -13,6 +13,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
+from feast_rl_ros.pipeline import die_with_parent
 from test.rosutil import ROOT, domain_id, domain_node_pids, ros_env
 
 pytestmark = pytest.mark.ros
@@ -23,7 +24,7 @@ def test_ctrl_c_stops_every_node(tmp_path):
     out = tmp_path / "run"
     p = subprocess.Popen([sys.executable, "-m", "feast_rl_ros.cli", "pipeline", "--episodes", "100000",
                           "--out", str(out), "--domain-id", str(d)], env=ros_env(tmp_path, 0),
-                         cwd=ROOT, stderr=subprocess.PIPE, text=True)
+                         cwd=ROOT, stderr=subprocess.PIPE, text=True, preexec_fn=die_with_parent)
     deadline = time.monotonic() + 60
     seen = []
     assert p.stderr is not None

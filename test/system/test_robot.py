@@ -21,7 +21,7 @@ from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import Log
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from feast_rl_ros.pipeline import Pipeline
+from feast_rl_ros.pipeline import Pipeline, die_with_parent
 from test.rosutil import ROOT, node_proc, ros_env, stop
 
 pytestmark = pytest.mark.ros
@@ -52,7 +52,8 @@ class Robot:
         # 20 Hz: a control period of 50 ms, room for a loaded 2-core machine
         self.p = subprocess.Popen([sys.executable, str(ROOT / "test" / "system" / "pole_robot.py"),
                                    "--rate", "20", *args], env=ros_env(tmp_path, domain), stdout=self.fh,
-                                  stderr=subprocess.STDOUT, start_new_session=True)
+                                  stderr=subprocess.STDOUT, start_new_session=True,
+                                  preexec_fn=die_with_parent)
 
     def stop(self) -> str:
         self.p.send_signal(signal.SIGINT)
@@ -184,7 +185,8 @@ def test_neutral_command_on_a_stalled_learner_and_on_sigterm(ros, tmp_path):
         [sys.executable, "-m", f"feast_rl_ros.nodes.{n}", "--ros-args", "-r", f"__ns:=/{NS}",
          "--params-file", str(params), "-p", "diagnostics_period:=0.2", *run_id], env=env,
         stdout=open(tmp_path / f"{n}.log", "w"), stderr=subprocess.STDOUT, cwd=ROOT,  # noqa: SIM115
-        start_new_session=True) for n in ("env_bridge", "clustering", "actor_critic")}
+        start_new_session=True, preexec_fn=die_with_parent)
+        for n in ("env_bridge", "clustering", "actor_critic")}
     try:
         ros.wait(lambda: sum(not CommandWatch.zero(m) for m in watch.got) > 30, 60,
                  what="the learner driving the robot")
@@ -204,7 +206,7 @@ def test_neutral_command_on_a_stalled_learner_and_on_sigterm(ros, tmp_path):
             [sys.executable, "-m", "feast_rl_ros.nodes.env_bridge", "--ros-args", "-r",
              f"__ns:=/{NS}", "--params-file", str(params), *run_id], env=env, cwd=ROOT,
             stdout=open(tmp_path / "env_bridge2.log", "w"), stderr=subprocess.STDOUT,  # noqa: SIM115
-            start_new_session=True)
+            start_new_session=True, preexec_fn=die_with_parent)
         ros.wait(lambda: sum(not CommandWatch.zero(m) for m in watch.got[n:]) > 10, 60,
                  what="a new bridge driving the robot")
         procs["env_bridge"].send_signal(signal.SIGTERM)
@@ -247,7 +249,7 @@ def test_wiring_mistakes_are_one_clear_line(ros, tmp_path, bridge, fragment):
                              "-r", f"__ns:=/{NS}", "--params-file", str(params), "-p",
                              "diagnostics_period:=0.2"], env=ros_env(tmp_path, domain), cwd=ROOT,
                             stdout=open(tmp_path / "bridge.log", "w"),  # noqa: SIM115
-                            stderr=subprocess.STDOUT, start_new_session=True)
+                            stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=die_with_parent)
     try:
         ros.wait(lambda: any(fragment in x for x in lines), 30, what=f"the line {fragment!r}")
         assert sum(fragment in x for x in lines) == 1  # once, not every check

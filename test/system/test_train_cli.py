@@ -12,12 +12,13 @@ import time
 import pytest
 
 from feast_rl_ros.experiments.store import read_csv
+from feast_rl_ros.pipeline import die_with_parent
 
 
 def feast(*args: str, **kw) -> subprocess.Popen:
     kw.setdefault("stderr", subprocess.PIPE)
     return subprocess.Popen([sys.executable, "-m", "feast_rl_ros.cli", *args], stdout=subprocess.PIPE,
-                            text=True, **kw)
+                            text=True, preexec_fn=die_with_parent, **kw)
 
 
 def episodes_shown(log) -> int:

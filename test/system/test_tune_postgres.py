@@ -16,6 +16,8 @@ import pytest
 optuna = pytest.importorskip("optuna")
 pytest.importorskip("psycopg2")
 
+from feast_rl_ros.pipeline import die_with_parent  # noqa: E402
+
 
 def _pg_bin() -> Path | None:
     found = sorted(glob.glob("/usr/lib/postgresql/*/bin/initdb"))
@@ -66,7 +68,8 @@ def test_two_workers_share_one_study(postgres, tmp_path):
            "--episodes", "20", "--seeds", "1", "--storage", postgres, "--study", "shared",
            "--no-progress"]
     procs = [subprocess.Popen([*cmd, "--out", str(tmp_path / f"w{i}")], stdout=subprocess.PIPE,
-                              stderr=subprocess.STDOUT, text=True) for i in range(2)]
+                              stderr=subprocess.STDOUT, text=True, preexec_fn=die_with_parent)
+             for i in range(2)]
     deadline = time.monotonic() + 240
     outputs = []
     for p in procs:
