@@ -32,6 +32,7 @@ class Diag:
     def __init__(self, ros) -> None:
         self.last: dict[str, dict[str, str]] = {}
         self.first: dict[str, dict[str, str]] = {}
+        self.count: dict[str, int] = {}
         ros.node("diag_watch").create_subscription(DiagnosticArray, "/diagnostics", self._on, 50)
 
     def _on(self, msg: DiagnosticArray) -> None:
@@ -39,6 +40,7 @@ class Diag:
             values = {kv.key: kv.value for kv in st.values}
             self.first.setdefault(st.hardware_id, values)
             self.last[st.hardware_id] = values
+            self.count[st.hardware_id] = self.count.get(st.hardware_id, 0) + 1
 
     def get(self, node: str, key: str) -> float:
         return float(self.last.get(node, {}).get(key, -1))
@@ -66,6 +68,9 @@ def test_a_stray_message_mid_run_is_refused_and_the_run_goes_on(ros, tmp_path):
         now = diag.get("/env_bridge", "episodes")
         ros.wait(lambda: diag.get("/env_bridge", "episodes") >= now + 3, 60,
                  what="3 more episodes after the stray messages")
+        seen = {n: diag.count.get(n, 0) for n in ("/clustering", "/actor_critic")}
+        ros.wait(lambda: all(diag.count.get(n, 0) > c for n, c in seen.items()), 30,
+                 what="a diagnostics message from both learners after the stray messages")
         assert diag.get("/clustering", "restarts") == 0 and diag.get("/actor_critic", "restarts") == 0
     finally:
         codes = stop(procs)
