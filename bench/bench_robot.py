@@ -11,11 +11,13 @@ step per ``joint_states`` message, the agent in the namespace ``agent``).
   control period (the sensor's interval) after its step began; both from its ``/diagnostics``.
   Also the sensor messages the bridge never got (``lost``) and the control periods without a new
   observation (``no_fresh``);
-* **learning** (``--episodes`` at 50 Hz, ``--skip-learning`` to leave it out): the mean episode
-  length of the first and the last 50 episodes, as the robot ends them (its reward at 0 and its
-  ``episode_done``); the claim checked is last 50 >= 1.5 x first 50.
+* **learning** (``--runs`` runs of ``--episodes`` at 50 Hz, ``--skip-learning`` to leave it
+  out): the mean episode length of the first and the last 50 episodes, as the robot ends them
+  (its reward at 0 and its ``episode_done``, its time limit 500 steps), per run and over the
+  runs; the claim checked, on the mean over the runs, is last 50 >= 1.5 x first 50.  Also the
+  CPU time of each process over the latency window (share of one core).
 
-    python bench/bench_robot.py [--rates 50 200 500] [--seconds 20] [--episodes 300]
+    python bench/bench_robot.py [--rates 50 200 500] [--seconds 20] [--episodes 300] [--runs 3]
                                 [--out results/bench_robot.json]
 """
 
@@ -46,11 +48,12 @@ def env_for(domain: int, log_dir: Path) -> dict[str, str]:
     return node_env(domain, log_dir, localhost=True)
 
 
-def robot(rate: float, env: dict[str, str], log: Path) -> subprocess.Popen:
+def robot(rate: float, env: dict[str, str], log: Path, seed: int = 0,
+          limit: int = 10**6) -> subprocess.Popen:
     from feast_rl_ros.pipeline import die_with_parent
 
     return subprocess.Popen([sys.executable, str(ROOT / "test" / "system" / "pole_robot.py"),
-                             "--rate", str(rate), "--limit", str(10**6)], env=env,
+                             "--rate", str(rate), "--limit", str(limit), "--seed", str(seed)], env=env,
                             stdout=open(log, "w"), stderr=subprocess.STDOUT,
                             start_new_session=True, preexec_fn=die_with_parent)
 
@@ -138,25 +141,25 @@ def latency_at(rate: float, seconds: float, warmup: float, tmp: Path,
             "cpu_share": {k: round((cpu1[k] - cpu0[k]) / seconds, 3) for k in cpu0}}
 
 
-def learning(episodes: int, tmp: Path) -> dict[str, Any]:
-    """``episodes`` robot episodes at 50 Hz through feast-rl pipeline's Pipeline."""
+def learning(episodes: int, seed: int, tmp: Path) -> dict[str, Any]:
+    """``episodes`` robot episodes at 50 Hz through feast-rl pipeline's Pipeline: the learner's
+    seed and the robot's (its initial states) are both ``seed``."""
     from feast_rl_ros.pipeline import Pipeline
 
     domain = random.randint(1, 232)
-    env = env_for(domain, tmp / "learn_log")
+    env = env_for(domain, tmp / f"learn_log{seed}")
     os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
-    bot = robot(50.0, env, tmp / "robot_learn.log")
+    bot = robot(50.0, env, tmp / f"robot_learn{seed}.log", seed, limit=500)
     t0 = time.monotonic()
     try:
-        run = Pipeline(PRESET, episodes, 0, domain, log_dir=tmp / "learn_log", log=lambda _: None,
-                       namespace=NS, stall_timeout=120).run()
+        run = Pipeline(PRESET, episodes, seed, domain, log_dir=tmp / f"learn_log{seed}",
+                       log=lambda _: None, namespace=NS, stall_timeout=120).run()
     finally:
         bot.send_signal(signal.SIGINT)
         bot.wait(20)
     first, last = run.lengths[:50], run.lengths[-50:]
-    mf, ml = sum(first) / len(first), sum(last) / len(last)
-    return {"episodes": len(run.lengths), "seconds": round(time.monotonic() - t0, 1),
-            "first_50": mf, "last_50": ml, "ratio": ml / mf, "claim_last_ge_1.5_first": ml >= 1.5 * mf,
+    return {"seed": seed, "episodes": len(run.lengths), "seconds": round(time.monotonic() - t0, 1),
+            "first_50": sum(first) / len(first), "last_50": sum(last) / len(last),
             "lengths": run.lengths}
 
 
@@ -166,6 +169,9 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--warmup", type=float, default=5.0)
     ap.add_argument("--episodes", type=int, default=300)
+    ap.add_argument("--runs", type=int, default=3,
+                    help="learning runs (seeds 0..runs-1 of learner and robot); the claim is on"
+                         " their mean (one run's ratio varies: 0.9x-5x in-process)")
     ap.add_argument("--skip-learning", action="store_true")
     ap.add_argument("--executor", choices=("events", "single_threaded"), default="events",
                     help="the learners' rclpy executor (the preset's; env_bridge with robot topics"
@@ -191,12 +197,20 @@ def main() -> int:
         for r in rows))
     result: dict[str, Any] = {"latency": rows, "load_average": load}
     if not args.skip_learning:
-        lr = learning(args.episodes, tmp)
-        result["learning"] = lr
-        print(f"learning on the robot's own episodes, 50 Hz: {lr['episodes']} episodes in"
-              f" {lr['seconds']:.0f} s; mean length first 50: {lr['first_50']:.1f}, last 50:"
-              f" {lr['last_50']:.1f} ({lr['ratio']:.2f}x; claim >= 1.5x:"
-              f" {'holds' if lr['claim_last_ge_1.5_first'] else 'FAILS'})")
+        runs = [learning(args.episodes, seed, tmp) for seed in range(args.runs)]
+        first = sum(r["first_50"] for r in runs) / len(runs)
+        last = sum(r["last_50"] for r in runs) / len(runs)
+        result["learning"] = {"runs": runs, "first_50": first, "last_50": last,
+                              "ratio": last / first, "claim_last_ge_1.5_first": last >= 1.5 * first}
+        print(f"learning on the robot's own episodes, 50 Hz, {args.episodes} episodes a run"
+              f" (robot's limit 500 steps):")
+        for r in runs:
+            print(f"  seed {r['seed']}: {r['episodes']} episodes in {r['seconds']:.0f} s; mean length"
+                  f" first 50: {r['first_50']:.1f}, last 50: {r['last_50']:.1f}"
+                  f" ({r['last_50'] / r['first_50']:.2f}x)")
+        print(f"  mean of {len(runs)} runs: first 50 {first:.1f}, last 50 {last:.1f} ({last / first:.2f}x;"
+              f" claim last 50 >= 1.5 x first 50:"
+              f" {'holds' if last >= 1.5 * first else 'FAILS'})")
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
     return 0 if args.skip_learning or result["learning"]["claim_last_ge_1.5_first"] else 1
