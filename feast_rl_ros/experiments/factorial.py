@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from ..config import load_preset
 from . import representation
 from .seeds import BLOCKS, HELD_OUT, check_selection
 from .stats import compare, mean_std, run_means
@@ -101,6 +102,12 @@ def run_cell(setup: Setup, level: str, cell: dict[str, Any], scale: Scale, out: 
                  episodes=scale.ablation_episodes, overrides={"clustering": overrides},
                  preset=setup.preset, tag=tag, seed=seed, probe=_probe(setup, scale))
     return r.matrix(), diagnostics(out, block_tag(tag, seed))
+
+
+def _ships(setup: Setup, cell: dict[str, Any]) -> bool:
+    """Does preset ``setup.preset`` as shipped carry the factors' levels of ``cell``?"""
+    c = load_preset(setup.preset).clustering
+    return all(getattr(c, f) == v for f, v in cell.items())
 
 
 def _after(scale: Scale) -> int:
@@ -181,17 +188,24 @@ def exp_td_readings(out: Path, scale: Scale) -> str:
                                 f"{'single_layer' if 'single' in setup.preset else 'proposed'}_"
                                 f"{n}x{scale.ablation_episodes}")).matrix()
         ref = run_means(on, last)
-        cmp = compare(ref, {"same cell, eta_td = 0": run_means(off, last),
-                            f"preset {setup.preset} as shipped": run_means(shipped, last)},
-                      reference_name=f"best cell {name} at eta_td {level}")
+        others = {"same cell, eta_td = 0": run_means(off, last),
+                  f"preset {setup.preset} as shipped": run_means(shipped, last)}
+        default = cells()[0]
+        if not _ships(setup, default):  # a reading was adopted: the cell it replaced, held out
+            before, _ = run_cell(setup, setup.levels[-1][0], default, scale, out, held)
+            others[f"default cell {cell_name(default)} (the preset before adoption)"] = \
+                run_means(before, last)
+        cmp = compare(ref, others, reference_name=f"best cell {name} at eta_td {level}")
         lines = [f"Best cell on seeds {first}-{first + n - 1}: **{name}** at eta_td {level}"
                  f" ({runs[best_key].mean():.1f}).  On the {block_label(held, n)}:", "",
                  "| run | mean (std) | p against the best cell |", "| --- | ---: | ---: |"]
         for c in cmp:
             p = "" if c.p_value is None else f"{c.p_value:.2g}"
             lines.append(f"| {c.name} | {c.mean:.1f} ({c.std:.1f}) | {p} |")
+        if _ships(setup, cell) and level == setup.levels[-1][0]:
+            lines += ["", f"The preset `{setup.preset}` now ships this cell (adopted because it"
+                      " was significantly better on the held-out block)."]
         parts.append("\n".join(lines) + "\n")
-        default = cells()[0]
         base, diag_base = run_cell(setup, setup.levels[-1][0], default, scale, out, first)
         best, diag_best = run_cell(setup, level, cell, scale, out, first)
         fig = out / f"td_readings_{setup.preset}.png"

@@ -48,7 +48,8 @@ def test_an_absurd_reward_is_refused_and_the_state_kept():
 
 
 def test_an_absurd_td_error_is_refused_and_the_clusters_kept():
-    p = load_preset("cart_pole", {"clustering": {"td_clip": False, "eta_td": 100.0}})
+    p = load_preset("cart_pole", {"clustering": {"td_clip": False, "eta_td": 100.0,
+                                                 "td_timing": "after"}})  # this step's trace
     cs = ClusteringStage(p.clustering, 4, 1)
     cs.guard = True
     cs.layers[0].theta[...] = 10.0  # every neuron eligible: the winner gets a trace
