@@ -119,10 +119,8 @@ class RobotSource:
 
             node.create_subscription(Bool, s.terminal_topic, self._on_terminal, SENSOR_QOS)
         self.end_sub: Any = None
-        for i, key in enumerate(self.order):
-            node.create_subscription(self.adapters[key].msg_type(), key,
-                                     lambda m, info, k=key, first=(i == 0): self._on_obs(k, m, first, info),
-                                     SENSOR_QOS)
+        self.obs_subscribed = False
+        self._subscribe_observations()
         self.cmd_pub = node.create_publisher(self.action_adapter.msg_type(), s.action_topic, LOOP_QOS)
         self.reset_pub = None
         if s.reset_topic:
@@ -181,6 +179,20 @@ class RobotSource:
     def _subscribe_reward(self) -> None:
         self.node.create_subscription(self.reward_adapter.msg_type(), self.s.reward_topic,
                                       self._on_reward, SENSOR_QOS)
+
+    def _subscribe_observations(self) -> None:
+        """Subscribe to the observation topics once the reward's and the end topic's
+        subscriptions exist (their types may come from the graph): the executor serves ready
+        subscriptions in creation order, so a reward or end that arrives with an observation is
+        taken before the step that observation triggers."""
+        if self.obs_subscribed or self.reward_adapter is None or (
+                self.s.end_topic and self.end_sub is None):
+            return
+        self.obs_subscribed = True
+        for i, key in enumerate(self.order):
+            self.node.create_subscription(
+                self.adapters[key].msg_type(), key,
+                lambda m, info, k=key, first=(i == 0): self._on_obs(k, m, first, info), SENSOR_QOS)
 
     def _graph_types(self, topic: str, subscribers: bool = False) -> set[str]:
         n = self.node
@@ -253,6 +265,7 @@ class RobotSource:
                         msg_type, s.end_topic, self._on_end_topic, self._event_qos(s.end_topic))
                     self.node.get_logger().info(f"end topic '{s.end_topic}': {actual}; any message"
                                                 f" ends the episode ({s.end_topic_kind})")
+        self._subscribe_observations()
         self._check(s.action_topic, self.action_adapter.type_name, "action topic", subscribers=True)
         if s.reset_service and self.reset_client is None:
             self._find_reset_service()
