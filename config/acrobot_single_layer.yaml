@@ -27,6 +27,8 @@
     tau_i: 10.0                     # reading
     trace_on: winner                # reading
     td_input: stored                # reading
+    td_timing: before               # reading, adopted from `feast-rl experiment td_readings`:
+    td_trace_floor: 0.5             # best cell on seeds 100-129; held out 1000-1029: 426 vs 448
     td_clip: true                   # reading
     theta_init: 0.0                 # reading
     w_init: uniform                 # reading
