@@ -61,11 +61,34 @@ def variants(preset: str) -> dict[str, tuple[str, Overrides]]:
     return {"preset": ("the preset as shipped", {}), **PER_PRESET.get(preset, {}), **COMMON}
 
 
+def _version(preset: str, overrides: Overrides, seeds: int, episodes: int) -> dict[str, str]:
+    """What a stored reading was measured with: its resolved settings' hash and the code's."""
+    from .versions import code_version, settings_hash, settings_of
+
+    p = load_preset(preset, overrides)
+    return {"settings_hash": settings_hash(settings_of(p, "proposed", list(range(seeds)), episodes)),
+            "code_version": code_version()}
+
+
+def stale(preset: str, results: dict[str, Any]) -> list[str]:
+    """The stored variants of ``preset`` measured with other settings or code than today's (the
+    preset or the learner changed since): ``measure`` computes them again."""
+    out = []
+    for key, r in results.items():
+        try:
+            now = _version(preset, r["overrides"], len(r["seeds"]), r["episodes"])
+        except (KeyError, TypeError, ValueError):
+            out.append(key.split("@")[0])
+            continue
+        if any(r.get(k) != v for k, v in now.items()):
+            out.append(r.get("variant", key))
+    return out
+
+
 def measure(preset: str, seeds: int, episodes: int, out: Path, workers: int = 1,
             only: list[str] | None = None, log: Callable[[str], None] = print) -> dict[str, Any]:
     """Run every variant not yet in ``out/<preset>.json``; returns all results."""
     from .seeds import check_selection
-    from .versions import code_version, settings_hash, settings_of
 
     check_selection(range(seeds), "feast-rl readings")
     out.mkdir(parents=True, exist_ok=True)
@@ -76,9 +99,7 @@ def measure(preset: str, seeds: int, episodes: int, out: Path, workers: int = 1,
             continue
         key = f"{name}@{seeds}x{episodes}"
         p = load_preset(preset, overrides)
-        version = {"settings_hash": settings_hash(settings_of(p, "proposed", list(range(seeds)),
-                                                              episodes)),
-                   "code_version": code_version()}
+        version = _version(preset, overrides, seeds, episodes)
         if key in results and all(results[key].get(k) == v for k, v in version.items()):
             continue
         t0 = time.perf_counter()

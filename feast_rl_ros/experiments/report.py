@@ -74,7 +74,19 @@ def readings_text(readings: Path) -> str:
     tables = sorted(readings.glob("*.md"))
     if not tables:
         return "_not measured yet: `feast-rl readings --preset cart_pole` (and acrobot)_"
-    return "\n\n".join(t.read_text().strip() for t in tables)
+    from .readings import stale
+
+    parts = []
+    for t in tables:
+        text = t.read_text().strip()
+        store = t.with_suffix(".json")
+        old = stale(t.stem, json.loads(store.read_text())) if store.exists() else []
+        if old:
+            text += (f"\n\n_{len(old)} of these rows were measured with other settings or learner"
+                     f" code than this checkout's ({', '.join(old[:6])}{' ...' if len(old) > 6 else ''});"
+                     f" `feast-rl readings --preset {t.stem}` measures them again._")
+        parts.append(text)
+    return "\n\n".join(parts)
 
 
 def tuning_text(results: Path) -> str:

@@ -1,5 +1,7 @@
 """Every experiment runs end to end in its quick form, and the report assembles them."""
 
+import json
+
 import pytest
 
 from feast_rl_ros.cli import main
@@ -125,3 +127,16 @@ def test_the_node_settings_table_in_docs_is_the_code_s():
 def test_tac_exploring_always_is_the_random_agent_in_the_experiment_too(tmp_path):
     assert main(["experiment", "tac_check", "--quick", "--out", str(tmp_path)]) == 0
     assert "TAC with epsilon fixed at 1 equals the random agent" in (tmp_path / "tac_check.md").read_text()
+
+
+def test_a_reading_measured_with_other_settings_is_marked_stale_in_the_report(tmp_path):
+    from feast_rl_ros.experiments.readings import measure, stale
+    from feast_rl_ros.experiments.report import readings_text
+
+    results = measure("cart_pole", 1, 2, tmp_path, only=["preset", "no_td"], log=lambda _: None)
+    assert stale("cart_pole", results) == []
+    assert "measured with other settings" not in readings_text(tmp_path)
+    results["no_td@1x2"]["settings_hash"] = "0" * 16  # as if the preset had changed since
+    (tmp_path / "cart_pole.json").write_text(json.dumps(results))
+    assert stale("cart_pole", results) == ["no_td"]
+    assert "_1 of these rows were measured with other settings" in readings_text(tmp_path)
