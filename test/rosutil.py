@@ -70,7 +70,7 @@ def python() -> str:
 class Ros:
     """An rclpy context on a domain of its own, an executor, and the nodes to clean up."""
 
-    def __init__(self) -> None:
+    def __init__(self, domain: int | None = None) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
@@ -78,7 +78,7 @@ class Ros:
 
         self.rclpy = rclpy
         self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain_id(), args=[])
+        rclpy.init(context=self.ctx, domain_id=domain_id() if domain is None else domain, args=[])
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.nodes: list = []
 

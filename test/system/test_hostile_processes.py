@@ -21,7 +21,7 @@ from feast_rl_ros.experiments.runner import train
 from feast_rl_ros.nodes import protocol as P
 from feast_rl_ros.nodes.common import EPISODE_QOS, LOOP_QOS, floats, layout
 from feast_rl_ros.pipeline import Pipeline
-from test.rosutil import ROOT, node_proc, ros_env, stop
+from test.rosutil import ROOT, Ros, node_proc, ros_env, stop
 
 pytestmark = pytest.mark.ros
 PRESET = ROOT / "config" / "cart_pole.yaml"
@@ -123,25 +123,14 @@ def test_the_pipeline_counts_only_its_own_bridge(tmp_path, monkeypatch):
     other = [node_proc(n, env, PRESET, {"run_id": 55, "seed": 9}, tmp_path / f"other_{n}.log")
              for n in NODES]
     try:
-        import rclpy
-        import rclpy.executors
-
-        from test.rosutil import wait_for
-
-        ctx = rclpy.Context()  # the other run is under way before this one starts
-        rclpy.init(context=ctx, domain_id=d, args=[])
-        watch = rclpy.create_node("other_watch", context=ctx)
-        ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
-        ex.add_node(watch)
+        watch = Ros(d)  # the other run is under way before this one starts
         seen: list = []
-        watch.create_subscription(Float64MultiArray, "episode", seen.append, EPISODE_QOS)
+        watch.node("other_watch").create_subscription(Float64MultiArray, "episode", seen.append,
+                                                      EPISODE_QOS)
         try:
-            wait_for(lambda: len(seen) > 0, 60, lambda: ex.spin_once(timeout_sec=0.05),
-                     "an episode report of the other run")
+            watch.wait(lambda: len(seen) > 0, 60, what="an episode report of the other run")
         finally:
-            ex.shutdown()
-            watch.destroy_node()
-            rclpy.try_shutdown(context=ctx)
+            watch.close()
         pipe = Pipeline(PRESET, 6, 0, d, log_dir=tmp_path / "log", log=lambda _: None,
                         namespace="", stall_timeout=60)
         run = pipe.run()
