@@ -61,11 +61,11 @@ def variants(preset: str) -> dict[str, tuple[str, Overrides]]:
     return {"preset": ("the preset as shipped", {}), **PER_PRESET.get(preset, {}), **COMMON}
 
 
-def _version(preset: str, overrides: Overrides, seeds: int, episodes: int) -> dict[str, str]:
-    """What a stored reading was measured with: its resolved settings' hash and the code's."""
+def _version(p: Any, seeds: int, episodes: int) -> dict[str, str]:
+    """What a reading of preset ``p`` (resolved) is measured with: its settings' hash and the
+    code's."""
     from .versions import code_version, settings_hash, settings_of
 
-    p = load_preset(preset, overrides)
     return {"settings_hash": settings_hash(settings_of(p, "proposed", list(range(seeds)), episodes)),
             "code_version": code_version()}
 
@@ -76,7 +76,7 @@ def stale(preset: str, results: dict[str, Any]) -> list[str]:
     out = []
     for key, r in results.items():
         try:
-            now = _version(preset, r["overrides"], len(r["seeds"]), r["episodes"])
+            now = _version(load_preset(preset, r["overrides"]), len(r["seeds"]), r["episodes"])
         except (KeyError, TypeError, ValueError):
             out.append(key.split("@")[0])
             continue
@@ -99,7 +99,7 @@ def measure(preset: str, seeds: int, episodes: int, out: Path, workers: int = 1,
             continue
         key = f"{name}@{seeds}x{episodes}"
         p = load_preset(preset, overrides)
-        version = _version(preset, overrides, seeds, episodes)
+        version = _version(p, seeds, episodes)
         if key in results and all(results[key].get(k) == v for k, v in version.items()):
             continue
         t0 = time.perf_counter()

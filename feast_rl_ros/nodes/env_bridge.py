@@ -102,10 +102,9 @@ class EnvBridge(LearnerNode):
         self.run_id = s.run_id
         if s.source == "gym":
             from ..clitools import checked_env
-
-            self.env = checked_env(self.env_cfg)
             from ..dims import gym_names
 
+            self.env = checked_env(self.env_cfg)
             self.obs_dim = observation_dim(self.env.observation_space)
             self.n_actions = action_sizes(self.env.action_space)
             bounds = finite_bounds(self.env.observation_space)

@@ -106,6 +106,7 @@ class RobotSource:
         self.period = 1.0 / s.rate_hz if s.rate_hz > 0 else 0.0  # else: the sensor's, measured
         self._intervals: deque[float] = deque(maxlen=200)
         self._last_first = 0.0
+        self._n_intervals = 0
         self.problems: dict[str, str] = {}  # topic -> what is wrong with it (on /diagnostics)
         self.resolved: set[str] = set()
         self._t0 = time.monotonic()
@@ -368,9 +369,10 @@ class RobotSource:
         stamp = info.get("source_timestamp") if info else None
         self.obs_stamp_ns = int(stamp) if stamp else time.time_ns()
         if first and self.s.rate_hz <= 0:
-            if self._last_first:  # the control period is the sensor's: its median interval
+            if self._last_first:  # the control period is the sensor's: its median interval,
                 self._intervals.append(self.last_obs_time - self._last_first)
-                if len(self._intervals) >= 20:
+                self._n_intervals += 1  # taken afresh every 20 messages (not on every step)
+                if self._n_intervals % 20 == 0:
                     self.period = float(np.median(self._intervals))
             self._last_first = self.last_obs_time
             self._step()
