@@ -89,6 +89,8 @@ def test_far_future_steps_never_push_out_the_step_waited_for(ros):
     assert (0, 1) in node.buffer
     peer.pub("td_error", F(P.TD_ERROR, [0, 0, 0.1]))
     ros.wait(lambda: len(spikes) == 2 and spikes[-1][:2] == [0, 1], what="(0, 1) taken")
+    ros.wait(lambda: watch.count("too far ahead of the step waited for") >= 1,
+             what="the refusal's log line on /rosout")
     assert watch.count("too far ahead of the step waited for") == 1  # throttled
 
 

@@ -176,6 +176,9 @@ def test_a_normal_run_is_quiet_and_shows_every_counter_from_the_start(ros, tmp_p
              for n in NODES]
     try:
         ros.wait(lambda: diag.get("/env_bridge", "episodes") >= 60, 120, what="60 episodes")
+        ros.wait(lambda: all(n in diag.first for n in ("/env_bridge", "/clustering",
+                                                       "/actor_critic")), 30,
+                 what="a diagnostics message from every node")
     finally:
         codes = stop(procs)
     assert codes == [0, 0, 0]
