@@ -10,6 +10,9 @@ nothing at all, and the end must be read from the state.  Each kind is a small o
     limits(np.array([0.1, 0.5]))                           # "pole_hinge.position = 0.5 > 0.4"
     end_kind("truncated")                                  # each end is terminated or truncated
 
+:class:`StepInbox` gives each reward and end signal to the step it belongs to, by the time it was
+sent (topics are delivered apart, so a reward may arrive before or after its observation).
+
 :func:`neutral_command` builds the command a robot gets when it must not keep moving (shutdown,
 a stalled learner, an episode end): a zero Twist for a Twist table, else what ``neutral_action``
 says (``"zero"``, action indices ``[1]``, or message fields ``{data: 1}``).
@@ -64,6 +67,63 @@ class RewardCondition:
 
     def __str__(self) -> str:
         return f"reward {self.op} {self.value:g}"
+
+
+class StepInbox:
+    """Rewards and end signals kept by the time they were sent, each taken by its own step.
+
+    DDS orders messages within a topic, not across topics, and a busy executor takes one message
+    of each ready topic at a time: after a stall, a robot's reward or "episode over" can be
+    handled before observations the robot sent earlier.  So each signal is kept with its source
+    time and belongs to the first observation sent at or after it (a reward sent just before its
+    state goes with that state; an event sent after the final state ends the episode at the next
+    one)::
+
+        inbox = StepInbox()
+        inbox.add(105, reward=0.0, end=(True, "reward == 0"))  # sent at 105 ns
+        inbox.take(100)        # (0.0, None): the observation of 100 was sent before it
+        inbox.take(110)        # (0.0, (True, "reward == 0"))
+        inbox.start(120)       # a new episode: what was sent before 120 is the old one's
+
+    ``take`` sums the rewards and keeps the strongest end (terminated over truncated).  At most
+    ``capacity`` signals wait (the oldest go first: a robot streaming rewards with no step).
+    """
+
+    def __init__(self, capacity: int = 1024) -> None:
+        self.capacity = int(capacity)
+        self.start_ns = 0
+        self._items: list[tuple[int, float, tuple[bool, str] | None]] = []
+
+    def add(self, stamp_ns: int, reward: float = 0.0, end: tuple[bool, str] | None = None) -> bool:
+        """Keep a signal sent at ``stamp_ns``; False (dropped) when it was sent before the
+        current episode started: it belongs to the episode before."""
+        if stamp_ns < self.start_ns:
+            return False
+        self._items.append((int(stamp_ns), float(reward), end))
+        if len(self._items) > self.capacity:
+            del self._items[0]
+        return True
+
+    def take(self, stamp_ns: int) -> tuple[float, tuple[bool, str] | None]:
+        """The reward sum and the end of every signal sent up to ``stamp_ns``, removed."""
+        reward, end, keep = 0.0, None, []
+        for item in self._items:
+            if item[0] > stamp_ns:
+                keep.append(item)
+                continue
+            reward += item[1]
+            if item[2] is not None and (end is None or (item[2][0] and not end[0])):
+                end = item[2]
+        self._items = keep
+        return reward, end
+
+    def start(self, stamp_ns: int) -> None:
+        """An episode starts at the observation sent at ``stamp_ns``: drop what came before."""
+        self.start_ns = int(stamp_ns)
+        self._items = [item for item in self._items if item[0] > stamp_ns]
+
+    def __len__(self) -> int:
+        return len(self._items)
 
 
 class ObservationLimits:

@@ -49,7 +49,7 @@ class RobotSource:
 
     def __init__(self, node: Any, s: BridgeSettings) -> None:
         import msg_adapters as ma
-        from msg_adapters.ends import ObservationLimits, RewardCondition, neutral_command
+        from msg_adapters.ends import ObservationLimits, RewardCondition, StepInbox, neutral_command
 
         self.node = node
         self.s = s
@@ -88,8 +88,7 @@ class RobotSource:
         self.end_reward = RewardCondition.parse(s.end_reward) if s.end_reward else None
         self.end_obs = ObservationLimits(yaml_value(s.end_observation, "end_observation"), self.names,
                                          self.obs_dim) if s.end_observation else None
-        self.pending_reward = 0.0
-        self.pending_end: tuple[bool, str] | None = None  # (terminated, why) since the last step
+        self.inbox = StepInbox()       # rewards and ends, each to the step it was sent with
         self.fresh = False
         self.resetting_until = 0.0     # monotonic: no episode starts before this
         self.reset_pending = False     # a reset service call is out
@@ -97,7 +96,6 @@ class RobotSource:
         self.last_action_time = self._now()
         self.watchdog_fired = False
         self.obs_stamp_ns = 0          # source time of the newest sensor message
-        self.episode_start_ns = 0      # that of the observation the current episode started at
         self.step_stamps: dict[P.Key, tuple[int, int]] = {}  # step -> (sensor ns, tick ns)
         self.latency_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)    # sensor -> command
         self.latency_in_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)  # sensor -> this node
@@ -312,11 +310,11 @@ class RobotSource:
         self._reset_request = self.reset_client.srv_type.Request
 
     # -- inputs -------------------------------------------------------------------------------
-    def _before_episode(self, info: Any) -> bool:
-        """The message was sent before the current episode's first observation: it belongs to
-        the episode before (topics are ordered apart, so it may arrive after the new start)."""
+    @staticmethod
+    def _sent_ns(info: Any) -> int:
+        """When the robot sent the message (its source time; else: now, on arrival)."""
         stamp = info.get("source_timestamp") if info else None
-        return bool(stamp) and int(stamp) < self.episode_start_ns
+        return int(stamp) if stamp else time.time_ns()
 
     def _on_reward(self, msg: Any, info: Any = None) -> None:
         try:
@@ -324,26 +322,17 @@ class RobotSource:
         except ValueError as exc:
             self.node.reject(f"reward: {exc}")
             return
-        if self._before_episode(info):
-            return
-        self.pending_reward += r
-        if self.end_reward is not None and self.end_reward(r):
-            self._end_signal(True, str(self.end_reward))
+        end = (True, str(self.end_reward)) if self.end_reward is not None and \
+            self.end_reward(r) else None
+        self.inbox.add(self._sent_ns(info), r, end)
 
     def _on_terminal(self, msg: Any, info: Any = None) -> None:
-        if bool(msg.data) and not self._before_episode(info):
-            self._end_signal(True, f"{self.s.terminal_topic} is true")
+        if bool(msg.data):
+            self.inbox.add(self._sent_ns(info), 0.0, (True, f"{self.s.terminal_topic} is true"))
 
     def _on_end_topic(self, msg: Any, info: Any = None) -> None:
-        if not self._before_episode(info):
-            self._end_signal(self.s.end_topic_kind == "terminated",
-                             f"a message on {self.s.end_topic}")
-
-    def _end_signal(self, terminated: bool, why: str) -> None:
-        if not self.node.started or self.node.prev_ended:
-            return  # between episodes: it belongs to the end already handled
-        if self.pending_end is None or (terminated and not self.pending_end[0]):
-            self.pending_end = (terminated, why)
+        self.inbox.add(self._sent_ns(info), 0.0, (self.s.end_topic_kind == "terminated",
+                                                  f"a message on {self.s.end_topic}"))
 
     def _count_lost(self, key: str, info: Any) -> None:
         """Messages of ``key`` this node never got (overwritten in its sensor-data queue of depth 5
@@ -366,8 +355,7 @@ class RobotSource:
             return
         self.fresh = True
         self.last_obs_time = time.monotonic()
-        stamp = info.get("source_timestamp") if info else None
-        self.obs_stamp_ns = int(stamp) if stamp else time.time_ns()
+        self.obs_stamp_ns = self._sent_ns(info)
         if first and self.s.rate_hz <= 0:
             if self._last_first:  # the control period is the sensor's: its median interval,
                 self._intervals.append(self.last_obs_time - self._last_first)
@@ -403,6 +391,7 @@ class RobotSource:
         self.fresh = False
         x = self.assembler.vector()
         if not n.started or n.prev_ended:
+            self.inbox.start(self.obs_stamp_ns)  # signals sent so far are the last episode's
             if time.monotonic() < self.resetting_until or self.reset_pending or \
                     self.last_obs_time < self.resetting_until:
                 return  # the reset is not done: wait for a fresh observation after it
@@ -410,15 +399,12 @@ class RobotSource:
                 return  # still outside the bounds that ended the last episode: not a start
             n.started = True
             n.step_t, n.ep_return, n.prev_ended = 0, 0.0, False
-            self.pending_reward, self.pending_end = 0.0, None
-            self.episode_start_ns = self.obs_stamp_ns
             self.last_action_time = self._now()  # the watchdog counts from the episode's start
             self._stamp((n.episode, 0))
             n._publish_step(x.tolist(), 0.0, False, False)
             return
         n.step_t += 1
-        r, self.pending_reward = self.pending_reward, 0.0
-        end, self.pending_end = self.pending_end, None
+        r, end = self.inbox.take(self.obs_stamp_ns)  # what was sent up to this observation
         if self.end_obs is not None and end is None:
             why = self.end_obs(x)
             if why is not None:

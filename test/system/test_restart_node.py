@@ -44,12 +44,19 @@ def test_restarted_clustering_node_resumes(ros, tmp_path):
         clus = node_proc("clustering", env, preset, {**common, "checkpoint_path": str(ckpt)},
                          tmp_path / "clustering2.log")
         procs[2] = clus
+        status.pop("/clustering", None)  # from here on, only the restarted node's reports
+
+        def resumed() -> bool:
+            clus_status = status.get("/clustering", {})
+            return (steps() > before + 300
+                    and float(clus_status.get("schedule_episode", 0)) > 0)
+
         try:
-            ros.wait(lambda: steps() > before + 300, 60, what="300 more steps after the restart")
+            ros.wait(resumed, 60,
+                     what="300 more steps and the restarted clustering's diagnostics")
         except AssertionError as exc:
             raise AssertionError(f"{exc}; status {status}") from None
         assert "restored" in (tmp_path / "clustering2.log").read_text()
-        assert float(status["/clustering"]["schedule_episode"]) > 0
     finally:
         codes = stop(procs)
     assert codes == [0, 0, 0], [p.read_text()[-1500:] for p in sorted(tmp_path.glob("*.log"))]

@@ -103,11 +103,12 @@ def contiguous(sub: list[int], seq: list[int], slack: tuple[int, int]) -> bool:
 
 
 # Our step 0 is the robot's first state after its reset and its fall our last: an episode has one
-# step fewer than the robot counts.  An end signal on another topic than the observation may be
-# delivered a step apart from it (DDS orders messages per topic, not across topics): each
-# episode within a step of that; an event topic comes after the state it ends, so its end and
-# the next start may both be late; after a reset topic the agent waits reset_settle (0.15 s: 3
-# of the robot's steps at 20 Hz) before it takes a state as the next episode's first.
+# step fewer than the robot counts.  Signals go to steps by the time they were sent, so only a
+# state lost in a busy bridge's queue shortens an episode (slack below), or a reward that
+# arrives after its state (the end a step later); an event topic comes after the state it ends,
+# so its end and the next start are both a step late; after a reset topic the agent waits
+# reset_settle (0.15 s: 3 of the robot's steps at 20 Hz) before it takes a state as the next
+# episode's first.
 @pytest.mark.parametrize("case, bridge, robot_args, slack", [
     # the example: the fall from the reward (== 0), the time limit from episode_done (truncated)
     ("reward condition", {}, (), (-2, 0)),

@@ -67,3 +67,28 @@ def test_neutral_commands():
         neutral_command({"speed": 1}, ints)
     with pytest.raises(ma.AdapterError):
         neutral_command([3], ints)  # outside the action group
+
+
+def test_inbox_gives_each_signal_to_the_step_it_was_sent_with():
+    """After a stall the executor may take an "episode over" sent after the final state before
+    the states queued ahead of it: it still ends the episode at the state sent after it."""
+    from msg_adapters.ends import StepInbox
+
+    inbox = StepInbox()
+    inbox.add(10, 1.0)                          # reward, sent with the state of 11
+    inbox.add(20, 1.0)                          # ... with the state of 21
+    inbox.add(25, 0.0, (False, "episode_done"))  # the event, after the state of 21
+    assert inbox.take(11) == (1.0, None)
+    assert inbox.take(21) == (1.0, None)        # handled late, the event stays for the next
+    assert inbox.take(31) == (0.0, (False, "episode_done"))
+    inbox.add(40, 0.0, (False, "time limit"))
+    inbox.add(39, 0.0, (True, "reward == 0"))
+    assert inbox.take(41)[1] == (True, "reward == 0")  # terminated wins over truncated
+    inbox.add(50, 1.0)
+    inbox.start(45)                             # kept: sent after the new episode's start
+    assert not inbox.add(44, 1.0)               # refused: the episode before's
+    assert len(inbox) == 1 and inbox.take(60) == (1.0, None)
+    small = StepInbox(capacity=3)
+    for t in range(10):
+        small.add(t, 1.0)
+    assert small.take(100) == (3.0, None)       # the newest three
