@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import array
 import dataclasses
+import faulthandler
 import gc
 import itertools
 import math
@@ -65,6 +66,9 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 EPISODE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SENSOR_QOS = qos_profile_sensor_data
+SHUTDOWN_LIMIT_S = 10.0
+"""After SIGINT/SIGTERM a node that has not exited within this many seconds prints every
+thread's stack (what it is stuck in) and exits with code 1, rather than hanging on."""
 
 
 def _descriptor(name: str, f: dataclasses.Field, info: Any) -> ParameterDescriptor:
@@ -482,6 +486,8 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
     stop = threading.Event()
 
     def _stop(*_: Any) -> None:
+        if not stop.is_set():  # a stuck shutdown says where it is stuck, and ends
+            faulthandler.dump_traceback_later(SHUTDOWN_LIMIT_S, exit=True)
         stop.set()
 
     for s in (signal.SIGINT, signal.SIGTERM):
