@@ -104,12 +104,22 @@ class Ros:
 
         wait_for(cond, timeout, self.spin, what)
 
-    def call(self, client, request, timeout: float = 10.0):
+    def call(self, client, request, timeout: float = 10.0, attempt: float = 3.0):
+        """The service's answer; the request is sent again every ``attempt`` s until ``timeout``
+        (a client new to the graph may be seen by the server only after its first request
+        was dropped; the calls made here are safe to repeat)."""
+        import time
+
+        deadline = time.monotonic() + timeout
         assert client.wait_for_service(timeout_sec=timeout), "service not available"
-        fut = client.call_async(request)
-        self.ex.spin_until_future_complete(fut, timeout_sec=timeout)
-        assert fut.done(), "service call timed out"
-        return fut.result()
+        while True:
+            fut = client.call_async(request)
+            left = deadline - time.monotonic()
+            self.ex.spin_until_future_complete(fut, timeout_sec=max(0.1, min(attempt, left)))
+            if fut.done():
+                return fut.result()
+            client.remove_pending_request(fut)
+            assert time.monotonic() < deadline, "service call timed out"
 
     def close(self) -> None:
         self.ex.shutdown()

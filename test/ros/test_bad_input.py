@@ -85,7 +85,7 @@ def counter(node, name: str) -> float:
 def check_case(ros, node, watch: Watch, send, name: str, fragment: str, state, repeat: int = 3,
                new_kind: bool = True):
     """Send a bad message ``repeat`` times: counted each time, logged once (throttled per kind
-    of problem: a kind logged in the last 2 s, ``new_kind=False``, is only counted), nothing
+    of problem: a kind already logged, ``new_kind=False``, is only counted), nothing
     learned (``state()`` unchanged), and the count shows on /diagnostics."""
     before, snap = counter(node, name), state()
     logged = watch.count(fragment)
@@ -271,6 +271,7 @@ def _bridge(ros, timing, **params):
             "action_timeout": 0.3, "run_id": RUN, **params}
     node = ros.add(EnvBridge(context=ros.ctx, parameter_overrides=[
         Parameter(k, value=v) for k, v in over.items()]))
+    node._warn_clock = lambda: 0.0  # one line per kind of problem, however slow the machine
     peer = Peer(ros, {"action": Int64MultiArray, "clustering_info": String,
                       "actor_critic_info": String},
                 {"observation": Float64MultiArray, "reward": Float64MultiArray})

@@ -200,7 +200,8 @@ def test_learning_off_acts_greedily_and_learns_nothing_then_resumes(ros):
     def step(t, reward=1.0):
         peer.pub("reward", reward_msg((0, t), reward if t else 0.0))
         peer.pub("spikes", I(P.SPIKES, [0, t, t % 4]))
-        ros.wait(lambda: node.seq.last == (0, t), what=f"step {t}")
+        ros.wait(lambda: node.seq.last == (0, t) and len(actions) > t
+                 and actions[-1][:2] == [0, t], what=f"step {t} and its action")
 
     for t in range(5):
         step(t)

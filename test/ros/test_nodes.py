@@ -98,6 +98,7 @@ def clustering(ros, **params):
 def clustering_loop(ros, **params):
     """A clustering node that knows the env, and a peer with its loop topics, discovered."""
     node = clustering(ros, **params)
+    node._warn_clock = lambda: 0.0  # one line per kind of problem, however slow the machine
     peer = Peer(ros, {"env_info": String, "observation": Float64MultiArray,
                       "td_error": Float64MultiArray}, {"spikes": Int64MultiArray})
     peer.pub("env_info", env_info())
@@ -110,6 +111,7 @@ def actor_critic_loop(ros, n_actions=(2,), **params):
     """An actor-critic node that knows the env and the hidden layer (10), and its peer."""
     node = ros.add(ActorCriticNode(context=ros.ctx, parameter_overrides=[
         Parameter(k, value=v) for k, v in params.items()]))
+    node._warn_clock = lambda: 0.0  # one line per kind of problem, however slow the machine
     peer = Peer(ros, {"env_info": String, "clustering_info": String, "spikes": Int64MultiArray,
                       "reward": Float64MultiArray},
                 {"td_error": Float64MultiArray, "action": Int64MultiArray})
@@ -241,8 +243,9 @@ def test_layer_state_and_markers(ros):
     peer.ready()
     peer.pub("observation", obs_msg((0, 0), [0.0, 0.0, 0.0, 0.0]))
     ros.wait(lambda: node.counters.steps == 1, what="a step")
-    ros.wait(lambda: got["state"] and got["state"][-1]["step"] == 0 and got["markers"],
-             what="state and markers")
+    n = len(got["markers"])  # markers go out on a timer: the next but one is made after the step
+    ros.wait(lambda: got["state"] and got["state"][-1]["step"] == 0 and len(got["markers"]) > n + 1,
+             what="state and markers after the step")
     st = got["state"][-1]["layers"][0]
     assert st["shape"] == [1, 100, 4] and sum(map(sum, st["wins"])) == 1
     ma = got["markers"][-1]

@@ -4,7 +4,8 @@ Publishes ``joint_states`` (sensor_msgs/JointState, joint ``slider``, position x
 ``robot_reward`` (std_msgs/Float64: 1 on reaching the goal, else 0) and ``goal_reached``
 (std_msgs/Bool); takes ``cmd`` (std_msgs/Int32: 0 = one cell left, 1 = one cell right) and
 ``reset`` (std_msgs/Empty: back to cell 0).  It answers every command with its new state (and
-repeats its state every 0.2 s while no command comes, as a robot's state stream would).  The
+repeats its state every second while no command comes, as a robot's state stream would; not
+more often, so a learner slowed by a busy machine does not get extra steps).  The
 known solution: always right, N steps per episode.
 
     python fake_robot.py [N]      (ROS_DOMAIN_ID etc. from the environment)
@@ -56,12 +57,12 @@ def main() -> int:
         publish(0.0, False)
 
     def keepalive() -> None:
-        if time.monotonic() - state["last"] > 0.2 and state["x"] < n:
+        if time.monotonic() - state["last"] > 1.0 and state["x"] < n:
             publish(0.0, False)
 
     node.create_subscription(Int32, "cmd", on_cmd, 10)
     node.create_subscription(Empty, "reset", on_reset, 10)
-    node.create_timer(0.2, keepalive)
+    node.create_timer(0.25, keepalive)
     try:
         while not stop.is_set():
             rclpy.spin_once(node, timeout_sec=0.1)

@@ -211,8 +211,9 @@ def _kill_and_restart(w: Watch, nodes: Nodes, gate: Gate, victim: str, at_end: b
     assert done - saved == (1 if at_end else 0)  # every = 1: only an interrupted final step
 
     nodes.start(victim)  # the same parameters: it restores its checkpoint
-    w.wait(lambda: "restored" in nodes.log(victim), 30, f"the restarted {victim} to restore")
-    m = re.search(r"restored (\S+) \(episode (\d+)\)", nodes.log(victim))
+    restored = re.compile(r"restored (\S+) \(episode (\d+)\)")
+    w.wait(lambda: restored.search(nodes.log(victim)), 60, f"the restarted {victim} to restore")
+    m = restored.search(nodes.log(victim))
     assert m is not None, nodes.log(victim)
     assert int(m.group(2)) == saved
     return done, saved
@@ -275,7 +276,7 @@ def _sigterm_and_restart(w: Watch, nodes: Nodes, victim: str) -> None:
     p = nodes.procs[victim]
     t0 = time.monotonic()
     p.send_signal(signal.SIGTERM)
-    w.wait(lambda: p.poll() is not None, 20, f"{victim} to exit on SIGTERM")
+    w.wait(lambda: p.poll() is not None, 60, f"{victim} to exit on SIGTERM")
     saved = _saved_episodes(victim, ckpt)
     print(f"\nSIGTERM {victim}: exit code {p.returncode} after {time.monotonic() - t0:.2f} s;"
           f" its checkpoint has {saved} episode(s)")
@@ -284,7 +285,7 @@ def _sigterm_and_restart(w: Watch, nodes: Nodes, victim: str) -> None:
     assert saved >= 1
     assert all(q.poll() is None for n, q in nodes.procs.items() if n != victim)
     nodes.start(victim)
-    w.wait(lambda: "restored" in nodes.log(victim), 30, f"{victim} to restore")
+    w.wait(lambda: "restored" in nodes.log(victim), 60, f"{victim} to restore")
 
 
 def test_sigterm_of_each_node_saves_and_exits_0(ros, tmp_path):

@@ -103,8 +103,9 @@ def test_two_agents_side_by_side_in_two_namespaces(tmp_path, monkeypatch):
     for t in threads:
         t.start()
     for t in threads:
-        t.join(timeout=180)
+        t.join(timeout=300)
     assert not errors, errors
+    assert not any(t.is_alive() for t in threads), "a run did not end within 300 s"
     for ns, seed in (("agent1", 1), ("agent2", 2)):
         want = train(load_preset("cart_pole").with_seed(seed), 8, 1).lengths[0]
         assert runs[ns].lengths == want, (ns, runs[ns].lengths, want)

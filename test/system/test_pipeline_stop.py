@@ -3,10 +3,13 @@ are written."""
 
 from __future__ import annotations
 
+import contextlib
 import os
+import queue
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -25,18 +28,31 @@ def test_ctrl_c_stops_every_node(tmp_path):
     p = subprocess.Popen([sys.executable, "-m", "feast_rl_ros.cli", "pipeline", "--episodes", "100000",
                           "--out", str(out), "--domain-id", str(d)], env=ros_env(tmp_path, 0),
                          cwd=ROOT, stderr=subprocess.PIPE, text=True, preexec_fn=die_with_parent)
-    deadline = time.monotonic() + 60
-    seen = []
     assert p.stderr is not None
-    for line in p.stderr:  # the nodes' prefixed log lines come through the pipeline
-        seen.append(line)
-        if "[env_bridge" in "".join(seen) and "[actor_critic] [INFO]" in line:
-            break
-        assert time.monotonic() < deadline, "".join(seen)
-    assert len(domain_node_pids(d)) == 3
-    p.send_signal(signal.SIGINT)
-    rest = p.stderr.read()
-    assert p.wait(timeout=30) == 130, rest
+    lines: queue.Queue[str] = queue.Queue()
+    reader = threading.Thread(target=lambda: [lines.put(x) for x in p.stderr], daemon=True)
+    reader.start()  # the nodes' prefixed log lines come through the pipeline
+    try:
+        seen: list[str] = []
+        deadline = time.monotonic() + 60
+
+        def started() -> bool:  # every node up (in whatever order their lines come)
+            text = "".join(seen)
+            return "[env_bridge" in text and "[actor_critic] [INFO]" in text
+
+        while not started():
+            left = deadline - time.monotonic()
+            assert left > 0, "".join(seen)
+            with contextlib.suppress(queue.Empty):
+                seen.append(lines.get(timeout=left))
+        assert len(domain_node_pids(d)) == 3
+        p.send_signal(signal.SIGINT)
+        assert p.wait(timeout=30) == 130, "".join(seen)
+        reader.join(timeout=10)
+        rest = "".join(lines.get() for _ in range(lines.qsize()))
+    finally:
+        if p.poll() is None:  # a failed check: no pipeline left running
+            p.kill()
     assert "interrupted" in rest
     assert domain_node_pids(d) == []
     assert (out / "episodes.csv").read_text().startswith("seed,episode,length,return")

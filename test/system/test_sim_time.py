@@ -1,5 +1,5 @@
 """``use_sim_time``: all three nodes follow ``/clock``; a free-running bridge steps at ``rate_hz``
-of simulated time (ten times faster than the wall when the simulation runs ten times faster,
+of simulated time (five times faster than the wall when the simulation runs five times faster,
 not at all while it is paused)."""
 
 from __future__ import annotations
@@ -45,12 +45,13 @@ def test_free_running_steps_on_simulated_time(ros, tmp_path):
         ros.wait(lambda: time.monotonic() >= end, seconds + 5, what=f"{seconds} s")
 
     def advance(seconds: float, speed: float) -> None:
-        """Publish /clock for ``seconds`` of wall time at ``speed`` x real time."""
+        """Publish /clock for ``seconds`` of wall time at about ``speed`` x real time, in ticks of
+        a quarter of the bridge's period (a busy bridge that takes two at once skips no step)."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            sim["ns"] += int(0.01 * speed * 1e9)
+            sim["ns"] += 25_000_000
             clock.publish(Clock(clock=Time(sec=sim["ns"] // 10**9, nanosec=sim["ns"] % 10**9)))
-            spin_for(0.01)
+            spin_for(0.025 / speed)
 
     procs = [node_proc(n, env, params, {"rate_hz": 10.0, "diagnostics_period": 0.2}
                        if n == "env_bridge" else {"diagnostics_period": 0.2}, tmp_path / f"{n}.log")
@@ -59,11 +60,15 @@ def test_free_running_steps_on_simulated_time(ros, tmp_path):
         get = me.create_client(GetParameters, "/clustering/get_parameters")
         assert ros.call(get, GetParameters.Request(names=["use_sim_time"]), 30).values[0].bool_value
         ros.wait(lambda: all(f"/{n}" in steps for n in NODES), 60, what="every node reporting")
-        advance(3.0, speed=10.0)  # the learners get going
-        s0, sim0 = steps["/env_bridge"][0], sim["ns"]
-        advance(4.0, speed=10.0)  # 40 s of simulated time
-        s1, sim1 = steps["/env_bridge"][0], sim["ns"]
-        rate = (s1 - s0) / ((sim1 - sim0) / 1e9)  # steps per simulated second
+        advance(3.0, speed=5.0)  # the learners get going
+        s0, t0 = steps["/env_bridge"]
+        advance(4.0, speed=5.0)  # about 20 s of simulated time
+        s1, t1 = steps["/env_bridge"]
+        sim1 = sim["ns"]
+        assert t1 - t0 > 5 * 10**9, (t0, t1)
+        # steps per simulated second, between two of the bridge's reports (each stamped with the
+        # simulated time it was made at, as its step count)
+        rate = (s1 - s0) / ((t1 - t0) / 1e9)
         assert 7.0 < rate < 11.0, rate  # rate_hz 10 on the node's (simulated) clock
         # paused: no /clock, no step (the wall clock does not drive it)
         spin_for(1.5)
