@@ -108,7 +108,8 @@ def contiguous(sub: list[int], seq: list[int], slack: tuple[int, int]) -> bool:
 # arrives after its state (the end a step later); an event topic comes after the state it ends,
 # so its end and the next start are both a step late; after a reset topic the agent waits
 # reset_settle (0.15 s: 3 of the robot's steps at 20 Hz) before it takes a state as the next
-# episode's first.
+# episode's first; after a reset service it waits for the answer, which a busy bridge may handle
+# after the robot's first new states (skipped: a state before the answer may be a stale one).
 @pytest.mark.parametrize("case, bridge, robot_args, slack", [
     # the example: the fall from the reward (== 0), the time limit from episode_done (truncated)
     ("reward condition", {}, (), (-2, 0)),
@@ -117,7 +118,7 @@ def contiguous(sub: list[int], seq: list[int], slack: tuple[int, int]) -> bool:
     ("a Bool terminal topic", {"end_reward": None, "end_topic": None, "terminal_topic": "/fallen"},
      ("--bool",), (-2, 0)),
     ("a reset topic", {"reset_topic": "/reset", "reset_settle": 0.15}, ("--reset", "topic"), (-6, 0)),
-    ("a reset service", {"reset_service": "/reset_robot"}, ("--reset", "service"), (-2, 0)),
+    ("a reset service", {"reset_service": "/reset_robot"}, ("--reset", "service"), (-4, 0)),
 ])
 def test_episode_ends_from_what_the_robot_publishes(ros, tmp_path, case, bridge, robot_args, slack):
     params = variant(tmp_path, **bridge)
