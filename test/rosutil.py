@@ -33,6 +33,32 @@ def ros_env(tmp: Path, domain: int) -> dict[str, str]:
     return node_env(domain, tmp / "ros_log", localhost=True)
 
 
+def run_proc(cmd: list[str], timeout: float, env: dict[str, str] | None = None,
+             **kw: object) -> subprocess.CompletedProcess:
+    """``subprocess.run(cmd, capture_output=True, text=True)``, except that a child still running
+    after ``timeout`` s gets SIGABRT first: Python's faulthandler (PYTHONFAULTHANDLER) prints
+    every thread's stack, and the test fails with where the child was stuck."""
+    import signal
+
+    from feast_rl_ros.pipeline import die_with_parent
+
+    env = {**(os.environ if env is None else env), "PYTHONFAULTHANDLER": "1"}
+    p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=die_with_parent, **kw)
+    try:
+        out, err = p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        p.send_signal(signal.SIGABRT)
+        try:
+            out, err = p.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            out, err = p.communicate()
+        raise AssertionError(f"{' '.join(map(str, cmd))}: still running after {timeout:g} s;"
+                             f" its stacks:\n{err[-8000:]}") from None
+    return subprocess.CompletedProcess(cmd, p.returncode, out, err)
+
+
 def wait_for(cond: Callable[[], bool], timeout: float, spin: Callable[[], None] | None = None,
              what: str = "condition") -> None:
     """Spin (or poll) until ``cond()`` holds; AssertionError after ``timeout`` seconds."""

@@ -317,6 +317,7 @@ class RobotSource:
         return int(stamp) if stamp else time.time_ns()
 
     def _on_reward(self, msg: Any, info: Any = None) -> None:
+        self._count_lost(self.s.reward_topic, info)
         try:
             r = self.reward_adapter(msg)
         except ValueError as exc:
@@ -327,6 +328,7 @@ class RobotSource:
         self.inbox.add(self._sent_ns(info), r, end)
 
     def _on_terminal(self, msg: Any, info: Any = None) -> None:
+        self._count_lost(self.s.terminal_topic, info)
         if bool(msg.data):
             self.inbox.add(self._sent_ns(info), 0.0, (True, f"{self.s.terminal_topic} is true"))
 
@@ -335,8 +337,9 @@ class RobotSource:
                                                   f"a message on {self.s.end_topic}"))
 
     def _count_lost(self, key: str, info: Any) -> None:
-        """Messages of ``key`` this node never got (overwritten in its sensor-data queue of depth 5
-        while it was busy, or lost): gaps in the publisher's sequence numbers, counted ``lost``."""
+        """Messages of topic ``key`` (an observation, the reward or the terminal topic) this node
+        never got (overwritten in its sensor-data queue of depth 5 while it was busy, or lost):
+        gaps in the publisher's sequence numbers, counted ``lost``."""
         seq = info.get("publication_sequence_number") if info else None
         if not seq:
             return  # the middleware does not number its messages

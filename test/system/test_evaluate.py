@@ -10,11 +10,11 @@ import sys
 import pytest
 
 from feast_rl_ros.experiments.evaluate import EVAL_SEED_OFFSET
+from test.rosutil import run_proc
 
 
 def feast(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "feast_rl_ros.cli", *args], capture_output=True,
-                          text=True, timeout=300)
+    return run_proc([sys.executable, "-m", "feast_rl_ros.cli", *args], timeout=300)
 
 
 def test_evaluate_in_process_and_through_the_nodes(tmp_path, monkeypatch):

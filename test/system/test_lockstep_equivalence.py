@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
 import sys
 
 import pytest
@@ -12,7 +11,7 @@ pytest.importorskip("rclpy")
 from feast_rl_ros.config import load_preset
 from feast_rl_ros.experiments.runner import train
 from feast_rl_ros.experiments.store import read_csv
-from test.rosutil import ROOT, domain_id, ros_env
+from test.rosutil import ROOT, domain_id, ros_env, run_proc
 
 pytestmark = pytest.mark.ros
 
@@ -22,8 +21,7 @@ def _pipeline(tmp_path, preset: str, episodes: int, seed: int, *extra: str) -> l
     cmd = [sys.executable, "-m", "feast_rl_ros.cli", "pipeline", "--preset", preset, "--episodes",
            str(episodes), "--seed", str(seed), "--out", str(out), "--domain-id", str(domain_id()),
            "--quiet", *extra]
-    p = subprocess.run(cmd, env=ros_env(tmp_path, 0), cwd=ROOT, capture_output=True, text=True,
-                       timeout=180)
+    p = run_proc(cmd, 180, env=ros_env(tmp_path, 0), cwd=ROOT)
     assert p.returncode == 0, p.stdout + p.stderr
     assert (out / "learning_curve.png").is_file()
     return read_csv(out / "episodes.csv").lengths[0]

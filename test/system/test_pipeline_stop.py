@@ -47,9 +47,14 @@ def test_ctrl_c_stops_every_node(tmp_path):
                 seen.append(lines.get(timeout=left))
         assert len(domain_node_pids(d)) == 3
         p.send_signal(signal.SIGINT)
-        assert p.wait(timeout=30) == 130, "".join(seen)
-        reader.join(timeout=10)
-        rest = "".join(lines.get() for _ in range(lines.qsize()))
+        try:
+            code = p.wait(timeout=60)
+        finally:
+            reader.join(timeout=10)
+            rest = "".join(lines.get() for _ in range(lines.qsize()))
+        assert code == 130, rest
+    except subprocess.TimeoutExpired:
+        raise AssertionError(f"no exit within 60 s of SIGINT:\n{''.join(seen)}{rest}") from None
     finally:
         if p.poll() is None:  # a failed check: no pipeline left running
             p.kill()

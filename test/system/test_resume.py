@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
 import sys
 
 import pytest
@@ -13,7 +12,7 @@ from feast_rl_ros.config import load_preset
 from feast_rl_ros.core.checkpoint import load_arrays
 from feast_rl_ros.experiments.runner import train
 from feast_rl_ros.experiments.store import read_csv
-from test.rosutil import ROOT, domain_id, ros_env
+from test.rosutil import ROOT, domain_id, ros_env, run_proc
 
 pytestmark = pytest.mark.ros
 
@@ -24,8 +23,7 @@ def _run(tmp_path, out, episodes, seed, ckpt):
            "--domain-id", str(domain_id()), "--quiet"]
     for node in ("env_bridge", "clustering", "actor_critic"):
         cmd += ["--set", f"{node}.checkpoint_path={ckpt / (node + '.npz')}"]
-    p = subprocess.run(cmd, env=ros_env(tmp_path, 0), cwd=ROOT, capture_output=True, text=True,
-                       timeout=180)
+    p = run_proc(cmd, 180, env=ros_env(tmp_path, 0), cwd=ROOT)
     assert p.returncode == 0, p.stdout + p.stderr
     return read_csv(out / "episodes.csv").lengths[0], p.stderr
 

@@ -122,10 +122,20 @@ def contiguous(sub: list[int], seq: list[int], slack: tuple[int, int]) -> bool:
 ])
 def test_episode_ends_from_what_the_robot_publishes(ros, tmp_path, case, bridge, robot_args, slack):
     params = variant(tmp_path, **bridge)
+    lost = [0]  # the robot's messages the bridge says it never got (a busy machine's queue)
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.hardware_id == f"/{NS}/env_bridge":
+                got = {kv.key: kv.value for kv in st.values}
+                lost[0] = max(lost[0], int(float(got.get("lost", 0))))
+
+    ros.node("diag_watch").create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
     run, (robot_lengths, commands, neutral), _ = run_pipeline(
-        tmp_path, params, 6, ros.ctx.get_domain_id(), *robot_args)
+        tmp_path, params, 6, ros.ctx.get_domain_id(), *robot_args, ros=ros)
     ours = run.lengths[1:]  # the first episode started wherever the robot was
-    assert contiguous(ours, robot_lengths, slack), (case, run.lengths, str(robot_lengths))
+    slack = (slack[0] - lost[0], slack[1])  # each lost state is a step fewer in its episode
+    assert contiguous(ours, robot_lengths, slack), (case, run.lengths, str(robot_lengths), lost)
     assert all(r > 0 for r in run.returns[1:]), run.returns  # the rewards arrive, not zeros
     assert commands > len(run.lengths) and neutral >= len(run.lengths) - 1  # a stop at each end
 
