@@ -11,9 +11,7 @@ modulation -> env.
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing as mp
 import os
-import queue
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -164,37 +162,6 @@ def _run_batch(preset: Preset, episodes: int, seeds: list[int], native: bool,
     return result
 
 
-def _ignore_sigint() -> None:
-    """Pool workers leave Ctrl-C to the parent, which stops them through the stop flag."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def _worker(args: tuple, events: Any) -> RunResult:
-    preset, episodes, seeds, native, resume, algo, probe, stop = args
-
-    pending: list[tuple[int, int, int, float]] = []
-    last = [time.perf_counter()]
-
-    def report(seed: int, episode: int, length: int, ret: float) -> None:
-        # episodes travel to the parent in batches: one queue message each would cost more than
-        # a compiled batch spends learning them
-        pending.append((seed, episode, length, ret))
-        now = time.perf_counter()
-        if now - last[0] > 0.25:
-            events.put(list(pending))
-            pending.clear()
-            last[0] = now
-
-    result = _run_batch(preset, episodes, seeds, native, report, resume, algo,
-                        probe.fresh(seeds) if probe is not None else None, stop)
-    if pending:
-        events.put(list(pending))
-    result.agent = None  # stays in the worker; its states travel back
-    return result
-
-
 def default_workers(seeds: int) -> int:
     return max(1, min(seeds, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
                       else os.cpu_count() or 1))
@@ -232,40 +199,10 @@ def train(preset: Preset, episodes: int, seeds: int = 1, native: bool = False,
     if workers == 1:
         return _run_batch(preset, episodes, all_seeds, native, on_episode, resume, algo,
                           probe.fresh(all_seeds) if probe is not None else None, stop)
-    chunks = [list(c) for c in np.array_split(all_seeds, workers) if len(c)]
-    ctx = mp.get_context("fork")
-    manager = ctx.Manager()
-    events = manager.Queue()
-    shared_stop = manager.Event() if stop is not None else None
-    t0 = time.perf_counter()
-    with ctx.Pool(len(chunks), initializer=_ignore_sigint) as pool:
-        pending = [pool.apply_async(_worker, ((preset, episodes, [int(s) for s in c], native, resume,
-                                               algo, probe, shared_stop), events))
-                   for c in chunks]
-        while not all(p.ready() for p in pending):
-            if stop is not None and stop.is_set() and not shared_stop.is_set():
-                shared_stop.set()
-            try:
-                evs = events.get(timeout=0.2)
-            except queue.Empty:
-                continue
-            if on_episode is not None:
-                for ev in evs:
-                    on_episode(*ev)
-        parts = [p.get() for p in pending]
-    while on_episode is not None and not events.empty():
-        for ev in events.get():
-            on_episode(*ev)
-    out = RunResult(seeds=all_seeds, seconds=time.perf_counter() - t0)
-    for part in parts:
-        out.lengths += part.lengths
-        out.returns += part.returns
-        out.states += part.states
-        out.steps += part.steps
-        out.diagnostics += part.diagnostics
-        out.interrupted |= part.interrupted
-    manager.shutdown()
-    return out
+    from .parallel import train_in_workers
+
+    return train_in_workers(preset, episodes, all_seeds, workers, native, on_episode, resume,
+                            algo, probe, stop)
 
 
 def _ppo_one(args: tuple[Preset, int, int]) -> tuple[list[int], list[float], int]:
@@ -283,8 +220,9 @@ def _train_ppo(preset: Preset, episodes: int, seeds: list[int], workers: int,
     t0 = time.perf_counter()
     jobs = [(preset, episodes, s) for s in seeds]
     if workers > 1 and len(seeds) > 1:
-        with mp.get_context("fork").Pool(min(workers, len(seeds))) as pool:
-            parts = pool.map(_ppo_one, jobs)
+        from .parallel import map_in_workers
+
+        parts = map_in_workers(_ppo_one, jobs, workers)
     else:
         parts = [_ppo_one(j) for j in jobs]
     for seed, (lengths, returns, steps) in zip(seeds, parts, strict=True):

@@ -2,7 +2,8 @@
 
 A stored run (``results/runs/<tag>.csv``) is reused only when both hashes match: a changed preset,
 override or seed, or a change to any code that decides the numbers (the learner, the envs, the
-training loop, the baselines), makes it stale, and it is computed again.  The code hash is taken
+training loop, the baselines), makes it stale, and it is computed again.  How the seeds are
+shared among processes (``experiments/parallel.py``) does not decide them and is left out.  The code hash is taken
 over the modules' syntax trees without docstrings, so editing a comment or a docstring keeps the
 stored runs, and any change to the code does not.
 """
@@ -97,3 +98,48 @@ def package_versions(algo: str) -> dict[str, str]:
         except PackageNotFoundError:
             out[n] = "missing"
     return out
+
+
+def rekey(results: Path, algo: str, old: str, keep: tuple[str, ...] = ()) -> list[str]:
+    """Give the stored runs of ``algo`` made by code version ``old`` this checkout's version,
+    except the tags in ``keep``; returns the tags changed.
+
+    Only for a code change shown not to move any number, and the showing is the procedure: rekey
+    all but a few runs of each algorithm (``keep``), let ``feast-rl experiment`` compute those few
+    again (they are still stale), and check with ``git diff results/runs`` that their CSVs came
+    out byte for byte the same.  A run whose settings, algorithm or version differ is left alone.
+    """
+    new = code_version(algo)
+    done = []
+    for meta in sorted((results / "runs").glob("*.json")):
+        if meta.name.endswith(".diag.json") or meta.stem in keep:
+            continue
+        m = json.loads(meta.read_text())
+        if (m.get("settings") or {}).get("algo") == algo and m.get("code_version") == old:
+            m["code_version"] = new
+            meta.write_text(json.dumps(m) + "\n")
+            done.append(meta.stem)
+    return done
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m feast_rl_ros.experiments.versions``: this checkout's code version of each
+    algorithm; ``... rekey RESULTS ALGO OLD [KEEP_TAG ...]``: :func:`rekey`."""
+    import sys
+
+    args = sys.argv[1:] if argv is None else argv
+    if not args:
+        for algo in LEARNER_MODULES:
+            print(f"{algo}: {code_version(algo)}")
+        return 0
+    if args[0] != "rekey" or len(args) < 4:
+        print("usage: python -m feast_rl_ros.experiments.versions [rekey RESULTS ALGO OLD"
+              " [KEEP_TAG ...]]", file=sys.stderr)
+        return 2
+    done = rekey(Path(args[1]), args[2], args[3], tuple(args[4:]))
+    print(f"{len(done)} stored {args[2]} run(s) now carry code version {code_version(args[2])}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -89,6 +89,30 @@ def test_a_stored_run_is_reused_only_with_its_settings_and_code(tmp_path, capsys
     assert "stale (the learner code changed)" in capsys.readouterr().err
 
 
+def test_rekey_moves_only_the_runs_of_that_algorithm_and_version_and_spares_the_kept(tmp_path,
+                                                                                   capsys):
+    import json
+
+    from feast_rl_ros.experiments import suite, versions
+
+    for tag in ("a", "b"):
+        suite.run_algo("cart_pole", "proposed", suite.QUICK, tmp_path, tag=tag)
+    suite.run_algo("cart_pole", "random", suite.QUICK, tmp_path, tag="r")
+    runs = tmp_path / "runs"
+    for tag in ("a", "b", "r"):  # as if made by an older checkout
+        m = json.loads((runs / f"{tag}.json").read_text())
+        m["code_version"] = "old"
+        (runs / f"{tag}.json").write_text(json.dumps(m) + "\n")
+    assert versions.main(["rekey", str(tmp_path), "proposed", "old", "b"]) == 0
+    version = {t: json.loads((runs / f"{t}.json").read_text())["code_version"] for t in "abr"}
+    assert version == {"a": versions.code_version("proposed"), "b": "old", "r": "old"}
+    capsys.readouterr()
+    suite.run_algo("cart_pole", "proposed", suite.QUICK, tmp_path, tag="a")  # reused
+    suite.run_algo("cart_pole", "proposed", suite.QUICK, tmp_path, tag="b")  # computed again
+    err = capsys.readouterr().err
+    assert "stored run b is stale (the learner code changed)" in err and "run a is" not in err
+
+
 def test_the_code_version_ignores_docstrings_and_comments():
     import ast
 
