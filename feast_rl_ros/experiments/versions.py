@@ -3,9 +3,9 @@
 A stored run (``results/runs/<tag>.csv``) is reused only when both hashes match: a changed preset,
 override or seed, or a change to any code that decides the numbers (the learner, the envs, the
 training loop, the baselines), makes it stale, and it is computed again.  How the seeds are
-shared among processes (``experiments/parallel.py``) does not decide them and is left out.  The code hash is taken
-over the modules' syntax trees without docstrings, so editing a comment or a docstring keeps the
-stored runs, and any change to the code does not.
+shared among processes (``experiments/parallel.py``) does not decide them and is left out.  The
+code hash is taken over the modules' syntax trees without docstrings, so editing a comment or a
+docstring keeps the stored runs, and any change to the code does not.
 """
 
 from __future__ import annotations

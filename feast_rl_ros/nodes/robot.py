@@ -53,7 +53,7 @@ class RobotSource:
 
         self.node = node
         self.s = s
-        node.counters.declare("no_fresh", "neutral")
+        node.counters.declare("no_fresh", "neutral", "lost_signals")
         self._check_names()
         self.adapters: dict[str, Any] = {}
         self.order: list[str] = []
@@ -317,7 +317,7 @@ class RobotSource:
         return int(stamp) if stamp else time.time_ns()
 
     def _on_reward(self, msg: Any, info: Any = None) -> None:
-        self._count_lost(self.s.reward_topic, info)
+        self._count_lost(self.s.reward_topic, info, "lost_signals")
         try:
             r = self.reward_adapter(msg)
         except ValueError as exc:
@@ -328,7 +328,7 @@ class RobotSource:
         self.inbox.add(self._sent_ns(info), r, end)
 
     def _on_terminal(self, msg: Any, info: Any = None) -> None:
-        self._count_lost(self.s.terminal_topic, info)
+        self._count_lost(self.s.terminal_topic, info, "lost_signals")
         if bool(msg.data):
             self.inbox.add(self._sent_ns(info), 0.0, (True, f"{self.s.terminal_topic} is true"))
 
@@ -336,17 +336,17 @@ class RobotSource:
         self.inbox.add(self._sent_ns(info), 0.0, (self.s.end_topic_kind == "terminated",
                                                   f"a message on {self.s.end_topic}"))
 
-    def _count_lost(self, key: str, info: Any) -> None:
-        """Messages of topic ``key`` (an observation, the reward or the terminal topic) this node
-        never got (overwritten in its sensor-data queue of depth 5 while it was busy, or lost):
-        gaps in the publisher's sequence numbers, counted ``lost``."""
+    def _count_lost(self, key: str, info: Any, counter: str = "lost") -> None:
+        """Messages of topic ``key`` this node never got (overwritten in its sensor-data queue of
+        depth 5 while it was busy, or lost): gaps in the publisher's sequence numbers, counted
+        ``lost`` for the observation topics, ``lost_signals`` for the reward and terminal ones."""
         seq = info.get("publication_sequence_number") if info else None
         if not seq:
             return  # the middleware does not number its messages
         gid = (info.get("publisher_gid") or {}).get("data", b"")
         last = self._seq.get((key, gid))
         if last is not None and seq > last + 1:
-            self.node.counters.add("lost", seq - last - 1)
+            self.node.counters.add(counter, seq - last - 1)
         self._seq[(key, gid)] = seq
 
     def _on_obs(self, key: str, msg: Any, first: bool, info: Any = None) -> None:
