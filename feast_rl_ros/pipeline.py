@@ -185,8 +185,13 @@ class Pipeline:
 
         # the monitor must discover the nodes the way they discover each other
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        from rclpy.signals import SignalHandlerOptions
+
         ctx = rclpy.Context()
-        rclpy.init(context=ctx, domain_id=self.domain_id, args=[])
+        # Ctrl-C stays Python's (KeyboardInterrupt, stopping the nodes below): rclpy's handler
+        # would also shut the monitor's context down under it
+        rclpy.init(context=ctx, domain_id=self.domain_id, args=[],
+                   signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node("pipeline_monitor", context=ctx)
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
