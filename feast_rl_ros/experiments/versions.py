@@ -122,9 +122,24 @@ def rekey(results: Path, algo: str, old: str, keep: tuple[str, ...] = ()) -> lis
     return done
 
 
+def rekey_readings(store: Path, old: str) -> list[str]:
+    """:func:`rekey` for a ``feast-rl readings`` store (``docs/readings/<preset>.json``, the
+    proposed learner's): its entries measured by code version ``old`` get this checkout's."""
+    results = json.loads(store.read_text())
+    new, done = code_version("proposed"), []
+    for key, r in results.items():
+        if isinstance(r, dict) and r.get("code_version") == old:
+            r["code_version"] = new
+            done.append(key)
+    if done:
+        store.write_text(json.dumps(results, indent=1) + "\n")
+    return done
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m feast_rl_ros.experiments.versions``: this checkout's code version of each
-    algorithm; ``... rekey RESULTS ALGO OLD [KEEP_TAG ...]``: :func:`rekey`."""
+    algorithm; ``... rekey RESULTS ALGO OLD [KEEP_TAG ...]``: :func:`rekey`;
+    ``... rekey-readings STORE OLD``: :func:`rekey_readings`."""
     import sys
 
     args = sys.argv[1:] if argv is None else argv
@@ -132,9 +147,13 @@ def main(argv: list[str] | None = None) -> int:
         for algo in LEARNER_MODULES:
             print(f"{algo}: {code_version(algo)}")
         return 0
+    if args[0] == "rekey-readings" and len(args) == 3:
+        done = rekey_readings(Path(args[1]), args[2])
+        print(f"{len(done)} reading(s) in {args[1]} now carry code version {code_version()}")
+        return 0
     if args[0] != "rekey" or len(args) < 4:
         print("usage: python -m feast_rl_ros.experiments.versions [rekey RESULTS ALGO OLD"
-              " [KEEP_TAG ...]]", file=sys.stderr)
+              " [KEEP_TAG ...] | rekey-readings STORE OLD]", file=sys.stderr)
         return 2
     done = rekey(Path(args[1]), args[2], args[3], tuple(args[4:]))
     print(f"{len(done)} stored {args[2]} run(s) now carry code version {code_version(args[2])}")

@@ -164,3 +164,17 @@ def test_a_reading_measured_with_other_settings_is_marked_stale_in_the_report(tm
     (tmp_path / "cart_pole.json").write_text(json.dumps(results))
     assert stale("cart_pole", results) == ["no_td"]
     assert "_1 of these rows were measured with other settings" in readings_text(tmp_path)
+
+
+def test_rekey_readings_moves_only_the_entries_of_that_version(tmp_path):
+    import json
+
+    from feast_rl_ros.experiments import versions
+
+    store = tmp_path / "cart_pole.json"
+    store.write_text(json.dumps({"a@5x10": {"code_version": "old"},
+                                 "b@5x10": {"code_version": "other"}}))
+    assert versions.rekey_readings(store, "old") == ["a@5x10"]
+    got = json.loads(store.read_text())
+    assert got == {"a@5x10": {"code_version": versions.code_version()},
+                   "b@5x10": {"code_version": "other"}}
