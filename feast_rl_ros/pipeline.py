@@ -318,6 +318,9 @@ def run_pipeline_cli(args: Any) -> int:
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGTERM, on_sigterm)
+    # Ctrl-C as a KeyboardInterrupt even when this process was started with SIGINT ignored (as a
+    # non-interactive shell starts a background job), where Python installs no handler of its own
+    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         run = pipe.run(on_episode)
     except KeyboardInterrupt:
@@ -329,6 +332,7 @@ def run_pipeline_cli(args: Any) -> int:
         code, run = 1, pipe.result
     finally:
         signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
     bar.close()
     result = RunResult(seeds=[args.seed], lengths=[run.lengths], returns=[run.returns],
                        steps=run.steps, seconds=run.seconds)

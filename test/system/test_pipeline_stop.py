@@ -22,12 +22,19 @@ from test.rosutil import ROOT, domain_id, domain_node_pids, ros_env
 pytestmark = pytest.mark.ros
 
 
+def _as_background_job() -> None:
+    """Started as a non-interactive shell starts ``cmd &``: SIGINT ignored (Python then installs
+    no KeyboardInterrupt handler of its own; the pipeline must still stop on SIGINT)."""
+    die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def test_ctrl_c_stops_every_node(tmp_path):
     d = domain_id()
     out = tmp_path / "run"
     p = subprocess.Popen([sys.executable, "-m", "feast_rl_ros.cli", "pipeline", "--episodes", "100000",
                           "--out", str(out), "--domain-id", str(d)], env=ros_env(tmp_path, 0),
-                         cwd=ROOT, stderr=subprocess.PIPE, text=True, preexec_fn=die_with_parent)
+                         cwd=ROOT, stderr=subprocess.PIPE, text=True, preexec_fn=_as_background_job)
     assert p.stderr is not None
     lines: queue.Queue[str] = queue.Queue()
     reader = threading.Thread(target=lambda: [lines.put(x) for x in p.stderr], daemon=True)
