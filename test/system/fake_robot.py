@@ -4,8 +4,8 @@ Publishes ``joint_states`` (sensor_msgs/JointState, joint ``slider``, position x
 ``robot_reward`` (std_msgs/Float64: 1 on reaching the goal, else 0) and ``goal_reached``
 (std_msgs/Bool); takes ``cmd`` (std_msgs/Int32: 0 = one cell left, 1 = one cell right) and
 ``reset`` (std_msgs/Empty: back to cell 0).  It answers every command with its new state (and
-repeats its state every second while no command comes, as a robot's state stream would; not
-more often, so a learner slowed by a busy machine does not get extra steps).  The
+repeats its state, and goal_reached, every second while no command or reset comes, as a robot's
+state stream would; not more often, so a learner slowed by a busy machine gets no extra steps).  The
 known solution: always right, N steps per episode.
 
     python fake_robot.py [N]      (ROS_DOMAIN_ID etc. from the environment)
@@ -56,9 +56,10 @@ def main() -> int:
         state["x"] = 0
         publish(0.0, False)
 
-    def keepalive() -> None:
-        if time.monotonic() - state["last"] > 1.0 and state["x"] < n:
-            publish(0.0, False)
+    def keepalive() -> None:  # also at the goal, waiting for its reset: the goal_reached that
+        # went with the last state may have come after it, and then ends the episode at this one
+        if time.monotonic() - state["last"] > 1.0:
+            publish(0.0, state["x"] >= n)
 
     node.create_subscription(Int32, "cmd", on_cmd, 10)
     node.create_subscription(Empty, "reset", on_reset, 10)
