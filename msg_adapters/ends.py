@@ -25,7 +25,7 @@ import numbers
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -69,6 +69,14 @@ class RewardCondition:
         return f"reward {self.op} {self.value:g}"
 
 
+class Signal(NamedTuple):
+    """A reward and/or an end, as a robot sent it (``end``: ``(terminated, why)`` or None)."""
+
+    sent_ns: int
+    reward: float
+    end: tuple[bool, str] | None
+
+
 class StepInbox:
     """Rewards and end signals kept by the time they were sent, each taken by its own step.
 
@@ -86,41 +94,44 @@ class StepInbox:
         inbox.start(120)       # a new episode: what was sent before 120 is the old one's
 
     ``take`` sums the rewards and keeps the strongest end (terminated over truncated).  At most
-    ``capacity`` signals wait (the oldest go first: a robot streaming rewards with no step).
+    ``capacity`` signals wait; beyond that the oldest is dropped and counted in ``dropped`` (a
+    robot streaming rewards with no observation to take them).
     """
 
     def __init__(self, capacity: int = 1024) -> None:
         self.capacity = int(capacity)
         self.start_ns = 0
-        self._items: list[tuple[int, float, tuple[bool, str] | None]] = []
+        self.dropped = 0
+        self._items: list[Signal] = []
 
     def add(self, stamp_ns: int, reward: float = 0.0, end: tuple[bool, str] | None = None) -> bool:
         """Keep a signal sent at ``stamp_ns``; False (dropped) when it was sent before the
         current episode started: it belongs to the episode before."""
         if stamp_ns < self.start_ns:
             return False
-        self._items.append((int(stamp_ns), float(reward), end))
+        self._items.append(Signal(int(stamp_ns), float(reward), end))
         if len(self._items) > self.capacity:
             del self._items[0]
+            self.dropped += 1
         return True
 
     def take(self, stamp_ns: int) -> tuple[float, tuple[bool, str] | None]:
         """The reward sum and the end of every signal sent up to ``stamp_ns``, removed."""
         reward, end, keep = 0.0, None, []
-        for item in self._items:
-            if item[0] > stamp_ns:
-                keep.append(item)
+        for sig in self._items:
+            if sig.sent_ns > stamp_ns:
+                keep.append(sig)
                 continue
-            reward += item[1]
-            if item[2] is not None and (end is None or (item[2][0] and not end[0])):
-                end = item[2]
+            reward += sig.reward
+            if sig.end is not None and (end is None or (sig.end[0] and not end[0])):
+                end = sig.end  # terminated (sig.end[0]) wins over truncated
         self._items = keep
         return reward, end
 
     def start(self, stamp_ns: int) -> None:
-        """An episode starts at the observation sent at ``stamp_ns``: drop what came before."""
+        """An episode may start at the observation sent at ``stamp_ns``: drop what came before."""
         self.start_ns = int(stamp_ns)
-        self._items = [item for item in self._items if item[0] > stamp_ns]
+        self._items = [sig for sig in self._items if sig.sent_ns > stamp_ns]
 
     def __len__(self) -> int:
         return len(self._items)

@@ -325,21 +325,32 @@ class RobotSource:
             return
         end = (True, str(self.end_reward)) if self.end_reward is not None and \
             self.end_reward(r) else None
-        self.inbox.add(self._sent_ns(info), r, end)
+        self._keep(info, r, end)
 
     def _on_terminal(self, msg: Any, info: Any = None) -> None:
         self._count_lost(self.s.terminal_topic, info, "lost_signals")
         if bool(msg.data):
-            self.inbox.add(self._sent_ns(info), 0.0, (True, f"{self.s.terminal_topic} is true"))
+            self._keep(info, 0.0, (True, f"{self.s.terminal_topic} is true"))
 
     def _on_end_topic(self, msg: Any, info: Any = None) -> None:
-        self.inbox.add(self._sent_ns(info), 0.0, (self.s.end_topic_kind == "terminated",
-                                                  f"a message on {self.s.end_topic}"))
+        self._keep(info, 0.0, (self.s.end_topic_kind == "terminated",
+                               f"a message on {self.s.end_topic}"))
+
+    def _keep(self, info: Any, reward: float, end: tuple[bool, str] | None) -> None:
+        """Into the inbox, by the time it was sent; a signal it had no room for is counted
+        ``lost_signals`` and said (throttled)."""
+        before = self.inbox.dropped
+        self.inbox.add(self._sent_ns(info), reward, end)
+        if self.inbox.dropped > before:
+            self.node.counters.add("lost_signals", self.inbox.dropped - before)
+            self.node.warn(f"{self.inbox.capacity} rewards/ends wait for an observation to take"
+                           " them: the oldest dropped (no observation arrives?)")
 
     def _count_lost(self, key: str, info: Any, counter: str = "lost") -> None:
         """Messages of topic ``key`` this node never got (overwritten in its sensor-data queue of
         depth 5 while it was busy, or lost): gaps in the publisher's sequence numbers, counted
-        ``lost`` for the observation topics, ``lost_signals`` for the reward and terminal ones."""
+        ``lost`` for the observation topics, ``lost_signals`` for the reward and terminal ones
+        (with those the inbox had no room for, :meth:`_keep`)."""
         seq = info.get("publication_sequence_number") if info else None
         if not seq:
             return  # the middleware does not number its messages
@@ -359,6 +370,8 @@ class RobotSource:
         self.fresh = True
         self.last_obs_time = time.monotonic()
         self.obs_stamp_ns = self._sent_ns(info)
+        if not self.node.started or self.node.prev_ended:
+            self.inbox.start(self.obs_stamp_ns)  # signals sent so far are the last episode's
         if first and self.s.rate_hz <= 0:
             if self._last_first:  # the control period is the sensor's: its median interval,
                 self._intervals.append(self.last_obs_time - self._last_first)
@@ -394,7 +407,6 @@ class RobotSource:
         self.fresh = False
         x = self.assembler.vector()
         if not n.started or n.prev_ended:
-            self.inbox.start(self.obs_stamp_ns)  # signals sent so far are the last episode's
             if time.monotonic() < self.resetting_until or self.reset_pending or \
                     self.last_obs_time < self.resetting_until:
                 return  # the reset is not done: wait for a fresh observation after it

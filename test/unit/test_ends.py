@@ -92,3 +92,4 @@ def test_inbox_gives_each_signal_to_the_step_it_was_sent_with():
     for t in range(10):
         small.add(t, 1.0)
     assert small.take(100) == (3.0, None)       # the newest three
+    assert small.dropped == 7                   # the others counted, not lost in silence
