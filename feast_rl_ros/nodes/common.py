@@ -515,12 +515,13 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
             if not rclpy.ok() or (not node.busy() and i > 20) or time.monotonic() > deadline:
                 break
             executor.spin_once(timeout_sec=0.01 if node.busy() else 0.0)
-        try:  # the final counters on /diagnostics (the last timer's report may be 1 s old)
-            node._publish_diagnostics()
-        except Exception as exc:  # a report must not stop the save below
-            node.get_logger().error(f"final diagnostics not published: {exc}")
-        for _ in range(2):  # a moment for them to go out
-            executor.spin_once(timeout_sec=0.05)
+        if rclpy.ok():  # the final counters on /diagnostics (the timer's may be a period old)
+            try:
+                node._publish_diagnostics()
+            except Exception as exc:  # a report must not stop the save below
+                node.get_logger().error(f"final diagnostics not published: {exc}")
+            for _ in range(2):  # a moment for them to go out
+                executor.spin_once(timeout_sec=0.05)
         return node.exit_code or 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
