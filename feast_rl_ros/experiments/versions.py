@@ -107,7 +107,8 @@ def rekey(results: Path, algo: str, old: str, keep: tuple[str, ...] = ()) -> lis
     Only for a code change shown not to move any number, and the showing is the procedure: rekey
     all but a few runs of each algorithm (``keep``), let ``feast-rl experiment`` compute those few
     again (they are still stale), and check with ``git diff results/runs`` that their CSVs came
-    out byte for byte the same.  A run whose settings, algorithm or version differ is left alone.
+    out byte for byte the same.  Runs of another algorithm or version are left alone, and only
+    the code version changes: a run stale for its settings stays stale.
     """
     new = code_version(algo)
     done = []
