@@ -154,6 +154,30 @@ class Ros:
         self.rclpy.try_shutdown(context=self.ctx)
 
 
+class Diag:
+    """Every node's /diagnostics values as a test's ``ros`` context sees them: the first and the
+    last report of each (by hardware id) and how many came."""
+
+    def __init__(self, ros) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.last: dict[str, dict[str, str]] = {}
+        self.first: dict[str, dict[str, str]] = {}
+        self.count: dict[str, int] = {}
+        ros.node("diag_watch").create_subscription(DiagnosticArray, "/diagnostics", self._on, 50)
+
+    def _on(self, msg) -> None:
+        for st in msg.status:
+            values = {kv.key: kv.value for kv in st.values}
+            self.first.setdefault(st.hardware_id, values)
+            self.last[st.hardware_id] = values
+            self.count[st.hardware_id] = self.count.get(st.hardware_id, 0) + 1
+
+    def get(self, node: str, key: str) -> float:
+        """The newest value, -1 before any report of ``node`` has it."""
+        return float(self.last.get(node, {}).get(key, -1))
+
+
 def _procs():
     for d in Path("/proc").iterdir():
         if d.name.isdigit():

@@ -13,7 +13,6 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray
 
 from feast_rl_ros.config import load_preset
@@ -21,29 +20,11 @@ from feast_rl_ros.experiments.runner import train
 from feast_rl_ros.nodes import protocol as P
 from feast_rl_ros.nodes.common import EPISODE_QOS, LOOP_QOS, floats, layout
 from feast_rl_ros.pipeline import Pipeline
-from test.rosutil import ROOT, Ros, node_proc, ros_env, stop
+from test.rosutil import ROOT, Diag, Ros, node_proc, ros_env, stop
 
 pytestmark = pytest.mark.ros
 PRESET = ROOT / "config" / "cart_pole.yaml"
 NODES = ("env_bridge", "clustering", "actor_critic")
-
-
-class Diag:
-    def __init__(self, ros) -> None:
-        self.last: dict[str, dict[str, str]] = {}
-        self.first: dict[str, dict[str, str]] = {}
-        self.count: dict[str, int] = {}
-        ros.node("diag_watch").create_subscription(DiagnosticArray, "/diagnostics", self._on, 50)
-
-    def _on(self, msg: DiagnosticArray) -> None:
-        for st in msg.status:
-            values = {kv.key: kv.value for kv in st.values}
-            self.first.setdefault(st.hardware_id, values)
-            self.last[st.hardware_id] = values
-            self.count[st.hardware_id] = self.count.get(st.hardware_id, 0) + 1
-
-    def get(self, node: str, key: str) -> float:
-        return float(self.last.get(node, {}).get(key, -1))
 
 
 def test_a_stray_message_mid_run_is_refused_and_the_run_goes_on(ros, tmp_path):

@@ -7,9 +7,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from diagnostic_msgs.msg import DiagnosticArray
-
-from test.rosutil import ROOT, node_proc, ros_env, stop
+from test.rosutil import ROOT, Diag, node_proc, ros_env, stop
 
 pytestmark = pytest.mark.ros
 
@@ -25,17 +23,11 @@ def test_restarted_clustering_node_resumes(ros, tmp_path):
     clus = node_proc("clustering", env, preset, {**common, "checkpoint_path": str(ckpt)},
                      tmp_path / "clustering.log")
     procs = [bridge, actor, clus]
-    status: dict[str, dict[str, str]] = {}
-
-    def on_diag(msg):
-        for st in msg.status:
-            status[st.hardware_id] = {kv.key: kv.value for kv in st.values}
+    status = Diag(ros).last  # each node's newest /diagnostics values
 
     def steps(node="/env_bridge"):
         return float(status.get(node, {}).get("steps", 0))
 
-    me = ros.node("watcher")
-    me.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
     try:
         ros.wait(lambda: steps() > 300, 60, what="300 steps")
         assert stop([clus]) == [0]

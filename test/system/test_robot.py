@@ -22,7 +22,7 @@ from rcl_interfaces.msg import Log
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from feast_rl_ros.pipeline import Pipeline, die_with_parent
-from test.rosutil import ROOT, node_proc, ros_env, stop
+from test.rosutil import ROOT, Diag, node_proc, ros_env, stop
 
 pytestmark = pytest.mark.ros
 EXAMPLE = ROOT / "config" / "robot_example.yaml"
@@ -122,19 +122,14 @@ def contiguous(sub: list[int], seq: list[int], slack: tuple[int, int]) -> bool:
 ])
 def test_episode_ends_from_what_the_robot_publishes(ros, tmp_path, case, bridge, robot_args, slack):
     params = variant(tmp_path, **bridge)
-    lost = [0]  # the robot's messages the bridge says it never got (a busy machine's queue)
-
-    def on_diag(msg: DiagnosticArray) -> None:
-        for st in msg.status:
-            if st.hardware_id == f"/{NS}/env_bridge":
-                got = {kv.key: kv.value for kv in st.values}
-                lost[0] = max(lost[0], int(float(got.get("lost", 0))))
-
-    ros.node("diag_watch").create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+    diag = Diag(ros)
     run, (robot_lengths, commands, neutral), _ = run_pipeline(
         tmp_path, params, 6, ros.ctx.get_domain_id(), *robot_args, ros=ros)
     ours = run.lengths[1:]  # the first episode started wherever the robot was
-    slack = (slack[0] - lost[0], slack[1])  # each lost state is a step fewer in its episode
+    # the robot's states the bridge says it never got (a busy machine's queue), from its last
+    # report (sent on shutdown): each is a step fewer in its episode
+    lost = [max(0, int(diag.get(f"/{NS}/env_bridge", "lost")))]
+    slack = (slack[0] - lost[0], slack[1])
     assert contiguous(ours, robot_lengths, slack), (case, run.lengths, str(robot_lengths), lost)
     assert all(r > 0 for r in run.returns[1:]), run.returns  # the rewards arrive, not zeros
     assert commands > len(run.lengths) and neutral >= len(run.lengths) - 1  # a stop at each end
