@@ -107,6 +107,14 @@ class Ros:
         rclpy.init(context=self.ctx, domain_id=domain_id() if domain is None else domain, args=[])
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.nodes: list = []
+        self.others: list[Ros] = []
+
+    def other(self) -> Ros:
+        """Another process as the nodes see it: a context (a DDS participant) of its own on this
+        domain, spun with this one; its nodes are not the peers of this context's nodes."""
+        o = Ros(self.ctx.get_domain_id())
+        self.others.append(o)
+        return o
 
     def add(self, node):
         self.nodes.append(node)
@@ -123,7 +131,9 @@ class Ros:
         return self.add(self.rclpy.create_node(name, context=self.ctx))
 
     def spin(self) -> None:
-        self.ex.spin_once(timeout_sec=0.01)
+        self.ex.spin_once(timeout_sec=0.01 if not self.others else 0.002)
+        for o in self.others:
+            o.ex.spin_once(timeout_sec=0.002)
 
     def wait(self, cond, timeout: float = 10.0, what: str = "condition") -> None:
         from test.rosutil import wait_for
@@ -148,6 +158,8 @@ class Ros:
             assert time.monotonic() < deadline, "service call timed out"
 
     def close(self) -> None:
+        for o in self.others:
+            o.close()
         self.ex.shutdown()
         for n in self.nodes:
             n.destroy_node()

@@ -8,10 +8,13 @@ size: it is ready), the layer state on ``clustering_state`` and neuron markers o
 
 Lock-step: observation ``(e, t+1)`` (or ``(e+1, 0)``) is held until the TD error of ``(e, t)`` has
 been applied, the order of :meth:`feast_rl_ros.core.agent.Agent.step`.  A repeated observation is
-answered by repeating its spike (the pipeline's recovery from a lost message).
-Free-running: each new observation is clustered at once; a TD error is applied when it arrives
-(counted ``late`` if a newer observation came first).  Only messages of the node's run are used
-(see :mod:`feast_rl_ros.nodes.protocol`).
+answered by repeating its spike (the pipeline's recovery from a lost message); a step whose
+observation would make the layers non-finite is answered with a :data:`~.protocol.SKIP` spike
+(nothing learned, the loop goes on).  Free-running: each new observation is clustered at once; a
+TD error is applied when it arrives (counted ``late`` if a newer observation came first).
+Observations are taken only from the bound env_bridge process and TD errors only from the bound
+actor_critic (see :mod:`feast_rl_ros.nodes.peers`); the bridge is the one source of truth for
+the run's step, so a node that lost track of it follows it again (``resyncs``).
 """
 
 from __future__ import annotations
@@ -36,17 +39,21 @@ from ..core.clustering import ClusteringConfig
 from ..core.params import ParamError
 from ..core.stages import StateError
 from . import protocol as P
-from .common import LATCHED_QOS, LOOP_QOS, Codec, LearnerNode, info_msg, run
+from .common import LOOP_QOS, Codec, LearnerNode, run
+from .peers import Peer
 from .settings import ClusteringNodeSettings
 
 MAX_BUFFER = P.MAX_BUFFER
 MAX_AWAITING = 1024  # clustered steps awaiting their TD error (free-running: ~1 s at 1 kHz)
-MAX_EPISODE_JUMP = P.MAX_EPISODE_JUMP
+MAX_SCHEDULE_JUMP = 100_000
+"""Episodes a resynchronisation advances the schedules by at most (the bridge's count is the
+truth; beyond this many, the rest are not counted)."""
 RANGE_SUMMARY_PERIOD = 60.0
 
 
 class ClusteringNode(LearnerNode):
     NODE = "clustering"
+    ROLE = "clustering"
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(self.NODE, **kwargs)
@@ -70,17 +77,22 @@ class ClusteringNode(LearnerNode):
         self._asked: tuple[P.Key | None, dict[P.Key, int]] = (None, {})
         self.last_spike: list[Any] = []
         self.counters.declare("out_of_range", "td_missed", "restarts", "early", "state_refused")
+        self.last_data: tuple[float, ...] | None = None  # the observation of seq.last (conflicts)
+        self._early_info: tuple[str, bytes] | None = None  # actor_critic_info before env_info
         self.spike_pub = self.create_publisher(Int64MultiArray, "spikes", LOOP_QOS)
         self.first_pub: Any = None  # created once the layers are known to be two
+        from .common import LATCHED_QOS
+
         self.info_pub = self.create_publisher(String, "clustering_info", LATCHED_QOS)
         self._Float64MultiArray = Float64MultiArray
         self._Int64MultiArray = Int64MultiArray
-        self.create_subscription(Float64MultiArray, "td_error", self._on_td, LOOP_QOS, raw=True)
-        self.create_subscription(Float64MultiArray, "observation", self._on_obs, LOOP_QOS, raw=True)
+        self.subscribe_loop(Float64MultiArray, "td_error", "actor_critic", self._on_td)
+        self.subscribe_loop(Float64MultiArray, "observation", "env_bridge", self._on_obs)
         self._c_td = Codec(Float64MultiArray, P.TD_ERROR, 4)
         self._c_obs: Codec | None = None
         self._c_first: Codec | None = None
-        self._info_sub = self.create_subscription(String, "env_info", self._on_env_info, LATCHED_QOS)
+        self.subscribe_info("env_bridge", self._on_env_info)  # kept: a restarted bridge
+        self.subscribe_info("actor_critic", self._on_actor_critic_info)
         self._c_spike = Codec(Int64MultiArray, P.SPIKES, 4)
         self.start_common(self.settings)
         from .visual import StatePublisher
@@ -93,14 +105,47 @@ class ClusteringNode(LearnerNode):
             return cfg
         return dataclasses.replace(cfg, obs_low=list(self.bounds[0]), obs_high=list(self.bounds[1]))
 
-    def _on_env_info(self, msg: Any) -> None:
-        if self.stage is not None:
-            return
-        from ..core.agent import ClusteringStage
-
-        info = P.decode_env_info(msg.data)
+    def _on_env_info(self, text: str, instance: bytes) -> None:
+        info = P.decode_env_info(text)
         if self.run_id is not None and info.run != self.run_id:
             raise P.ForeignRun(f"env_info of run {info.run}; this node follows run {self.run_id}")
+        if self.stage is not None:
+            if info.obs_dim != self.stage.obs_dim:
+                raise P.ProtocolError(f"env_info of an environment with {info.obs_dim}-dimensional"
+                                      f" observations; the layers take {self.stage.obs_dim}:"
+                                      " restart clustering to follow it", "another environment")
+            self.offer_peer("env_bridge", instance, json.loads(text))
+            return
+        if not self._build(info):
+            return
+        self.offer_peer("env_bridge", instance, json.loads(text))
+        self.announce(self.info_pub, self._info)
+        if self._early_info is not None:
+            self._on_actor_critic_info(*self._early_info)
+            self._early_info = None
+        self._process()
+
+    def _on_actor_critic_info(self, text: str, instance: bytes) -> None:
+        run, _ = P.decode_stage_info(text, "actor_critic_info")
+        if self.run_id is None:
+            self._early_info = (text, instance)  # its run is judged once the env's is known
+            return
+        if run != self.run_id:
+            raise P.ForeignRun(f"actor_critic_info of run {run}; this node follows run {self.run_id}")
+        self.offer_peer("actor_critic", instance, json.loads(text))
+
+    def peer_switched(self, role: str, old: Peer | None, new: Peer) -> None:
+        """A restarted env_bridge: its stream starts again (at episode 0, or its checkpoint's);
+        the steps held or awaiting a TD error belonged to the old one."""
+        if role == "env_bridge":
+            self.seq, self.buffer, self.awaiting_td, self.last_data = P.Sequencer(), {}, {}, None
+            self.counters.add("restarts")
+            self.announce_again()  # the new bridge takes this node as its peer once it says so
+
+    def _build(self, info: P.EnvInfo) -> bool:
+        """The layers for the env of ``info`` (and the checkpoint, if there is one)."""
+        from ..core.agent import ClusteringStage
+
         dim = info.obs_dim
         if info.obs_low is not None:
             self.bounds = (info.obs_low, info.obs_high)
@@ -108,19 +153,19 @@ class ClusteringNode(LearnerNode):
         if not cfg.obs_low and self.bounds is None and info.env_id != "topics":
             self._fatal(f"{info.env_id} has unbounded observations: set 'obs_low' and"
                         " 'obs_high' in the clustering section")
-            return
+            return False
         bad = [k for k in self.settings.marker_dims if k >= dim]
         if bad and self.settings.state_period > 0 and "marker_dims" in self._parameter_overrides:
             # given explicitly for dimensions that do not exist (the default draws what exists)
             self._fatal(f"'marker_dims' {self.settings.marker_dims}: the observation has {dim}"
                         f" dimensions, so {bad} do not exist")
-            return
+            return False
         try:
             stage = ClusteringStage(cfg, dim, 1)
             stage.warm_up()
         except (ParamError, ValueError) as exc:
             self._fatal(f"cannot build the clustering layers: {exc}")
-            return
+            return False
         path = self.settings.checkpoint_path
         if path and checkpoint_exists(path):
             try:
@@ -131,30 +176,28 @@ class ClusteringNode(LearnerNode):
                 restore_clustering(stage, arrays, meta)
             except CheckpointError as exc:
                 self._fatal(f"{exc}; refusing to start (move the file away or fix the preset)")
-                return
+                return False
             self.get_logger().info(f"restored {used} (episode {int(stage.episode[0])})")
         stage.guard = True
         stage.learning = self.settings.learning
         self.stage = stage
         self.run_id = info.run
-        self.destroy_subscription(self._info_sub)  # read once: keep the executor's wait set small
         self._c_obs = Codec(self._Float64MultiArray, P.OBSERVATION.format(dim), 5 + dim)
         if len(stage.layers) > 1:
             g = stage.shapes[0][0]
             self._c_first = Codec(self._Int64MultiArray, P.FIRST_LAYER.format(g), 3 + g)
             self.first_pub = self.create_publisher(self._Int64MultiArray, "first_layer_spikes",
                                                    LOOP_QOS)
-        self.info_pub.publish(info_msg(json.dumps({
-            "run": self.run_id, "n_hidden": stage.n_hidden, "obs_dim": dim,
-            "layers": [list(s) for s in stage.shapes], "obs_low": list(cfg.obs_low),
-            "obs_high": list(cfg.obs_high)})))
+        self._info = {"run": self.run_id, "n_hidden": stage.n_hidden, "obs_dim": dim,
+                      "layers": [list(s) for s in stage.shapes], "obs_low": list(cfg.obs_low),
+                      "obs_high": list(cfg.obs_high)}
         from ..dims import describe
 
         self.get_logger().info(f"run {self.run_id}: {len(stage.layers)} layer(s)"
                                f" {[s[1] for s in stage.shapes]} over {dim}-dim observations,"
                                f" {self.settings.timing}; inputs: "
                                + "; ".join(describe(info.obs_names, cfg.obs_low, cfg.obs_high, dim)))
-        self._process()
+        return True
 
     def _fatal(self, text: str) -> None:
         self.get_logger().fatal(text)
@@ -168,23 +211,22 @@ class ClusteringNode(LearnerNode):
             return
         data = self._c_obs.decode(msg)
         ob = P.decode_observation(data, self.stage.obs_dim, self.run_id)
-        if self.seq.restarted(ob.key):
-            self.get_logger().warning(f"observation {ob.key} after {self.seq.last}: the environment"
-                                      " of this run started again (env_bridge restarted?);"
-                                      " following it")
-            self.seq, self.buffer, self.awaiting_td = P.Sequencer(), {}, {}
-            self.counters.add("restarts")
         kind = self.seq.classify(ob.key)
         if kind == "last":
             self.counters.duplicate += 1
+            self._conflict(ob, self.last_data, data)
             self._resend_spike()
             return
         if kind == "old":
             self.counters.stale += 1
             return
-        self.seq.check_ahead(ob.key, self.lock_step, "observation")
-        if ob.key in self.buffer:
+        if self.lock_step and self.seq.far_ahead(ob.key):
+            self._resync(ob, f"observation {ob.key} is far ahead of {self.seq.expected}")
+            return
+        held = self.buffer.get(ob.key)
+        if held is not None:
             self.counters.duplicate += 1
+            self._conflict(ob, tuple(held.x), data)
             if self.lock_step and self.awaiting_td:
                 waited = max(self.awaiting_td)
                 if self._asked[0] != waited:
@@ -194,6 +236,12 @@ class ClusteringNode(LearnerNode):
                 if copies[ob.key] >= 2:  # the same held step again, after we asked once
                     self._give_up_td()
                     return
+            elif self.lock_step and ob.key != self.seq.expected:
+                # the bridge sends a later step again: it is there, and the step we wait for
+                # will not come (it was answered by a process that is gone)
+                self._resync(ob, f"the bridge repeats {ob.key} while this node waits for"
+                                 f" {self.seq.expected}")
+                return
             self._resend_spike()  # our spike (or its TD error) was lost: send it again
             return
         if not self.lock_step:
@@ -202,6 +250,27 @@ class ClusteringNode(LearnerNode):
         if len(self.buffer) > MAX_BUFFER:  # never the step waited for: the farthest one
             self.buffer.pop(max(self.buffer))
             self.counters.dropped += 1
+        self._process()
+
+    def _conflict(self, ob: P.Observation, kept: tuple[float, ...] | None, data: Any) -> None:
+        """One step sent twice with different observations (a re-send is the same bytes): counted
+        ``conflicts`` and said; the first one stays."""
+        if kept is not None and tuple(kept) != tuple(data[5:]):
+            self.counters.conflicts += 1
+            self.warn(f"observation {ob.key} came again with another content; the first is kept",
+                      kind="observation:conflict")
+
+    def _resync(self, ob: P.Observation, why: str) -> None:
+        """Follow the bridge from ``ob`` (the one source of truth for the run's step): the steps
+        held and those awaiting a TD error are given up, and the schedules advance by the
+        episodes that ended meanwhile."""
+        self.counters.resyncs += 1
+        self.warn(f"lost track of the run ({why}); following the bridge from {ob.key}",
+                  kind="resync")
+        ended = sum(e for e in self.awaiting_td.values())
+        self._episodes_over(ended + self.seq.episodes_skipped(ob.key))
+        self.seq.resync()
+        self.buffer, self.awaiting_td, self._asked = {ob.key: ob}, {}, (None, {})
         self._process()
 
     def _check_range(self, ob: P.Observation) -> P.Observation:
@@ -282,34 +351,36 @@ class ClusteringNode(LearnerNode):
                     self._cross_episodes(key)
             self._cluster(ob)
 
-    def _apply_pending(self) -> None:
-        p = self.take_pending()
-        if "cfg" in p and self.stage is not None:
+    def settings_changed(self, attrs: set[str]) -> None:
+        if "cfg" in attrs and self.stage is not None:
             self.stage.reconfigure(self._effective(self.cfg))
-        if "settings" in p:
+        if "settings" in attrs:
             self._range = None  # out_of_range_margin may have changed
-            self.stage.learning = self.settings.learning
+            if self.stage is not None:
+                self.stage.learning = self.settings.learning
 
     def _cluster(self, ob: P.Observation) -> None:
-        self._apply_pending()
         try:
             ob = self._check_range(ob)  # once per step taken (not per re-sent copy)
             winner = int(self.stage.step(np.asarray([ob.x]))[0])
         except StateError as exc:
+            # answered, so lock-step goes on: actor_critic learns nothing from a SKIP spike
             self.counters.add("state_refused")
-            self.warn(f"observation {ob.key}: {exc}")
-            return
+            self.warn(f"observation {ob.key}: {exc}; answered with a skip spike",
+                      kind="state refused")
+            winner = P.SKIP
         except ValueError as exc:  # ProtocolError is one
-            self.reject(exc)
+            self.reject(exc, "observation")
             return
         e, t = ob.key
         out = [(self.spike_pub, self._c_spike.encode([self.run_id, e, t, winner]))]
-        if self._c_first is not None:
+        if self._c_first is not None and winner != P.SKIP:
             out.append((self.first_pub, self._c_first.encode(
                 [self.run_id, e, t, *self.stage.first_layer_winners()[0].tolist()])))
         for pub, m in out:
             self.send(pub, m)
         self.last_spike = out
+        self.last_data = tuple(ob.x)
         self.counters.steps += 1
         self.seq.advance(ob.key, ob.ended)
         self.awaiting_td[ob.key] = ob.ended
@@ -325,13 +396,18 @@ class ClusteringNode(LearnerNode):
             del self.awaiting_td[k]
             self._episode_over()
             self.counters.late += 1
-        for _ in range(min(self.seq.episodes_skipped(key), MAX_EPISODE_JUMP)):
-            self._episode_over()
+        self._episodes_over(self.seq.episodes_skipped(key))
 
     def _episode_over(self) -> None:
         self.stage.end_episode(np.ones(1, dtype=np.bool_))
         self.counters.episodes += 1
         self.maybe_periodic_save(self.counters.episodes)
+
+    def _episodes_over(self, n: int) -> None:
+        """``n`` episodes ended that this node did not see to their end (traces cleared,
+        schedules advanced by each, at most :data:`MAX_SCHEDULE_JUMP`)."""
+        for _ in range(min(n, MAX_SCHEDULE_JUMP)):
+            self._episode_over()
 
     def _on_td(self, msg: Any) -> None:
         if self.stage is None:
@@ -344,7 +420,7 @@ class ClusteringNode(LearnerNode):
             elif self.seq.last is not None and key <= self.seq.last:
                 self.counters.late += 1  # clustered, but its episode or turn is already over
             else:
-                self.reject(f"TD error for step {key}, which was not clustered")
+                self.reject(f"TD error for step {key}, which was not clustered", "td_error")
             return
         if self.lock_step and key != self.seq.last:
             self.counters.stale += 1
@@ -362,7 +438,7 @@ class ClusteringNode(LearnerNode):
             self.stage.modulate(np.asarray([delta]))
         except StateError as exc:
             self.counters.add("state_refused")
-            self.warn(f"TD error {key}: {exc}")
+            self.warn(f"TD error {key}: {exc}", kind="td state refused")
         self.last_td = key
         if ended:
             self._episode_over()

@@ -86,15 +86,15 @@ def deserialize(raw: bytes, msg_type: type) -> Any:
         return deserialize_message(raw, msg_type)
     except Exception as exc:  # rclpy raises RMWError and others for malformed bytes
         raise ProtocolError(f"undecodable message ({len(raw)} bytes):"
-                            f" {str(exc).splitlines()[0][:80]}") from None
+                            f" {str(exc).splitlines()[0][:80]}", "undecodable") from None
 
 
 def check_layout(msg: Any, label: str) -> Any:
     """``msg.data`` if ``msg.layout`` is empty or one dimension labelled ``label``."""
     dims = msg.layout.dim
     if dims and (len(dims) != 1 or dims[0].label != label):
-        got = ", ".join(f"'{d.label}' ({d.size})" for d in dims)
-        raise ProtocolError(f"layout {got} does not match this topic's '{label}'")
+        got = ", ".join(f"'{d.label[:60]}' ({d.size})" for d in dims[:4])
+        raise ProtocolError(f"layout {got} does not match this topic's '{label}'", "layout")
     return msg.data
 
 

@@ -1,10 +1,16 @@
-"""What the three nodes share: parameters from dataclasses, QoS, diagnostics, checkpoints, main().
+"""What the three nodes share: parameters from dataclasses, QoS, peers, diagnostics, main().
 
 Parameters: every :func:`~feast_rl_ros.core.params.param` field of a node's dataclasses is a
 declared ROS parameter whose descriptor carries the field's description and range; structural
 fields (``live=False``) are read-only.  The on-set callback checks a new value with
-:func:`~feast_rl_ros.core.params.check_value` and the dataclass's ``validate()`` and rejects it
-with the reason; an accepted value is applied at the node's next step.
+:func:`~feast_rl_ros.core.params.check_value` and the dataclass's ``validate()`` and refuses it
+with the reason (an integer where a decimal is expected is taken, as in a file); an accepted
+value is in effect at once (:meth:`LearnerNode.settings_changed`).
+
+Peers: loop messages are taken only from the process a node is bound to in each role
+(:mod:`feast_rl_ros.nodes.peers`): :meth:`LearnerNode.subscribe_loop` checks the sender of every
+message before its callback runs, :meth:`LearnerNode.offer_peer` binds a role from its set-up
+message, and every node watches its own set-up topic for a second process in its own role.
 """
 
 from __future__ import annotations
@@ -14,12 +20,17 @@ import dataclasses
 import faulthandler
 import gc
 import itertools
+import json
 import math
+import os
 import re
+import secrets
 import signal
+import socket
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -49,11 +60,15 @@ from std_msgs.msg import (
 )
 from std_srvs.srv import Trigger
 
-from ..core.params import ParamError, check_value, field_default, param_fields
+from ..core.params import ParamError, check_value, clip, field_default, param_fields
 from ..params_file import Value, node_values, read_file
 from ..params_file import ros_args as ros_args_of
 from .codec import Codec, check_layout, deserialize, floats, ints, layout  # noqa: F401 (re-exported)
+from .peers import INFO_TOPIC, Offer, Peer, Peers, instance_of, instance_of_gid, printable, show
 from .protocol import Counters, ForeignRun, ProtocolError
+
+REASON_LIMIT = 300
+"""Characters of a refused parameter's reason (a 10^6-element list is not echoed back whole)."""
 
 _NUMBER = re.compile(r"-?\d+(\.\d*)?([eE][-+]?\d+)?")
 
@@ -63,9 +78,18 @@ LOOP_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                       history=HistoryPolicy.KEEP_LAST)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+INFO_SUB_QOS = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE,
+                          history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""Subscriptions of the set-up topics: one latched message per publisher, and a second process in
+a role must not overwrite the first in the queue (it is a conflict to see)."""
 EPISODE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SENSOR_QOS = qos_profile_sensor_data
+_T = Parameter.Type
+_TYPE_NAMES = {_T.DOUBLE: "a decimal number (double)", _T.INTEGER: "an integer", _T.BOOL: "a bool",
+               _T.STRING: "a string", _T.DOUBLE_ARRAY: "a list of decimals",
+               _T.INTEGER_ARRAY: "a list of integers", _T.STRING_ARRAY: "a list of strings",
+               _T.BOOL_ARRAY: "a list of bools", _T.BYTE_ARRAY: "a list of bytes"}
 SHUTDOWN_LIMIT_S = 10.0
 """After SIGINT/SIGTERM a node that has not exited within this many seconds prints every
 thread's stack (what it is stuck in) and exits with code 1, rather than hanging on."""
@@ -114,17 +138,30 @@ def _ros_value(v: Any) -> Any:
 class LearnerNode(Node):
     """A node whose parameters are the fields of dataclasses (``self.<attr>`` for each).
 
-    Subclasses call :meth:`declare_config` for each dataclass, then :meth:`start_params`;
-    :meth:`take_pending` returns the settings changed since the last call (apply them at a step).
+    Subclasses set ``ROLE`` (its name among the peers), call :meth:`declare_config` for each
+    dataclass, then :meth:`start_params`; an accepted live change replaces ``self.<attr>`` at once
+    and calls :meth:`settings_changed`.
     """
+
+    ROLE = ""
 
     def __init__(self, name: str, ros_args: list[str] | None = None, **kwargs: Any) -> None:
         super().__init__(name, **kwargs)
         self._given = self._values_from(ros_args, kwargs.get("parameter_overrides") or [])
         self.counters = Counters()
         self._owners: dict[str, tuple[str, type]] = {}
-        self._pending: dict[str, Any] = {}
         self._lock = threading.Lock()
+        self.identity: dict[str, Any] = {"node": self.get_fully_qualified_name(),
+                                         "pid": os.getpid(), "host": socket.gethostname(),
+                                         "nonce": secrets.randbits(62)}
+        """Who this process is, in every set-up message and on /diagnostics (``nonce``: drawn per
+        start, so a restarted node's set-up message is a fresh one)."""
+        self.instance = b""  # this process's own instance, once its set-up message came back
+        self.peers = Peers(timeout=5.0)  # the timeout is the peer_timeout setting (start_common)
+        self._unbound: dict[str, deque] = {}  # role -> loop messages that came before its set-up
+        self._reported: set[tuple[str, bytes]] = set()  # conflicts already said (role, instance)
+        self._graph_cache: dict[str, tuple[float, set[bytes]]] = {}
+        self._others: dict[bytes, str] = {}  # other processes in this node's own role -> label
         self._t0 = time.monotonic()
         self._diag_steps = 0
         self._diag_time = time.monotonic()
@@ -208,6 +245,45 @@ class LearnerNode(Node):
                              f" {'; '.join(where)}); its parameters: {sorted(self._owners)}")
         self.add_on_set_parameters_callback(self._on_set)
 
+    def _coerce(self, params: list[Parameter]) -> list[Parameter] | SetParametersResult:
+        """What a file accepts, a live change accepts: an integer (or integer list) for a decimal
+        parameter is taken as a decimal; a value of another type is refused with the type names
+        (rclpy's own reason gives numeric type codes)."""
+        out = []
+        for p in params:
+            owner = self._owners.get(p.name)
+            if owner is None or not self.has_parameter(p.name):
+                out.append(p)
+                continue
+            want = self.get_parameter(p.name).type_
+            T = Parameter.Type
+            if want == T.DOUBLE and p.type_ == T.INTEGER:
+                p = Parameter(p.name, T.DOUBLE, float(p.value))
+            elif want == T.DOUBLE_ARRAY and p.type_ == T.INTEGER_ARRAY:
+                p = Parameter(p.name, T.DOUBLE_ARRAY, [float(x) for x in p.value])
+            elif want == T.INTEGER_ARRAY and p.type_ == T.DOUBLE_ARRAY and not len(p.value):
+                p = Parameter(p.name, T.INTEGER_ARRAY, [])
+            elif p.type_ != want and p.type_ != T.NOT_SET:
+                return SetParametersResult(successful=False, reason=clip(
+                    f"'{p.name}' is {_TYPE_NAMES.get(want, want.name)}; got"
+                    f" {_TYPE_NAMES.get(p.type_, p.type_.name)} {clip(repr(_ros_value(p.value)), 60)}",
+                    REASON_LIMIT))
+            out.append(p)
+        return out
+
+    def set_parameters_atomically(self, parameter_list: list[Parameter]) -> SetParametersResult:
+        """As Node's (the parameter service's path), with :meth:`_coerce` first and the reason
+        cut to :data:`REASON_LIMIT` characters."""
+        checked = self._coerce(parameter_list)
+        if isinstance(checked, SetParametersResult):
+            return checked
+        result = super().set_parameters_atomically(checked)
+        result.reason = clip(result.reason, REASON_LIMIT)
+        return result
+
+    def set_parameters(self, parameter_list: list[Parameter]) -> list[SetParametersResult]:
+        return [self.set_parameters_atomically([p]) for p in parameter_list]
+
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
         changes: dict[str, dict[str, Any]] = {}
         for p in params:
@@ -219,47 +295,47 @@ class LearnerNode(Node):
             try:
                 changes.setdefault(attr, {})[p.name] = check_value(p.name, _ros_value(p.value), f, info)
             except ParamError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
+                return SetParametersResult(successful=False, reason=clip(str(exc), REASON_LIMIT))
         new: dict[str, Any] = {}
-        with self._lock:
-            for attr, ch in changes.items():
-                base = self._pending.get(attr, getattr(self, attr))
-                obj = dataclasses.replace(base, **ch)
-                try:
-                    validate = getattr(obj, "validate", None)
-                    if validate is not None:
-                        validate()
-                    self.check_change(attr, obj)
-                except (ParamError, ValueError) as exc:
-                    return SetParametersResult(successful=False, reason=str(exc))
-                new[attr] = obj
-            self._pending.update(new)
+        for attr, ch in changes.items():
+            obj = dataclasses.replace(getattr(self, attr), **ch)
+            try:
+                validate = getattr(obj, "validate", None)
+                if validate is not None:
+                    validate()
+                self.check_change(attr, obj)
+            except (ParamError, ValueError) as exc:
+                return SetParametersResult(successful=False, reason=clip(str(exc), REASON_LIMIT))
+            new[attr] = obj
+        for attr, obj in new.items():  # in effect at once: the next message is handled with it
+            setattr(self, attr, obj)
+        if new:
+            self.settings_changed(set(new))
         for ch in changes.values():
-            self.get_logger().info(f"parameters {ch} accepted; they take effect at the next step")
+            self.get_logger().info(f"parameters {clip(str(ch), 200)} accepted and in effect")
         return SetParametersResult(successful=True)
 
     def busy(self) -> bool:
         """True while a message this node needs to finish its last step is due (shutdown waits)."""
         return False
 
+    def begin_drain(self) -> None:
+        """Shutting down: finish the step in progress, start no new one (subclasses extend)."""
+        self.draining = True
+
     def check_change(self, attr: str, obj: Any) -> None:
         """Subclasses: raise ``ParamError`` to refuse a new settings object."""
 
-    def take_pending(self) -> dict[str, Any]:
-        if not self._pending:
-            return {}
-        with self._lock:
-            out, self._pending = self._pending, {}
-        for attr, obj in out.items():
-            setattr(self, attr, obj)
-        return out
+    def settings_changed(self, attrs: set[str]) -> None:
+        """Subclasses: settings objects ``attrs`` were just replaced (hand them to the stage)."""
 
     # -- throttled warnings ----------------------------------------------------------------------
-    def warn(self, text: str, period: float = 2.0) -> None:
-        """Log ``text`` as a warning, at most once per ``period`` seconds for each kind of
-        problem (the text with its numbers taken out), so a burst of one fault does not hide
-        another; the next line of a kind says how many were not logged."""
-        kind = _NUMBER.sub("#", text)
+    def warn(self, text: str, period: float = 2.0, kind: str | None = None) -> None:
+        """Log ``text`` as a warning, at most once per ``period`` seconds for each ``kind`` of
+        problem (by default the text with its numbers taken out: give a kind whenever the text
+        holds what a message said), so a burst of one fault does not hide another; the next line
+        of a kind says how many were not logged.  The text is made printable and cut."""
+        kind = _NUMBER.sub("#", text) if kind is None else kind
         now = self._warn_clock()
         last, quiet = self._warned.get(kind, (-math.inf, 0))
         if now - last < period:
@@ -269,30 +345,32 @@ class LearnerNode(Node):
             self._warned.clear()
         self._warned[kind] = (now, 0)
         more = f" (and {quiet} more like it since the last such line)" if quiet else ""
-        self.get_logger().warning(text + more)
+        self.get_logger().warning(printable(text, 400) + more)
 
-    def reject(self, problem: object) -> None:
+    def reject(self, problem: object, topic: str = "") -> None:
         """A message that is not used: counted ``rejected`` (``foreign`` for another run's) and
-        logged (throttled)."""
+        logged, throttled per topic and kind of problem."""
+        kind = f"{topic}:{getattr(problem, 'kind', 'refused')}"
         if isinstance(problem, ForeignRun):
             self.counters.foreign += 1
-            self.warn(f"refused: {problem}", period=10.0)
+            self.warn(f"refused: {problem}", period=10.0, kind=kind)
             return
         self.counters.rejected += 1
-        self.warn(f"rejected: {problem}")
+        self.warn(f"rejected: {problem}", kind=kind)
 
-    def _survive(self, what: str, fn: Callable[..., Any], *args: Any) -> Any:
+    def _survive(self, what: str, fn: Callable[..., Any], *args: Any, topic: str = "") -> Any:
         """``fn(*args)``, such that nothing it raises kills the node: a protocol problem is a
         counted refusal, any other failure is counted ``errors`` and logged (throttled)."""
         try:
             return fn(*args)
         except ProtocolError as exc:
-            self.reject(exc)
+            self.reject(exc, topic)
         except (KeyboardInterrupt, SystemExit):
             raise
         except Exception as exc:
             self.counters.errors += 1
-            self.warn(f"{what}: {type(exc).__name__}: {str(exc)[:160]} (the node goes on)")
+            self.warn(f"{what}: {type(exc).__name__}: {str(exc)[:160]} (the node goes on)",
+                      kind=f"{what}:{type(exc).__name__}")
         return None
 
     def _guarded(self, topic: str, cb: Callable[..., Any]) -> Callable[..., Any]:
@@ -304,8 +382,164 @@ class LearnerNode(Node):
         try:
             inspect.signature(cb).bind(object(), object())
         except TypeError:
-            return lambda msg: self._survive(what, cb, msg)
-        return lambda msg, info: self._survive(what, cb, msg, info)
+            return lambda msg: self._survive(what, cb, msg, topic=topic)
+        return lambda msg, info: self._survive(what, cb, msg, info, topic=topic)
+
+    # -- peers ---------------------------------------------------------------------------------
+    def _on_graph(self, role: str) -> Callable[[bytes], bool]:
+        """Whether an instance still publishes ``role``'s set-up topic on the ROS graph (graph
+        queries cost the executor a millisecond: the answer is kept for half a second)."""
+        topic = self.resolve_topic_name(INFO_TOPIC[role])
+
+        def on_graph(instance: bytes) -> bool:
+            now = time.monotonic()
+            seen = self._graph_cache.get(topic)
+            if seen is None or now - seen[0] > 0.5:
+                seen = (now, {instance_of_gid(i.endpoint_gid)
+                              for i in self.get_publishers_info_by_topic(topic)})
+                self._graph_cache[topic] = seen
+            return instance in seen[1]
+        return on_graph
+
+    def info_doc(self, doc: dict[str, Any]) -> String:
+        """A set-up message: ``doc`` and who this process is (:attr:`identity`)."""
+        return String(data=json.dumps({**doc, **self.identity}))
+
+    def announce(self, pub: Any, doc: dict[str, Any]) -> None:
+        """A learner's set-up message (latched on ``pub``), naming the bridge process it follows:
+        a bridge takes a learner as its peer only when the learner follows it."""
+        self._announced = (pub, doc)
+        pub.publish(self.info_doc({**doc, "bridge": show(self.peers.instance("env_bridge") or b"")}))
+
+    def announce_again(self) -> None:
+        if getattr(self, "_announced", None) is not None:
+            self.announce(*self._announced)
+
+    def subscribe_info(self, role: str, callback: Callable[[str, bytes], None]) -> Any:
+        """The latched set-up topic of ``role``; ``callback(text, instance)`` per message."""
+        def on_info(msg: Any, info: Any) -> None:
+            callback(msg.data, instance_of(info))
+        return self.create_subscription(String, INFO_TOPIC[role], on_info, INFO_SUB_QOS)
+
+    def offer_peer(self, role: str, instance: bytes, doc: dict[str, Any]) -> Offer:
+        """Bind ``role`` to the process of a set-up message ``doc`` (see :class:`Peers`): the first
+        of a role binds it, a new process replaces a bound one that has gone or fallen silent
+        (:meth:`peer_switched`), a second live one is a conflict (ERROR, not followed)."""
+        from .peers import label_of
+
+        offer = self.peers.offer(role, instance, label_of(doc, role), time.monotonic(),
+                                 self._on_graph(role))
+        if offer.verdict == "switched":
+            self._switched(role, offer.old, offer.new)
+        elif offer.verdict == "conflict":
+            self._report_conflicts()
+        if offer.verdict == "bound":
+            self._replay(role)
+        return offer
+
+    def _switched(self, role: str, old: Peer | None, new: Peer) -> None:
+        self.get_logger().warning(f"{role}: following {new.describe()}, which replaces"
+                                  f" {old.describe() if old else 'none'} (gone from the ROS graph or"
+                                  f" silent for {self.peers.timeout:g} s: restarted?)")
+        self._reported = {r for r in self._reported if r[0] != role}
+        self.peer_switched(role, old, new)
+        self._replay(role)
+
+    def peer_switched(self, role: str, old: Peer | None, new: Peer) -> None:
+        """Subclasses: ``role`` is now the process ``new`` (a restart of ``old``)."""
+
+    def _replay(self, role: str) -> None:
+        """Loop messages of ``role`` that came before its set-up message: taken now if they came
+        from the process just bound, counted ``foreign`` otherwise."""
+        waiting = self._unbound.pop(role, None)
+        for instance, topic, callback, raw in waiting or ():
+            if instance == self.peers.instance(role):
+                self._survive(f"refused a message on '{topic}'", callback, raw, topic=topic)
+            else:
+                self.counters.foreign += 1
+
+    def subscribe_loop(self, msg_type: Any, topic: str, role: str, callback: Callable[[Any], None],
+                       qos: Any = None) -> Any:
+        """A raw loop subscription of ``topic``, whose ``callback(raw)`` sees only messages of the
+        process bound to ``role``: a stranger's are counted ``foreign``, a second process's in the
+        role too (it is a conflict, on /diagnostics), and any that come before the role's set-up
+        message are kept (64) until it binds."""
+        def on_msg(raw: Any, info: Any) -> None:
+            instance = instance_of(info)
+            verdict = self.peers.check(role, instance, time.monotonic(), self._on_graph(role))
+            if verdict == "peer":
+                callback(raw)
+            elif verdict == "switched":
+                self._switched(role, None, self.peers.bound[role])
+                callback(raw)
+            elif verdict == "unbound":
+                box = self._unbound.setdefault(role, deque(maxlen=64))
+                if len(box) == box.maxlen:
+                    self.counters.foreign += 1  # the oldest held one goes
+                box.append((instance, topic, callback, raw))
+                self.warn(f"holding {topic} messages of {show(instance)} until a {role} of this run"
+                          f" announces itself on {INFO_TOPIC[role]}", period=10.0,
+                          kind=f"{topic}:unbound")
+            else:
+                self.counters.foreign += 1
+                bound = self.peers.bound[role]
+                self.warn(f"refused: {topic} from {show(instance)}, which is not this run's {role}"
+                          f" ({bound.describe()})", period=10.0, kind=f"{topic}:not a peer")
+        return self.create_subscription(msg_type, topic, on_msg, qos or LOOP_QOS, raw=True)
+
+    def watch_own_role(self) -> None:
+        """Watch this node's own set-up topic: its own message tells it its instance; another
+        process's means two nodes in one role on these topics (an ERROR naming both)."""
+        from .peers import label_of
+
+        def on_own(text: str, instance: bytes) -> None:
+            doc = json.loads(text)
+            if not isinstance(doc, dict):
+                return
+            if doc.get("nonce") == self.identity["nonce"] and doc.get("pid") == os.getpid():
+                if not self.instance:
+                    self.instance = instance
+                    self.own_instance_known()
+                return
+            if instance and instance != self.instance and instance not in self._others:
+                self._others[instance] = label_of(doc, self.ROLE)
+                self.get_logger().error(
+                    f"another {self.ROLE} publishes {INFO_TOPIC[self.ROLE]} on these topics:"
+                    f" {self._others[instance]} (instance {show(instance)}); this one is"
+                    f" {self._describe_self()}.  Only one {self.ROLE} may run per namespace: the"
+                    " peers follow the first they saw and refuse the other; stop one of them")
+        self.subscribe_info(self.ROLE, on_own)
+
+    def own_instance_known(self) -> None:
+        """Subclasses: :attr:`instance` was just learned (from this node's own set-up message)."""
+
+    def _describe_self(self) -> str:
+        i = self.identity
+        return f"{i['node']} pid {i['pid']} on {i['host']} (instance {show(self.instance)})"
+
+    def _report_conflicts(self) -> None:
+        for role, bound, other in self.peers.conflicts():
+            if (role, other.instance) not in self._reported:
+                self._reported.add((role, other.instance))
+                self.get_logger().error(
+                    f"two {role} processes on these topics: {bound.describe()}, which this node"
+                    f" follows, and {other.describe()}, which it refuses; stop one of them")
+
+    def _review(self) -> str | None:
+        """Peers and own role, every diagnostics period: switches to a newcomer whose predecessor
+        went away, conflicts said once; returns what is wrong (an ERROR) or None."""
+        for role, old, new in self.peers.review(time.monotonic(), self._on_graph):
+            self._switched(role, old, new)
+        self._report_conflicts()
+        problems = [f"two {role} processes: {b.describe()} (followed) and {o.describe()}"
+                    for role, b, o in self.peers.conflicts()]
+        if self._others:
+            on_graph = self._on_graph(self.ROLE)
+            for inst in [i for i in self._others if not on_graph(i)]:
+                del self._others[inst]
+            problems += [f"another {self.ROLE} on these topics: {label} (instance {show(i)})"
+                         for i, label in self._others.items()]
+        return "; ".join(problems) if problems else None
 
     # -- topics ------------------------------------------------------------------------------
     def create_publisher(self, *args: Any, **kwargs: Any) -> Any:
@@ -364,9 +598,11 @@ class LearnerNode(Node):
 
     # -- diagnostics, services ------------------------------------------------------------------
     def start_common(self, settings: Any) -> None:
+        self.peers.timeout = settings.peer_timeout
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(settings.diagnostics_period, self._publish_diagnostics, clock=self.steady)
         self.create_service(Trigger, "~/save", self._on_save)
+        self.watch_own_role()
 
     def status(self) -> tuple[int, str, dict[str, Any]]:
         """(level, message, extra values) for the diagnostics message; subclasses extend."""
@@ -377,14 +613,22 @@ class LearnerNode(Node):
         rate = (self.counters.steps - self._diag_steps) / max(now - self._diag_time, 1e-9)
         self._diag_steps, self._diag_time = self.counters.steps, now
         level, message, extra = self.status()
+        wrong = self._review()
+        if wrong is not None:
+            level, message = DiagnosticStatus.ERROR, wrong
+        i = self.identity
         values = {**self.counters.as_dict(), "steps_per_s": round(rate, 1),
-                  "uptime_s": round(now - self._t0, 1), **extra}
+                  "uptime_s": round(now - self._t0, 1), **extra, "pid": i["pid"], "host": i["host"],
+                  "instance": show(self.instance),
+                  **{f"peer {r}": p.describe() for r, p in self.peers.bound.items()}}
         values = {k: _readable(v) for k, v in values.items()}
         if not isinstance(level, bytes):  # DiagnosticStatus.level is a byte: an int serializes garbage
             level = bytes([int(level)])
-        st = DiagnosticStatus(level=level, name=f"feast_rl_ros: {self.get_fully_qualified_name()}",
-                              message=message, hardware_id=self.get_fully_qualified_name(),
-                              values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        fqn = self.get_fully_qualified_name()
+        st = DiagnosticStatus(level=level, name=f"feast_rl_ros: {fqn} (pid {i['pid']} on {i['host']})",
+                              message=printable(message, 400), hardware_id=fqn,
+                              values=[KeyValue(key=k, value=printable(str(v), 400))
+                                      for k, v in values.items()])
         msg = DiagnosticArray(status=[st])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)
@@ -440,10 +684,7 @@ def info_msg(text: str) -> String:
 
 
 def make_executor(kind: str, context: Any = None) -> Any:
-    if kind == "events":
-        from rclpy.experimental import EventsExecutor
-
-        return EventsExecutor(context=context)
+    """The executor of a node process (``single_threaded``: the settings refuse the others)."""
     return SingleThreadedExecutor(context=context)
 
 
@@ -509,7 +750,7 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
         while not stop.is_set() and rclpy.ok() and not node.finished:
             executor.spin_once(timeout_sec=0.1)
         # before saving, handle what has arrived or is due (e.g. the TD error of the last step)
-        node.draining = True
+        node.begin_drain()
         deadline = time.monotonic() + 2.0
         for i in range(1000):
             if not rclpy.ok() or (not node.busy() and i > 20) or time.monotonic() > deadline:

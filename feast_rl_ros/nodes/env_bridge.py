@@ -45,15 +45,20 @@ from .common import (
     Codec,
     LearnerNode,
     floats,
-    info_msg,
     layout,
     run,
 )
+from .peers import label_of, printable, show
 from .settings import BridgeSettings
+
+STALL_RESENDS = 3
+"""Lock-step: after this many re-sends of one step without its action the loop is reported
+stalled (an ERROR on the log and on /diagnostics) until the action comes."""
 
 
 class EnvBridge(LearnerNode):
     NODE = "env_bridge"
+    ROLE = "env_bridge"
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(self.NODE, **kwargs)
@@ -69,10 +74,11 @@ class EnvBridge(LearnerNode):
         self.reward_pub = self.create_publisher(Float64MultiArray, "reward", LOOP_QOS)
         self.episode_pub = self.create_publisher(Float64MultiArray, "episode", EPISODE_QOS)
         self.info_pub = self.create_publisher(String, "env_info", LATCHED_QOS)
-        self.create_subscription(Int64MultiArray, "action", self._on_action, LOOP_QOS, raw=True)
-        self.peers: dict[str, int] = {}  # learner -> run of its latched info
+        self.subscribe_loop(Int64MultiArray, "action", "actor_critic", self._on_action)
+        self._early_infos: dict[str, tuple[str, bytes]] = {}
+        self.elsewhere: dict[str, str] = {}  # learners of this run that follow another bridge
         for peer in ("clustering", "actor_critic"):
-            self.create_subscription(String, f"{peer}_info", self._peer_callback(peer), LATCHED_QOS)
+            self.subscribe_info(peer, self._peer_callback(peer))
         # The TD error tells when an episode's last step was learned; for all but the run's last
         # episode the next action says so too, so the subscription exists only near the end
         # (a subscription costs a message per step).
@@ -91,6 +97,8 @@ class EnvBridge(LearnerNode):
         self.last_sent: tuple[Any, Any] | None = None
         self.last_final: tuple[Any, Any] | None = None  # an episode's final step, until learned
         self.awaiting_since = 0.0
+        self.resends = 0            # lock-step: re-sends of the step waited for, since its action
+        self.stalled_said = False
         self.latest_action: tuple[P.Key, list[int]] | None = None
         self.episodes_done = 0
         self.lengths: list[int] = []
@@ -117,6 +125,7 @@ class EnvBridge(LearnerNode):
             bounds, names = self.robot.bounds, self.robot.names
         self._c_obs = Codec(Float64MultiArray, P.OBSERVATION.format(self.obs_dim), 5 + self.obs_dim)
         self._c_rew = Codec(Float64MultiArray, P.REWARD, 6)
+        self._c_td = Codec(Float64MultiArray, P.TD_ERROR, 4)
         self._c_act = Codec(Int64MultiArray, P.ACTION.format(len(self.n_actions)), 3 + len(self.n_actions))
         self._lay_ep = layout(P.EPISODE, 6)
         self._restore()
@@ -129,7 +138,7 @@ class EnvBridge(LearnerNode):
         if self.robot is not None:
             info["topics"] = self.robot.topics()
         self.info = info
-        self.info_pub.publish(info_msg(json.dumps(info)))
+        self.info_pub.publish(self.info_doc(info))
         if self.robot is None:
             period = 0.02 if self.lock_step else 1.0 / s.rate_hz
             self.create_timer(period, self._tick, clock=self.steady if self.lock_step else None)
@@ -142,27 +151,46 @@ class EnvBridge(LearnerNode):
 
     # -- peers -----------------------------------------------------------------------------------
     def _peer_callback(self, peer: str) -> Any:
-        def on_info(msg: Any) -> None:
-            self._on_peer_info(peer, msg)
+        def on_info(text: str, instance: bytes) -> None:
+            self._on_peer_info(peer, text, instance)
         return on_info
 
-    def _on_peer_info(self, peer: str, msg: Any) -> None:
+    def _on_peer_info(self, peer: str, text: str, instance: bytes) -> None:
         what = f"{peer}_info"
-        r, _ = P.decode_stage_info(msg.data, what)
+        r, _ = P.decode_stage_info(text, what)
         if r != self.run_id:
             raise P.ForeignRun(f"{what} of run {r}; this is run {self.run_id}")
-        self.peers[peer] = r
+        if not self.instance:  # who this bridge is comes with its own env_info, in a moment
+            self._early_infos[peer] = (text, instance)
+            return
+        doc = json.loads(text)
+        if doc.get("bridge") != show(self.instance):
+            # a learner of this run that follows another bridge: not this one's peer
+            self.elsewhere[peer] = (f"{label_of(doc, peer)} follows another env_bridge (instance"
+                                    f" {printable(str(doc.get('bridge')), 40)})")
+            if self.peers.instance(peer) == instance:
+                self.peers.unbind(peer)
+            return
+        self.elsewhere.pop(peer, None)
+        self.offer_peer(peer, instance, doc)
+
+    def own_instance_known(self) -> None:
+        early, self._early_infos = self._early_infos, {}
+        for peer, (text, instance) in early.items():
+            self._survive(f"{peer}_info", self._on_peer_info, peer, text, instance)
 
     def _ready(self) -> bool:
         """The learners of this run are up (their infos came) and subscribed to the loop."""
-        return len(self.peers) == 2 and self.obs_pub.get_subscription_count() > 0 and \
+        return all(p in self.peers.bound for p in ("clustering", "actor_critic")) and \
+            self.obs_pub.get_subscription_count() > 0 and \
             self.reward_pub.get_subscription_count() > 0
 
     def _waiting_for(self) -> str:
-        missing = [p for p in ("clustering", "actor_critic") if p not in self.peers]
+        missing = [p for p in ("clustering", "actor_critic") if p not in self.peers.bound]
         if missing:
+            why = "; ".join(self.elsewhere[m] for m in missing if m in self.elsewhere)
             return (f"waiting for {' and '.join(missing)} of run {self.run_id}"
-                    f" ({', '.join(m + '_info' for m in missing)})")
+                    f" ({', '.join(m + '_info' for m in missing)}){': ' + why if why else ''}")
         return "waiting for subscribers of observation and reward"
 
     def _check_startup(self) -> None:
@@ -177,7 +205,7 @@ class EnvBridge(LearnerNode):
         """Subscribe to ``td_error`` for the run's last episode (lock-step with max_episodes)."""
         if self.td_sub is None and self.lock_step and self.settings.max_episodes > 0 and \
                 self.episodes_done >= self.settings.max_episodes - 1:
-            self.td_sub = self.create_subscription(self._F64, "td_error", self._on_td, LOOP_QOS)
+            self.td_sub = self.subscribe_loop(self._F64, "td_error", "actor_critic", self._on_td)
             self._td_matched = False
 
     def _reset(self) -> list[float]:
@@ -209,6 +237,7 @@ class EnvBridge(LearnerNode):
             self.awaiting = key
             self.awaiting_since = time.monotonic()
             self.deadline = self.awaiting_since + self.settings.action_timeout
+            self._loop_runs()
 
     def _limit_reached(self) -> bool:
         m = self.settings.max_episodes
@@ -248,7 +277,6 @@ class EnvBridge(LearnerNode):
             self.get_logger().info(f"{self.episodes_done} episodes done (max_episodes); idle")
 
     def _tick(self) -> None:
-        self.take_pending()
         if self._limit_reached():
             if self.unlearned and self.lock_step:
                 if self.td_sub is not None and not self._td_matched and \
@@ -289,11 +317,13 @@ class EnvBridge(LearnerNode):
                 self.episode_pub.publish(msg)
                 del self.unlearned[e]
 
-    def _on_td(self, msg: Any) -> None:
+    def _on_td(self, raw: Any) -> None:
         if not self.unlearned:
             return
-        key, _ = P.decode_td(msg.data, self.run_id)
+        key, _ = P.decode_td(self._c_td.decode(raw), self.run_id)
         self._learned(key)
+        if not self.unlearned:
+            self._loop_runs()
 
     def _resend(self, quiet: bool = False) -> None:
         assert self.last_sent is not None
@@ -309,10 +339,30 @@ class EnvBridge(LearnerNode):
         self.deadline = time.monotonic() + self.settings.action_timeout
         if quiet:
             return
-        what = f"action for step {self.awaiting}" if self.awaiting is not None else \
-            f"TD error for the last step of episode {max(self.unlearned)}"
+        self.resends += 1
+        what = self._waited()
         self.warn(f"no {what} within {self.settings.action_timeout} s; sending the"
-                  " observation again (are clustering and actor_critic running?)", period=5.0)
+                  " observation again (are clustering and actor_critic running?)", period=5.0,
+                  kind="resend")
+        if self.resends >= STALL_RESENDS and not self.stalled_said:
+            self.stalled_said = True
+            self.get_logger().error(self._stall_text())
+
+    def _waited(self) -> str:
+        return f"action for step {self.awaiting}" if self.awaiting is not None else \
+            f"TD error for the last step of episode {max(self.unlearned)}"
+
+    def _stall_text(self) -> str:
+        return (f"the loop is stalled: no {self._waited()} after {self.resends} re-sends"
+                f" ({time.monotonic() - self.awaiting_since:.0f} s); see the learners' logs"
+                " (a learner refusing every copy, or not running)")
+
+    def _loop_runs(self) -> None:
+        """Lock-step: the step waited for was answered: the stall (if one was said) is over."""
+        if self.stalled_said:
+            self.get_logger().info(f"the loop runs again (it was stalled for {self.resends}"
+                                   " re-sends)")
+        self.resends, self.stalled_said = 0, False
 
     def _on_action(self, msg: Any) -> None:
         key, acts = P.decode_action(self._c_act.decode(msg), self.n_actions, self.run_id)
@@ -327,12 +377,11 @@ class EnvBridge(LearnerNode):
             return
         if key != self.awaiting:
             if self.awaiting is not None and key > self.awaiting:
-                self.reject(f"action for step {key} while waiting for {self.awaiting}")
+                self.reject(f"action for step {key} while waiting for {self.awaiting}", "action")
             else:
                 self.counters.duplicate += 1
             return
         self._learned(key)
-        self.take_pending()
         self._env_step(acts)
         if self.prev_ended and not self._limit_reached():
             self._begin_episode()  # the next episode's first observation, as the runner's autoreset
@@ -343,6 +392,8 @@ class EnvBridge(LearnerNode):
         if self.lock_step and self.awaiting is not None and \
                 time.monotonic() - self.awaiting_since > self.settings.action_timeout:
             level, msg = 1, f"waiting for the action of step {self.awaiting}"
+        if self.lock_step and self.stalled_said:
+            level, msg = 2, self._stall_text()
         if not self.started:
             level, msg = 1, self._waiting_for() if not self._ready() else \
                 "waiting for the first sensor message"
@@ -353,9 +404,14 @@ class EnvBridge(LearnerNode):
             level, msg = self.robot.status(level, msg, extra)
         return level, msg, extra
 
+    def begin_drain(self) -> None:
+        super().begin_drain()
+        if self.robot is not None:  # the robot stops first: no command goes out after this one
+            self.robot.neutral("shutdown", confirm=True)
+
     def on_shutdown(self) -> None:
-        if self.robot is not None:
-            self.robot.neutral("shutdown")
+        if self.robot is not None and not self.draining:
+            self.robot.neutral("shutdown", confirm=True)
         super().on_shutdown()
 
     # -- checkpoint: the env's RNG at the last episode boundary ---------------------------------

@@ -17,11 +17,13 @@ topic                     type                        data
 ``td_error``              Float64MultiArray           run, episode, step, delta
 ========================  ==========================  ===========================================
 
-**Runs.** ``env_bridge`` names its run (``run_id``: given, kept in its checkpoint, or drawn at
-random) in the latched ``env_info``; the learners follow the run of the first valid
-``env_info`` (or the ``run_id`` they are given) and refuse every loop message of another run
-(:class:`ForeignRun`, counted ``foreign``): a stray ``ros2 topic pub`` or a bridge left running
-from another run cannot drive this one.  Episode and step numbers are below :data:`KEY_LIMIT`.
+**Runs and peers.** ``env_bridge`` names its run (``run_id``: given, kept in its checkpoint, or
+drawn at random) in the latched ``env_info``; the learners follow the run of the first valid
+``env_info`` (or the ``run_id`` they are given).  The run id is a label: a message is taken only
+from the process a node is bound to in its role (:mod:`feast_rl_ros.nodes.peers`), and one of
+another run is refused too (:class:`ForeignRun`).  Episode and step numbers are below
+:data:`KEY_LIMIT`; a spike of neuron :data:`SKIP` answers a step that clustering refused (the
+loop goes on, nothing is learned from it).
 
 This module holds what both ends of a topic must agree on, so it is tested without rclpy.
 """
@@ -49,9 +51,11 @@ RUN_ID_LIMIT = 10**9
 KEY_LIMIT = 10**9
 """Episode and step numbers must be below this (a bigger one is a forged or broken message)."""
 MAX_BUFFER = 64
-"""Steps a receiver holds ahead of the one it waits for (lock-step)."""
-MAX_EPISODE_JUMP = 10
-"""Episodes a later step may skip (free-running): a bigger jump is a forged or broken message."""
+"""Steps a receiver holds ahead of the one it waits for (lock-step); a peer's step beyond it means
+the receiver lost track of the run, and it resynchronises to that step."""
+SKIP = -1
+"""The neuron of a spike that answers a step clustering refused (its observation would have made
+the layers non-finite): actor_critic answers it without learning, so lock-step goes on."""
 MAX_GROUPS = 64
 MAX_ACTIONS = 100_000
 MAX_OBS_DIM = 100_000
@@ -59,17 +63,27 @@ MAX_HIDDEN = 1_000_000
 
 
 class ProtocolError(ValueError):
-    """A message that does not fit the protocol (wrong length, NaN, index out of range...)."""
+    """A message that does not fit the protocol (wrong length, NaN, index out of range...).
+
+    ``kind`` names the problem for the warning throttle (one line per topic and kind, whatever
+    text the message carried)."""
+
+    def __init__(self, text: str, kind: str = "malformed") -> None:
+        super().__init__(text)
+        self.kind = kind
 
 
 class ForeignRun(ProtocolError):
-    """A well-formed message of another run (not one of this run's peers): refused, counted."""
+    """A well-formed message of another run: refused, counted ``foreign``."""
+
+    def __init__(self, text: str) -> None:
+        super().__init__(text, "another run")
 
 
 def _run(data: Sequence[float], run: int | None, what: str) -> int:
     r = data[0]
     if not math.isfinite(r) or r != int(r) or not 1 <= r < RUN_ID_LIMIT:
-        raise ProtocolError(f"{what}: run id {r} is not an integer in [1, {RUN_ID_LIMIT})")
+        raise ProtocolError(f"{what}: run id {r} is not an integer in [1, {RUN_ID_LIMIT})", "run id")
     if run is not None and int(r) != run:
         raise ForeignRun(f"{what}: message of run {int(r)}, this node follows run {run}")
     return int(r)
@@ -79,25 +93,26 @@ def _key(data: Sequence[float], what: str) -> Key:
     e, t = data[1], data[2]
     if not (math.isfinite(e) and math.isfinite(t)) or e < 0 or t < 0 or e != int(e) or t != int(t) \
             or e >= KEY_LIMIT or t >= KEY_LIMIT:
-        raise ProtocolError(f"{what}: episode/step ({e}, {t}) are not integers in [0, {KEY_LIMIT})")
+        raise ProtocolError(f"{what}: episode/step ({e}, {t}) are not integers in [0, {KEY_LIMIT})",
+                            "key")
     return int(e), int(t)
 
 
 def _flag(v: float, name: str, what: str) -> bool:
     if v not in (0.0, 1.0):
-        raise ProtocolError(f"{what}: '{name}' must be 0 or 1, got {v}")
+        raise ProtocolError(f"{what}: '{name}' must be 0 or 1, got {v}", "flag")
     return v == 1.0
 
 
 def _length(data: Sequence, n: int, what: str) -> None:
     if len(data) != n:
-        raise ProtocolError(f"{what}: {len(data)} values, expected {n}")
+        raise ProtocolError(f"{what}: {len(data)} values, expected {n}", "length")
 
 
 def _finite(data: Sequence[float], what: str) -> None:
     if not all(math.isfinite(v) for v in data):
         i = next(i for i, v in enumerate(data) if not math.isfinite(v))
-        raise ProtocolError(f"{what}: contains NaN or infinity (value {i} is {data[i]})")
+        raise ProtocolError(f"{what}: contains NaN or infinity (value {i} is {data[i]})", "nan")
 
 
 @dataclass
@@ -124,7 +139,7 @@ def decode_observation(data: Sequence[float], dim: int | None, run: int | None) 
     if dim is not None:
         _length(data, 5 + dim, what)
     elif len(data) < 6:
-        raise ProtocolError(f"{what}: {len(data)} values, expected at least 6")
+        raise ProtocolError(f"{what}: {len(data)} values, expected at least 6", "length")
     _finite(data, what)
     r = _run(data, run, what)
     key = _key(data, what)
@@ -181,8 +196,8 @@ def decode_spike(data: Sequence[int], n_hidden: int | None, run: int | None) -> 
     _run(data, run, what)
     key = _key(data, what)
     w = int(data[3])
-    if w < 0 or (n_hidden is not None and w >= n_hidden):
-        raise ProtocolError(f"{what}: neuron {w} outside the hidden layer of {n_hidden}")
+    if w < SKIP or (n_hidden is not None and w >= n_hidden):
+        raise ProtocolError(f"{what}: neuron {w} outside the hidden layer of {n_hidden}", "range")
     return key, w
 
 
@@ -197,7 +212,8 @@ def decode_action(data: Sequence[int], n_actions: Sequence[int] | None, run: int
     if n_actions is not None:
         for g, (a, n) in enumerate(zip(acts, n_actions, strict=True)):
             if not 0 <= a < n:
-                raise ProtocolError(f"{what}: action {a} of group {g} outside [0, {n - 1}]")
+                raise ProtocolError(f"{what}: action {a} of group {g} outside [0, {n - 1}]",
+                                    "range")
     return key, acts
 
 
@@ -302,8 +318,10 @@ class Counters:
     late: int = 0          # arrived after its step was over (free-running)
     dropped: int = 0       # skipped over: a newer message came first (free-running)
     resent: int = 0        # messages this node sent again (lock-step recovery)
-    foreign: int = 0       # well-formed messages of another run (not this run's peers)
+    foreign: int = 0       # messages of a process that is not this node's peer, or of another run
     errors: int = 0        # messages a callback failed on (refused; the node went on)
+    conflicts: int = 0     # a second process in a peer's role, or one step sent with two contents
+    resyncs: int = 0       # times this node lost track of the run and followed the bridge again
     extra: dict[str, float] = field(default_factory=dict)
 
     def declare(self, *names: str) -> None:
@@ -317,7 +335,8 @@ class Counters:
 
     def as_dict(self) -> dict[str, float]:
         d = {k: getattr(self, k) for k in ("steps", "episodes", "rejected", "duplicate", "stale",
-                                           "late", "dropped", "resent", "foreign", "errors")}
+                                           "late", "dropped", "resent", "foreign", "errors",
+                                           "conflicts", "resyncs")}
         d.update(self.extra)
         return d
 
@@ -348,11 +367,6 @@ class Sequencer:
             return "old"
         return "next" if key == self.expected else "ahead"
 
-    def restarted(self, key: Key) -> bool:
-        """``key`` is the first step of an episode before the last one handled: the env side
-        started again (a restarted env_bridge; one sender's messages never come out of order)."""
-        return self.last is not None and key[1] == 0 and key < self.last
-
     def skipped(self, key: Key) -> int:
         """Steps between the expected one and ``key`` (within an episode; across an episode end a
         lower bound)."""
@@ -374,19 +388,18 @@ class Sequencer:
         self.last = key
         self.last_ended = ended
 
-    def check_ahead(self, key: Key, lock_step: bool, what: str) -> None:
-        """Refuse (:class:`ProtocolError`) a step too far ahead of the one expected: in lock-step
-        more than a receiver's buffer holds (:data:`MAX_BUFFER`; it could only push out the step
-        waited for), in free-running a jump of more than :data:`MAX_EPISODE_JUMP` episodes
-        (following it would advance the schedules for nothing)."""
+    def far_ahead(self, key: Key) -> bool:
+        """Lock-step: ``key`` lies beyond what a receiver's buffer holds ahead of the step it
+        waits for (:data:`MAX_BUFFER`).  From the run's own bridge that means the receiver lost
+        track of the run (the bridge is the one source of truth): it resynchronises."""
         exp = self.expected
         if exp is None:
-            return
-        if lock_step:
-            near = (key[0] == exp[0] and key[1] < exp[1] + MAX_BUFFER) or \
-                (key[0] == exp[0] + 1 and key[1] < MAX_BUFFER)
-            if not near:
-                raise ProtocolError(f"{what} {key} is too far ahead of the step waited for, {exp}")
-        elif key[0] - exp[0] > MAX_EPISODE_JUMP:
-            raise ProtocolError(f"{what} {key} jumps {key[0] - exp[0]} episodes ahead of {exp}"
-                                f" (at most {MAX_EPISODE_JUMP})")
+            return False
+        near = (key[0] == exp[0] and key[1] < exp[1] + MAX_BUFFER) or \
+            (key[0] == exp[0] + 1 and key[1] < MAX_BUFFER)
+        return key > exp and not near
+
+    def resync(self) -> None:
+        """Forget the steps handled: the next step that comes is taken (the bridge is there)."""
+        self.last = None
+        self.last_ended = False

@@ -31,16 +31,26 @@ class NodeSettings:
                                   " request)", low=0, high=10**9)
     diagnostics_period: float = param(1.0, "seconds between status messages on /diagnostics",
                                       low=0.05, high=3600.0, live=False)
-    executor: str = param("single_threaded", "rclpy executor: single_threaded, or events"
-                          " (rclpy.experimental.EventsExecutor, spun with spin_once)",
-                          choices=EXECUTORS, live=False)
+    executor: str = param("single_threaded", "rclpy executor: single_threaded (events, rclpy's"
+                          " EventsExecutor, is refused: it passes no MessageInfo, so a node could not"
+                          " tell its peers' messages from anyone else's)", choices=EXECUTORS,
+                          live=False)
     run_id: int = param(0, "the run this node takes part in (every loop message carries it; a"
                         " message of another run is refused and counted 'foreign'); 0:"
                         " env_bridge draws one (or keeps its checkpoint's), the learners follow the"
                         " first valid env_info", low=0, high=10**9 - 1, live=False)
+    peer_timeout: float = param(5.0, "seconds a peer (the env_bridge, clustering or actor_critic"
+                                " process this node takes messages from) may send nothing before a"
+                                " new process in its role replaces it (a restart); while it still"
+                                " sends, a second one is an ERROR and is not followed; a peer that"
+                                " leaves the ROS graph is replaced at once", low=0.5, high=3600.0,
+                                live=False)
 
     def validate(self) -> None:
-        pass
+        if self.executor == "events":
+            raise ParamError("executor 'events': rclpy's EventsExecutor passes no MessageInfo to"
+                             " callbacks, and the nodes need each message's sender to take loop"
+                             " messages only from their own peers; use 'single_threaded'")
 
 
 @dataclass
@@ -76,10 +86,21 @@ class BridgeSettings(NodeSettings):
                                 choices=("terminated", "truncated"), live=False)
     end_reward: str = param("", "source topics: a reward condition that ends the episode as"
                             " terminated, e.g. '== 0' or '<= -1'", live=False)
+    final_state: str = param("published", "source topics: published: the robot publishes the state"
+                             " an episode ends in (its end comes with or before that state, and"
+                             " ends the episode there); not_published: the robot signals the end"
+                             " (reward, Bool, end_topic) and then publishes its next start state,"
+                             " so an end signal closes the episode on its own (its final step"
+                             " carries the last state again) and the next state starts the next"
+                             " episode", choices=("published", "not_published"), live=False)
     end_observation: str = param("", "source topics: YAML list of {dim, low, high}; an observation"
                                  " dimension (by name, e.g. pole_hinge.position, or index) leaving"
                                  " [low, high] ends the episode as terminated", live=False)
     action_topic: str = param("", "source topics: topic the robot's commands go to", live=False)
+    n_actions: list = param([], "source topics: the actions per group the learner chooses from"
+                            " (e.g. [2]); the action adapter must give exactly these (a table's"
+                            " rows); [] = what the adapter gives (at least 2 per group)", low=2,
+                            high=100000, live=False)
     action_adapter: str = param("", "source topics: YAML mapping {adapter, ...options} of the action"
                                 " adapter, e.g. {adapter: int32, n_actions: 2} or {adapter: twist_table,"
                                 " table: [[0.2, 0.0], [0.0, 0.5]]}", live=False)
@@ -94,6 +115,11 @@ class BridgeSettings(NodeSettings):
                                live=False)
     reset_settle: float = param(0.0, "source topics: seconds after the reset before an observation"
                                 " may start the next episode", low=0.0, high=3600.0, live=False)
+    reset_timeout: float = param(5.0, "source topics: seconds a reset service may take to answer (or"
+                                 " a reset topic may go without a subscriber) before it is called"
+                                 " (published) again, with a WARN and on /diagnostics; no episode"
+                                 " starts before the reset is done", low=0.1, high=3600.0,
+                                 live=False)
     topic_timeout: float = param(10.0, "source topics: a configured topic or service with no peer"
                                  " (or of another type) this long after start is reported (WARN,"
                                  " /diagnostics)", low=0.1, high=3600.0, live=False)
@@ -102,12 +128,13 @@ class BridgeSettings(NodeSettings):
                                    " them either way)", low=0.1, high=86400.0, live=False)
 
     def validate(self) -> None:
+        super().validate()
         if self.source == "topics":
             if self.timing != "free_running":
                 raise ParamError("source 'topics' needs timing 'free_running' (a robot does not wait"
                                  " for the learner)")
             self.observation_specs()
-            self.action_spec()
+            self.actions()
             self.reward_spec()
             if self.end_reward:
                 from msg_adapters.ends import RewardCondition
@@ -122,11 +149,6 @@ class BridgeSettings(NodeSettings):
                     raise ParamError("'end_observation' must be a YAML list of {dim, low, high}")
             if self.reset_topic and self.reset_service:
                 raise ParamError("set 'reset_topic' or 'reset_service', not both")
-            if self.executor == "events":
-                raise ParamError("executor 'events' with source 'topics': rclpy's EventsExecutor"
-                                 " cannot pass a message's MessageInfo to its callback (the robot"
-                                 " topics' source timestamps and lost-message counts need it); use"
-                                 " 'single_threaded'")
         elif self.timing == "free_running" and self.rate_hz <= 0:
             raise ParamError("timing 'free_running' with source 'gym' needs rate_hz > 0")
 
@@ -156,6 +178,27 @@ class BridgeSettings(NodeSettings):
             raise ParamError("'reward_adapter' must be a name or a YAML mapping {adapter, scale,"
                              " offset, nonfinite}")
         return spec
+
+    def actions(self) -> Any:
+        """The action adapter of ``action_adapter`` (no message package needed), its actions
+        checked: ``n_actions`` when given (a table's rows), and at least two per group."""
+        import msg_adapters as ma
+
+        spec = self.action_spec()
+        try:
+            adapter = ma.build_action_adapter(spec["adapter"], **{
+                k: v for k, v in spec.items() if k != "adapter"})
+        except (KeyError, ValueError) as exc:
+            raise ParamError(f"action_adapter: {exc}") from None
+        got = [int(n) for n in adapter.n_actions]
+        want = [int(n) for n in self.n_actions]
+        rows = " (the table's rows)" if getattr(adapter, "adapter_name", "") == "twist_table" else ""
+        if want and got != want:
+            raise ParamError(f"action_adapter gives actions {got}{rows}, but n_actions is {want}")
+        if any(n < 2 for n in got):
+            raise ParamError(f"action_adapter gives actions {got}{rows}: a group of one action"
+                             " leaves the learner no choice")
+        return adapter
 
     def action_spec(self) -> dict[str, Any]:
         spec = yaml_value(self.action_adapter, "action_adapter")
@@ -193,6 +236,7 @@ class ClusteringNodeSettings(LearnerSettings):
                                        " eq. 1's scaling clips it silently)", low=0.0, high=1e6)
 
     def validate(self) -> None:
+        super().validate()
         if len(self.marker_dims) not in (2, 3):
             raise ParamError(f"'marker_dims' needs 2 or 3 dimensions, got {self.marker_dims}")
         if self.out_of_range == "reject" and self.timing == "lock_step":

@@ -131,7 +131,8 @@ def test_clustering_refuses_bad_observations(ros, timing):
     obs4 = P.OBSERVATION.format(4)
     cases = [
         ("nan", lambda: pub("observation", obs_msg((0, 0), [math.nan, 0, 0, 0])), "NaN or infinity"),
-        ("inf", lambda: pub("observation", obs_msg((0, 0), [0, -math.inf, 0, 0])), "NaN or infinity"),
+        ("inf", lambda: pub("observation", obs_msg((0, 0), [0, -math.inf, 0, 0])), "NaN or infinity",
+         False),  # throttled per topic and kind of problem, not per text
         ("short", lambda: pub("observation", _raw([(obs4, 9)], [RUN, 0, 0, 0, 0, 0.1, 0.2])),
          "7 values, expected 9"),
         ("no layout, long", lambda: pub("observation", _raw([], [RUN, 0, 0, 0, 0, 1, 2, 3, 4, 5])),
@@ -139,7 +140,7 @@ def test_clustering_refuses_bad_observations(ros, timing):
         ("another topic's layout", lambda: pub("observation", _raw([(P.TD_ERROR, 9)], [0] * 9)),
          "does not match this topic"),
         ("two-dimensional", lambda: pub("observation", _raw([(obs4, 2), ("x", 4)], [0] * 9)),
-         "does not match this topic"),
+         "does not match this topic", False),
         ("bad flag", lambda: pub("observation", _raw([(obs4, 9)], [RUN, 0, 0, 0.5, 0, 0, 0, 0, 0])),
          "'terminated' must be 0 or 1"),
         ("negative step", lambda: pub("observation", obs_msg((0, -1), [0, 0, 0, 0])),
@@ -168,13 +169,14 @@ def test_clustering_refuses_bad_td_errors(ros, timing):
     peer.pub("observation", obs_msg((0, 0), [0.1, 0.0, 0.0, 0.0]))
     ros.wait(lambda: peer.got["spikes"], what="spike")
     state = _layers(node)
-    for send, fragment in [
-        (lambda: peer.pub("td_error", F(P.TD_ERROR, [0, 0, math.nan])), "NaN or infinity"),
-        (lambda: peer.pub("td_error", F(P.TD_ERROR, [0, 0, math.inf])), "NaN or infinity"),
-        (lambda: peer.pub("td_error", _raw([(P.TD_ERROR, 4)], [RUN, 0, 0])), "3 values, expected 4"),
-        (lambda: peer.pub("td_error", F(P.TD_ERROR, [0, 5, 0.5])), "which was not clustered"),
+    for send, fragment, new_kind in [
+        (lambda: peer.pub("td_error", F(P.TD_ERROR, [0, 0, math.nan])), "NaN or infinity", True),
+        (lambda: peer.pub("td_error", F(P.TD_ERROR, [0, 0, math.inf])), "NaN or infinity", False),
+        (lambda: peer.pub("td_error", _raw([(P.TD_ERROR, 4)], [RUN, 0, 0])), "3 values, expected 4",
+         True),
+        (lambda: peer.pub("td_error", F(P.TD_ERROR, [0, 5, 0.5])), "which was not clustered", True),
     ]:
-        check_case(ros, node, watch, send, "rejected", fragment, state)
+        check_case(ros, node, watch, send, "rejected", fragment, state, new_kind=new_kind)
     # the real TD error of (0, 0) is still applied, and the loop goes on
     peer.pub("td_error", F(P.TD_ERROR, [0, 0, 2.0]))
     ros.wait(lambda: node.last_td == (0, 0), what="the good TD error")
@@ -221,9 +223,7 @@ def test_reject_needs_free_running(ros):
     r = peer.params("c2/clustering", out_of_range="drop")[0]
     assert not r.successful and "must be one of" in r.reason
     assert peer.params("c2/clustering", out_of_range="reject")[0].successful
-    assert node.settings.out_of_range == "clip"  # applied at the next step
-    node.take_pending()
-    assert node.settings.out_of_range == "reject"
+    assert node.settings.out_of_range == "reject"  # in effect at once
 
 
 # -- actor_critic: spikes and rewards ----------------------------------------------------------
@@ -248,11 +248,10 @@ def test_actor_critic_refuses_bad_spikes_and_rewards(ros, timing):
         (lambda: pub("reward", reward_msg((0, 0), math.nan, False, False)),
          "NaN or infinity"),
         (lambda: pub("reward", reward_msg((0, 0), -math.inf, False, False)),
-         "NaN or infinity"),
+         "NaN or infinity", False),  # throttled per topic and kind of problem
         (lambda: pub("reward", _raw([(P.REWARD, 6)], [RUN, 0, 0, 1.0])), "4 values, expected 6"),
-        (lambda: pub("reward", reward_msg((0, 0), 1e12)), "beyond reward_limit"),
         (lambda: pub("spikes", I(P.SPIKES, [0, 0, 10])), "neuron 10 outside the hidden layer of 10"),
-        (lambda: pub("spikes", I(P.SPIKES, [0, 0, -1])), "neuron -1 outside", False),
+        (lambda: pub("spikes", I(P.SPIKES, [0, 0, -2])), "neuron -2 outside", False),
         (lambda: pub("spikes", ints(layout(P.SPIKES, 3), [RUN, 0, 0])), "3 values, expected 4"),
         (lambda: pub("spikes", ints(layout(P.ACTION.format(1), 4), [RUN, 0, 0, 1])),
          "does not match this topic"),
@@ -263,6 +262,38 @@ def test_actor_critic_refuses_bad_spikes_and_rewards(ros, timing):
     pub("spikes", I(P.SPIKES, [0, 0, 3]))
     ros.wait(lambda: peer.got["action"], what="the action of a good step")
     assert node.counters.steps == 1
+
+
+@pytest.mark.parametrize("timing", MODES)
+def test_a_step_beyond_reward_limit_or_refused_upstream_is_answered_and_not_learned(ros, timing):
+    """A reward beyond ``reward_limit`` (as it is when the step is taken) or a SKIP spike (the
+    observation was refused upstream): the step is answered with the last action and a TD error
+    of 0, so the loop goes on, and nothing is learned (counted ``skipped``; one line)."""
+    node, peer, watch = _ac_peer(ros, timing)
+    state = _ac_state(node)
+    pub = peer.pub
+    pub("reward", reward_msg((0, 0), 0.0))
+    pub("spikes", I(P.SPIKES, [0, 0, 3]))
+    ros.wait(lambda: len(peer.got["action"]) == 1, what="the first action")
+    first = peer.got["action"][0][2:]
+    before = state()
+    for t, reward, spike, why in [(1, 1e12, 4, "beyond reward_limit 1e+06"),
+                                  (2, 1.0, P.SKIP, "clustering refused its observation")]:
+        pub("reward", reward_msg((0, t), reward))
+        pub("spikes", I(P.SPIKES, [0, t, spike]))
+        ros.wait(lambda t=t: len(peer.got["action"]) == t + 1, what=f"the answer of skipped step {t}")
+        assert peer.got["action"][-1] == [0, t, *first] and peer.got["td_error"][-1] == [0, t, 0.0]
+        ros.wait(lambda why=why: watch.count(why), what=f"the line {why!r}")
+    assert node.counters.extra["skipped"] == 2 and node.counters.rejected == 1
+    for a, b in zip(before, state(), strict=True):
+        if a.dtype != object and a.size < 10**6:
+            assert np.array_equal(a, b) or a.shape == (), "learned from a skipped step"
+    # the limit is read when the step is taken: raised live, the same reward is learned from
+    assert peer.params("actor_critic", reward_limit=1e13)[0].successful
+    pub("reward", reward_msg((0, 3), 1e12))
+    pub("spikes", I(P.SPIKES, [0, 3, 4]))
+    ros.wait(lambda: len(peer.got["action"]) == 4, what="a learned step")
+    assert node.counters.extra["skipped"] == 2 and peer.got["td_error"][-1][2] != 0.0
 
 
 # -- env_bridge: actions --------------------------------------------------------------------------
@@ -276,8 +307,10 @@ def _bridge(ros, timing, **params):
                       "actor_critic_info": String},
                 {"observation": Float64MultiArray, "reward": Float64MultiArray})
     watch = Watch(peer, "env_bridge")
-    peer.pub("clustering_info", stage_info())  # the learners of this run are ready
-    peer.pub("actor_critic_info", stage_info())
+    ros.wait(lambda: node.instance, what="the bridge to know its own instance")
+    # the learners of this run are ready, and follow this bridge
+    peer.pub("clustering_info", stage_info(bridge=node.instance))
+    peer.pub("actor_critic_info", stage_info(bridge=node.instance))
     peer.ready("observation", "reward")
     ros.wait(lambda: peer.got["observation"], what="the first observation")
     return node, peer, watch
@@ -345,17 +378,39 @@ def test_warnings_are_throttled_per_kind_and_count_the_quiet_ones(ros):
     watch = Watch(peer, "clustering")
     now = [1000.0]
     node._warn_clock = lambda: now[0]  # the throttle's clock only: the test's waits keep real time
+    def length(n):
+        return P.ProtocolError(f"observation: {n} values, expected 8", "length")
+
     for n in (6, 9, 6):
-        node.reject(f"observation: {n} values, expected 8")
-    node.reject("observation: contains NaN or infinity (value 4 is nan)")  # another kind
+        node.reject(length(n), "observation")
+    node.reject(P.ProtocolError("observation: contains NaN or infinity (value 4 is nan)", "nan"),
+                "observation")  # another kind
+    node.reject(length(5), "td_error")  # the same kind on another topic
     now[0] += 2.5
-    node.reject("observation: 7 values, expected 8")
-    ros.wait(lambda: len(watch.lines) == 3, what="three lines")
+    node.reject(length(7), "observation")
+    ros.wait(lambda: len(watch.lines) == 4, what="four lines")
     assert watch.lines == ["rejected: observation: 6 values, expected 8",
                            "rejected: observation: contains NaN or infinity (value 4 is nan)",
+                           "rejected: observation: 5 values, expected 8",
                            "rejected: observation: 7 values, expected 8 (and 2 more like it since"
                            " the last such line)"]
-    assert node.counters.rejected == 5
+    assert node.counters.rejected == 6
+
+
+def test_attacker_text_is_inert_and_cannot_multiply_the_warnings(ros):
+    """Layout labels are the sender's text: 2,000 distinct ones are one warning kind (one line),
+    and a label holding a newline or ANSI codes is logged escaped, on one line."""
+    node, peer, watch = _clustering_peer(ros, "lock_step")
+    forged = "x\n[FATAL] [clustering]: forged\x1b[31m"
+    for i in range(2000):
+        peer.pub("observation", _raw([(f"{forged} {i}", 9)], [0] * 9))
+        if i % 20 == 19:  # in batches the loop QoS's queue holds
+            ros.wait(lambda i=i: node.counters.rejected == i + 1, what=f"{i + 1} refusals")
+    for _ in range(20):
+        ros.spin()
+    hits = [line for line in watch.lines if "does not match this topic" in line]
+    assert len(hits) == 1, hits[:3]
+    assert "\n" not in hits[0] and "\x1b" not in hits[0] and "\\n[FATAL]" in hits[0]
 
 
 # -- messages for the wrong step -----------------------------------------------------------------

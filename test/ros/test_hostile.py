@@ -76,37 +76,64 @@ def test_a_stray_first_step_mid_run_does_not_restart_the_learners(ros):
     ros.wait(lambda: len(spikes) == 4 and spikes[-1][:2] == [0, 3], what="the run goes on")
 
 
+def stranger(ros, topics):
+    """A process that copied the run id (it is public, in env_info) and publishes on the loop
+    topics: a participant of its own, not a peer of the node under test."""
+    from std_msgs.msg import Float64MultiArray, Int64MultiArray
+
+    types = {"observation": Float64MultiArray, "td_error": Float64MultiArray,
+             "reward": Float64MultiArray, "spikes": Int64MultiArray, "action": Int64MultiArray,
+             "env_info": String}
+    return Peer(ros.other(), {t: types[t] for t in topics}, {})
+
+
 def test_far_future_steps_never_push_out_the_step_waited_for(ros):
+    """A stranger's far-future steps (with the run's id) are refused without being looked at;
+    the run's own bridge sending a step far ahead means this node lost track: it follows."""
     node, peer, watch = _clustering_peer(ros, "lock_step")
     spikes = peer.got["spikes"]
     peer.pub("observation", obs_msg((0, 0), [0.1, 0.0, 0.0, 0.0]))
     ros.wait(lambda: len(spikes) == 1, what="spike (0, 0)")
     peer.pub("observation", obs_msg((0, 1), [0.2, 0.0, 0.0, 0.0]))  # held for the TD of (0, 0)
     ros.wait(lambda: (0, 1) in node.buffer, what="(0, 1) held")
+    evil = stranger(ros, ["observation", "td_error"])
+    evil.ready()
     for k in range(70):  # used to overflow the buffer and evict (0, 1) every time it was re-sent
-        peer.pub("observation", obs_msg((10**6, k), [0.0] * 4))
-        ros.wait(lambda k=k: node.counters.rejected == k + 1, what=f"refusal {k + 1} (too far ahead)")
-    assert (0, 1) in node.buffer
+        evil.pub("observation", obs_msg((0, 2 + k), [0.0] * 4))
+        ros.wait(lambda k=k: node.counters.foreign == k + 1, what=f"refusal {k + 1} (not a peer)")
+    evil.pub("td_error", F(P.TD_ERROR, [0, 0, 0.1]))  # a TD error just ahead of the real one
+    ros.wait(lambda: node.counters.foreign == 71, what="the stranger's TD error refused")
+    assert (0, 1) in node.buffer and len(node.buffer) == 1 and node.last_td is None
     peer.pub("td_error", F(P.TD_ERROR, [0, 0, 0.1]))
     ros.wait(lambda: len(spikes) == 2 and spikes[-1][:2] == [0, 1], what="(0, 1) taken")
-    ros.wait(lambda: watch.count("too far ahead of the step waited for") >= 1,
-             what="the refusal's log line on /rosout")
-    assert watch.count("too far ahead of the step waited for") == 1  # throttled
+    ros.wait(lambda: watch.count("which is not this run's") >= 1, what="the refusal's log line")
+    assert watch.count("which is not this run's") == 2  # one per topic, throttled
+    # the bridge itself far ahead: this node lost track and follows it
+    peer.pub("td_error", F(P.TD_ERROR, [0, 1, 0.1]))
+    peer.pub("observation", obs_msg((3, 0), [0.3, 0.0, 0.0, 0.0]))
+    ros.wait(lambda: len(spikes) == 3 and spikes[-1][:2] == [3, 0], what="(3, 0) followed")
+    assert node.counters.resyncs == 1 and node.counters.rejected == 0
 
 
-def test_huge_keys_and_episode_jumps_are_bounded(ros):
+def test_huge_keys_are_refused_and_the_bridge_s_jumps_are_followed(ros):
     node, peer, _ = _clustering_peer(ros, "free_running")
     spikes = peer.got["spikes"]
     peer.pub("observation", obs_msg((5, 0), [0.1, 0.0, 0.0, 0.0]))
     ros.wait(lambda: len(spikes) == 1, what="spike (5, 0)")
     schedule = node.stage.rates.copy(), int(node.stage.episode[0])
     peer.pub("observation", obs_msg((10**15, 0), [0.1] * 4))  # used to loop 10^15 times
-    peer.pub("observation", obs_msg((5000, 0), [0.1] * 4))    # used to jump the schedules
     peer.pub("observation", obs_msg((2**63, 0), [0.1] * 4))   # used to kill Codec.encode
-    ros.wait(lambda: node.counters.rejected == 3, what="three refusals")
+    ros.wait(lambda: node.counters.rejected == 2, what="two refusals")
+    evil = stranger(ros, ["observation"])
+    evil.ready()
+    evil.pub("observation", obs_msg((5000, 0), [0.1] * 4))    # used to jump the schedules
+    ros.wait(lambda: node.counters.foreign == 1, what="the stranger's jump refused")
     assert np.array_equal(node.stage.rates, schedule[0]) and int(node.stage.episode[0]) == schedule[1]
-    peer.pub("observation", obs_msg((6, 0), [0.1, 0.0, 0.0, 0.0]))  # a real next episode
-    ros.wait(lambda: len(spikes) == 2, what="the next episode")
+    # the bridge's own jump (a learner paused while a robot went on) is followed, and the
+    # schedules count the episodes that ended meanwhile
+    peer.pub("observation", obs_msg((55, 0), [0.1, 0.0, 0.0, 0.0]))
+    ros.wait(lambda: len(spikes) == 2, what="the bridge's episode 55")
+    assert int(node.stage.episode[0]) == schedule[1] + 50
 
 
 @pytest.mark.parametrize("doc, fragment", [
@@ -138,11 +165,12 @@ def test_undecodable_bytes_on_every_loop_topic(ros):
     node, peer, watch = _clustering_peer(ros, "lock_step")
     check_case(ros, node, watch, lambda: peer.pubs["td_error"].publish(garbage), "rejected",
                "undecodable message", _layers(node))
+    ros.remove(node)  # its clustering_info (100 neurons) is not the actor-critic peer's below
     ac, apeer, awatch = _ac_peer(ros, "lock_step")
     for topic in ("spikes", "reward"):
         check_case(ros, ac, awatch, lambda topic=topic: apeer.pubs[topic].publish(garbage),
-                   "rejected", "undecodable message", lambda: [ac.stage.state.w_v.copy()],
-                   new_kind=topic == "spikes")
+                   "rejected", "undecodable message", lambda: [ac.stage.state.w_v.copy()])
+        # (one line per topic and kind of problem)
     bridge, bpeer, bwatch = _bridge(ros, "lock_step")
     check_case(ros, bridge, bwatch, lambda: bpeer.pubs["action"].publish(garbage), "rejected",
                "undecodable message", lambda: [np.array(bridge.env.unwrapped.state)])

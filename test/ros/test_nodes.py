@@ -85,8 +85,15 @@ def env_info(obs_dim=4, n_actions=(2,), low=None, high=None, run=RUN):
                                    "n_actions": list(n_actions), "obs_low": low, "obs_high": high}))
 
 
-def stage_info(n_hidden=10, run=RUN):
-    return String(data=json.dumps({"run": run, "n_hidden": n_hidden}))
+def stage_info(n_hidden=10, run=RUN, bridge=None):
+    """A learner's set-up message; ``bridge``: the instance of the bridge it follows (a bridge
+    takes a learner as its peer only then; learners ignore the field)."""
+    doc = {"run": run, "n_hidden": n_hidden}
+    if bridge is not None:
+        from feast_rl_ros.nodes.peers import show
+
+        doc["bridge"] = show(bridge)
+    return String(data=json.dumps(doc))
 
 
 def clustering(ros, **params):
@@ -99,10 +106,13 @@ def clustering_loop(ros, **params):
     """A clustering node that knows the env, and a peer with its loop topics, discovered."""
     node = clustering(ros, **params)
     node._warn_clock = lambda: 0.0  # one line per kind of problem, however slow the machine
-    peer = Peer(ros, {"env_info": String, "observation": Float64MultiArray,
-                      "td_error": Float64MultiArray}, {"spikes": Int64MultiArray})
+    peer = Peer(ros, {"env_info": String, "actor_critic_info": String,
+                      "observation": Float64MultiArray, "td_error": Float64MultiArray},
+                {"spikes": Int64MultiArray})
     peer.pub("env_info", env_info())
-    ros.wait(lambda: node.stage is not None, what="stage")
+    peer.pub("actor_critic_info", stage_info(10))  # the peer is the bridge and the actor-critic
+    ros.wait(lambda: node.stage is not None and node.peers.instance("actor_critic") is not None,
+             what="stage and peers")
     peer.ready("spikes")
     return node, peer
 
@@ -141,21 +151,27 @@ def test_parameters_have_descriptors_and_reject_bad_values(ros):
     res = peer.params("clustering", eta=0.002)
     assert res[0].successful
     for bad, why in [({"eta": 2.0}, "out of range"), ({"trace_on": "all"}, "must be one of"),
-                     ({"n_neurons": [50]}, "read-only"), ({"eta": 1}, "Wrong parameter type"),
+                     ({"n_neurons": [50]}, "read-only"),
+                     ({"eta": "fast"}, "'eta' is a decimal number (double); got a string 'fast'"),
                      ({"marker_dims": [0]}, "2 or 3 dimensions")]:
         r = peer.params("clustering", **bad)[0]
         assert not r.successful and why.lower() in r.reason.lower(), (bad, r.reason)
     assert node.get_parameter("eta").value == 0.002
-    # accepted values take effect at the next step
+    # what a file accepts, a live change accepts: an integer for a decimal
+    assert peer.params("clustering", theta_open=0)[0].successful
+    assert node.get_parameter("theta_open").type_ == Parameter.Type.DOUBLE
+    assert node.cfg.theta_open == 0.0
+    # a refused value's reason is cut to a readable length
+    r = peer.params("clustering", marker_dims=list(range(10**5)))[0]
+    assert not r.successful and len(r.reason) <= 300, len(r.reason)
+    # accepted values are in effect at once: the layers are built with them
     peer2 = Peer(ros, {"env_info": String, "observation": Float64MultiArray},
                  {"spikes": Int64MultiArray})
     peer2.pub("env_info", env_info())
     ros.wait(lambda: node.stage is not None, what="stage")
-    assert node.stage.cfg.eta == 1e-3
-    peer2.ready("spikes")
-    peer2.pub("observation", obs_msg((0, 0), [0.1, 0.0, 0.0, 0.0]))
-    ros.wait(lambda: peer2.got["spikes"], what="spike")
-    assert node.stage.cfg.eta == 0.002 and node.stage.cfg.theta_open == 0.005
+    assert node.stage.cfg.eta == 0.002 and node.stage.cfg.theta_open == 0.0
+    assert peer.params("clustering", eta=0.003)[0].successful
+    assert node.stage.cfg.eta == 0.003  # no step needed
 
 
 def test_clustering_lock_step_order_and_rejections(ros):
@@ -290,23 +306,41 @@ def test_actor_critic_goes_on_when_a_step_is_lost_for_good(ros):
 
 
 def test_learners_follow_a_restarted_env_bridge(ros):
+    """A restarted bridge is a new process with a fresh env_info: the learners follow it from
+    its first step (and only then: the same (0, 0) from the old process is a stale step)."""
     cl = clustering(ros)
     ac = ros.add(ActorCriticNode(context=ros.ctx))
-    peer = Peer(ros, {"env_info": String, "observation": Float64MultiArray,
-                      "reward": Float64MultiArray}, {"action": Int64MultiArray})
+    old = ros.other()
+    inputs = {"env_info": String, "observation": Float64MultiArray, "reward": Float64MultiArray}
+    peer = Peer(old, inputs, {})
+    got: list = []
+    ros.node("actions").create_subscription(Int64MultiArray, "action",
+                                            lambda m: got.append(list(m.data)[1:]), LOOP_QOS)
     peer.pub("env_info", env_info())
     ros.wait(lambda: cl.stage is not None and ac.stage is not None, what="stages")
-    peer.ready("action")
+    peer.ready()
 
-    def step(key):
-        n = len(peer.got["action"])
-        peer.pub("observation", obs_msg(key, [0.1 * key[1], 0.0, 0.0, 0.0]))
-        peer.pub("reward", reward_msg(key, 0.0, False, False))
-        ros.wait(lambda: len(peer.got["action"]) > n, what=f"action {key}")
-        assert peer.got["action"][-1][:2] == list(key)
+    def step(p, key, expect=True):
+        n = len(got)
+        p.pub("observation", obs_msg(key, [0.1 * key[1], 0.0, 0.0, 0.0]))
+        p.pub("reward", reward_msg(key, 0.0, False, False))
+        if not expect:
+            for _ in range(30):
+                ros.spin()
+            assert len(got) == n, got
+            return
+        ros.wait(lambda: len(got) > n, what=f"action {key}")
+        assert got[-1][:2] == list(key)
 
     for key in [(4, 0), (4, 1), (4, 2)]:
-        step(key)
-    step((0, 0))  # a new env_bridge starts again at episode 0
-    step((0, 1))
-    assert cl.counters.extra["restarts"] == 1 and ac.counters.extra["restarts"] == 1
+        step(peer, key)
+    step(peer, (0, 0), expect=False)  # the same process again at (0, 0): a stale step
+    assert cl.counters.stale == 1 and cl.counters.extra["restarts"] == 0
+    old.remove(peer.node)  # the old bridge leaves the graph; a new process starts
+    new = Peer(ros.other(), inputs, {})
+    new.pub("env_info", env_info())
+    ros.wait(lambda: cl.counters.extra["restarts"] == 1 and ac.counters.extra["restarts"] == 1,
+             what="the learners to follow the new bridge")
+    new.ready()
+    step(new, (0, 0))
+    step(new, (0, 1))

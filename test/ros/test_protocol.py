@@ -122,23 +122,29 @@ def test_presets_accept_node_settings(tmp_path):
     assert p.extra["env_bridge"][0].rate_hz == 20.0
 
 
-def test_sequencer_sees_a_restarted_environment():
+def test_far_ahead_is_beyond_what_a_buffer_holds():
+    """A peer's step beyond the buffer (lock-step) means the receiver lost track: it resyncs."""
     s = P.Sequencer()
-    assert not s.restarted((0, 0))
-    s.advance((7, 4), False)
-    assert s.restarted((0, 0)) and s.restarted((7, 0)) and s.restarted((3, 0))
-    assert not s.restarted((7, 3)) and not s.restarted((8, 0)) and not s.restarted((7, 4))
-
-
-def test_steps_too_far_ahead_are_refused():
-    s = P.Sequencer()
-    s.check_ahead((10**6, 0), True, "observation")  # nothing taken yet: anything starts
+    assert not s.far_ahead((10**6, 0))  # nothing taken yet: anything starts
     s.advance((3, 5), False)
-    s.check_ahead((3, 5 + P.MAX_BUFFER), True, "observation")  # within what a buffer holds
-    s.check_ahead((4, P.MAX_BUFFER - 1), True, "observation")
+    assert not s.far_ahead((3, 5 + P.MAX_BUFFER)) and not s.far_ahead((4, P.MAX_BUFFER - 1))
     for key in ((3, 6 + P.MAX_BUFFER), (5, 0), (10**6, 1)):
-        with pytest.raises(P.ProtocolError, match="too far ahead of the step waited for, \\(3, 6\\)"):
-            s.check_ahead(key, True, "observation")
-    s.check_ahead((3 + P.MAX_EPISODE_JUMP, 0), False, "spike")  # free-running: jumps within bound
-    with pytest.raises(P.ProtocolError, match="jumps 11 episodes"):
-        s.check_ahead((3 + P.MAX_EPISODE_JUMP + 1, 0), False, "spike")
+        assert s.far_ahead(key), key
+    assert not s.far_ahead((3, 2))  # older ones are stale, not ahead
+    s.resync()
+    assert s.classify((9, 9)) == "next" and s.expected is None
+
+
+def test_skip_spikes_decode_and_nothing_below():
+    assert P.decode_spike([7, 0, 3, P.SKIP], 10, 7) == ((0, 3), P.SKIP)
+    with pytest.raises(P.ProtocolError, match="outside the hidden layer"):
+        P.decode_spike([7, 0, 3, -2], 10, 7)
+
+
+def test_protocol_errors_name_their_kind():
+    with pytest.raises(P.ProtocolError) as e:
+        P.decode_reward([7, 0, 0, 1.0, 0, 0, 5], 7)
+    assert e.value.kind == "length"
+    with pytest.raises(P.ForeignRun) as e:
+        P.decode_reward([8, 0, 0, 1.0, 0, 0], 7)
+    assert e.value.kind == "another run"

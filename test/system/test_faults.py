@@ -142,15 +142,21 @@ class Gate:
     actor_critic; the learner reads ``<topic>_gated`` through a remap) and, once armed, holds it
     from the first step the rule picks: the learner can then be killed at a known step, having
     learned everything before it and nothing of it.  Steps sent while held are lost, as they
-    would be with the dead process; the bridge sends its current step again."""
+    would be with the dead process; the bridge sends its current step again.  A learner takes
+    loop messages only from the process that sent the env_info it follows, so the gate relays
+    env_info too (``env_info_gated``): to the learner behind it, the gate is its bridge."""
 
     def __init__(self, ros, learner: str) -> None:
-        from feast_rl_ros.nodes.common import LOOP_QOS
+        from std_msgs.msg import String
+
+        from feast_rl_ros.nodes.common import LATCHED_QOS, LOOP_QOS
 
         topic, self.flags = GATED[learner]
         node = ros.node(f"fault_gate_{learner}")
         self.pub = node.create_publisher(Float64MultiArray, f"{topic}_gated", LOOP_QOS)
         node.create_subscription(Float64MultiArray, topic, self._on, LOOP_QOS, raw=True)
+        info = node.create_publisher(String, f"env_info_gated_{learner}", LATCHED_QOS)
+        node.create_subscription(String, "env_info", info.publish, LATCHED_QOS)
         self.rule = None
         self.held: tuple[int, int] | None = None
         self.open = True
@@ -176,7 +182,7 @@ def _gated_nodes(ros, tmp_path, every: int) -> tuple[Watch, Nodes, dict[str, Gat
     nodes = Nodes(tmp_path, ros.ctx.get_domain_id(),
                   **{n: {"checkpoint_every": every} for n in NODES})
     for n, (topic, _) in GATED.items():
-        nodes.remaps[n] = {topic: f"{topic}_gated"}
+        nodes.remaps[n] = {topic: f"{topic}_gated", "env_info": f"env_info_gated_{n}"}
     nodes.start(*NODES)
     return w, nodes, gates
 

@@ -29,7 +29,8 @@ NODES = ("env_bridge", "clustering", "actor_critic")
 
 def test_a_stray_message_mid_run_is_refused_and_the_run_goes_on(ros, tmp_path):
     """``ros2 topic pub --once /observation std_msgs/msg/Float64MultiArray "{data: [0,0,0,0,...]}"``
-    and another run's well-formed (0, 0) step, in the middle of a lock-step run."""
+    and a well-formed (0, 0) step, in the middle of a lock-step run: neither comes from the
+    run's bridge, so both are refused (counted ``foreign``) and the run goes on."""
     env = ros_env(tmp_path, ros.ctx.get_domain_id())
     procs = [node_proc(n, env, PRESET, {"run_id": 321, "diagnostics_period": 0.2},
                        tmp_path / f"{n}.log") for n in NODES]
@@ -44,8 +45,9 @@ def test_a_stray_message_mid_run_is_refused_and_the_run_goes_on(ros, tmp_path):
         ros.wait(lambda: pub.get_subscription_count() > 0, what="the stray publisher matched")
         for m in stray:
             pub.publish(m)
-        ros.wait(lambda: diag.get("/clustering", "foreign") >= 1 and
-                 diag.get("/clustering", "rejected") >= 1, 30, what="both refused")
+        # from a process that is not the run's bridge: refused before they are even read
+        ros.wait(lambda: diag.get("/clustering", "foreign") >= 2, 30, what="both refused")
+        assert diag.get("/clustering", "rejected") == 0
         now = diag.get("/env_bridge", "episodes")
         ros.wait(lambda: diag.get("/env_bridge", "episodes") >= now + 3, 60,
                  what="3 more episodes after the stray messages")

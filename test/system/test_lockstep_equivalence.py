@@ -42,11 +42,14 @@ def test_two_layer_acrobot_equal_train(tmp_path):
     assert ros == ref
 
 
-def test_events_executor_equal_train(tmp_path):
-    """The faster executor option gives the same episodes."""
-    ros = _pipeline(tmp_path, "cart_pole", 10, 8, "--executor", "events")
-    ref = train(load_preset("cart_pole").with_seed(8), 10, 1).lengths[0]
-    assert ros == ref
+def test_the_events_executor_is_refused_with_its_reason(tmp_path):
+    """rclpy's EventsExecutor passes no MessageInfo, so a node could not tell its peers'
+    messages from anyone's: refused in one line before any node starts."""
+    r = run_proc([sys.executable, "-m", "feast_rl_ros.cli", "pipeline", "--preset", "cart_pole",
+                  "--episodes", "1", "--out", str(tmp_path / "o"), "--set",
+                  "clustering.executor=events"], timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "EventsExecutor passes no MessageInfo" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_seed_and_set_win_over_a_wildcard_section_that_comes_first(tmp_path):

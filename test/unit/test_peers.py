@@ -1,0 +1,77 @@
+"""Peers are processes, not run ids: binding, restarts, conflicts (feast_rl_ros.nodes.peers)."""
+
+from __future__ import annotations
+
+from feast_rl_ros.nodes.peers import GUID_PREFIX, Peers, instance_of, label_of, printable
+
+A, B, C = b"a" * GUID_PREFIX, b"b" * GUID_PREFIX, b"c" * GUID_PREFIX
+
+
+def graph(*present: bytes):
+    return lambda inst: inst in present
+
+
+def test_instance_is_the_participant_prefix_of_the_publisher_gid():
+    info = {"publisher_gid": {"data": A + b"\x00\x00\x13\x03"}}
+    assert instance_of(info) == A
+    assert instance_of({}) == b"" and instance_of(None) == b""
+    assert instance_of({"publisher_gid": {"data": b"\x01\x02"}}) == b""
+
+
+def test_the_first_set_up_message_binds_and_only_that_process_is_a_peer():
+    p = Peers(timeout=5.0)
+    assert p.check("env_bridge", A, 0.0, graph(A)) == "unbound"
+    assert p.offer("env_bridge", A, "bridge A", 0.0, graph(A)).verdict == "bound"
+    assert p.check("env_bridge", A, 1.0, graph(A)) == "peer"
+    assert p.check("env_bridge", B, 1.0, graph(A, B)) == "foreign"  # no set-up message: a stranger
+    assert p.check("env_bridge", b"", 1.0, graph(A)) == "foreign"
+    assert p.offer("env_bridge", A, "bridge A again", 2.0, graph(A)).verdict == "same"
+
+
+def test_a_second_live_process_is_a_conflict_and_is_never_followed():
+    p = Peers(timeout=5.0)
+    p.offer("env_bridge", A, "A", 0.0, graph(A))
+    offer = p.offer("env_bridge", B, "B", 1.0, graph(A, B))
+    assert offer.verdict == "conflict" and offer.old.instance == A
+    assert p.conflicts() == []  # A has not sent since B came: maybe a restart, not yet a conflict
+    assert p.check("env_bridge", A, 2.0, graph(A, B)) == "peer"
+    assert [(r, b.instance, o.instance) for r, b, o in p.conflicts()] == [("env_bridge", A, B)]
+    assert p.check("env_bridge", B, 3.0, graph(A, B)) == "candidate"
+    # B stops: the conflict ends, A was followed all along
+    assert p.review(3.5, lambda role: graph(A)) == []
+    assert p.conflicts() == [] and p.instance("env_bridge") == A
+
+
+def test_a_restarted_process_replaces_one_gone_from_the_graph_at_once():
+    p = Peers(timeout=5.0)
+    p.offer("clustering", A, "A", 0.0, graph(A))
+    offer = p.offer("clustering", B, "B", 1.0, graph(B))  # A left the graph (a clean exit)
+    assert offer.verdict == "switched" and offer.old.instance == A
+    assert p.check("clustering", B, 1.1, graph(B)) == "peer"
+    assert p.check("clustering", A, 1.2, graph(B)) == "foreign"
+
+
+def test_a_killed_process_still_on_the_graph_is_replaced_once_silent_for_the_timeout():
+    p = Peers(timeout=5.0)
+    p.offer("actor_critic", A, "A", 0.0, graph(A))
+    p.check("actor_critic", A, 1.0, graph(A))            # A's last message, then SIGKILL
+    assert p.offer("actor_critic", B, "B", 3.0, graph(A, B)).verdict == "conflict"
+    assert p.conflicts() == []                             # A is silent: not a live second one
+    assert p.check("actor_critic", B, 4.0, graph(A, B)) == "candidate"
+    assert p.check("actor_critic", B, 6.5, graph(A, B)) == "switched"   # 5.5 s of silence
+    assert p.instance("actor_critic") == B and not p.candidates
+    # or promoted by a review, without a message from it
+    q = Peers(timeout=5.0)
+    q.offer("actor_critic", A, "A", 0.0, graph(A))
+    q.offer("actor_critic", B, "B", 1.0, graph(A, B))
+    assert q.review(4.0, lambda role: graph(A, B)) == []
+    assert [(r, o.instance, n.instance) for r, o, n in q.review(6.0, lambda role: graph(A, B))] \
+        == [("actor_critic", A, B)]
+
+
+def test_labels_are_inert_text():
+    doc = {"node": "/env_bridge\n[FATAL] forged\x1b[31m", "pid": 12, "host": "h" * 500, "run": 7}
+    text = label_of(doc, "env_bridge")
+    assert "\n" not in text and "\x1b" not in text and "\\n[FATAL]" in text and len(text) <= 80
+    assert printable("a\tb\u202ec", 20) == "a\\tb\\u202ec"
+    assert len(printable("x" * 1000, 50)) == 50
