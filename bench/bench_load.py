@@ -168,6 +168,9 @@ def sensor_main(rate: float, seconds: float, warmup: float) -> int:
     node = rclpy.create_node("fake_sensor")
     js_pub = node.create_publisher(JointState, "joint_states", qos_profile_sensor_data)
     rew_pub = node.create_publisher(Float64, "robot_reward", qos_profile_sensor_data)
+    from std_msgs.msg import Empty
+
+    node.create_subscription(Empty, "reset", lambda _: None, 10)  # a stream: resets at once
     msg = JointState(name=["j0", "j1"], position=[0.0, 0.0])
     rew = Float64()
     clock = node.get_clock()

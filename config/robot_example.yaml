@@ -1,4 +1,4 @@
-# A robot wired to the three nodes by parameters alone: the test robot of test/system/pole_robot.py,
+# A robot wired to the three nodes by parameters alone: the test robot feast_rl_ros/robots/pole_robot.py,
 # a pole on a cart that streams sensor_msgs/JointState (joints cart and pole_hinge), a
 # std_msgs/Float32 reward (+1 a step, 0 on the step it falls) and a std_msgs/Int32 on
 # episode_done when an episode is over, takes geometry_msgs/Twist on cmd_vel and resets itself.
@@ -6,7 +6,7 @@
 # event topic.  The robot's topics are absolute names and the agent runs in a namespace of its own
 # (the robot's /reward is not the pipeline's agent/reward).  Walk-through: docs/robots.md.  Run
 # (the robot first, then the learner):
-#   python test/system/pole_robot.py &
+#   python -m feast_rl_ros.robots.pole_robot &
 #   feast-rl pipeline --preset config/robot_example.yaml --namespace agent --episodes 300 --out runs/robot
 /**:
   ros__parameters:
@@ -22,15 +22,16 @@
     end_reward: "== 0"             # the fall: terminated (V(t+1) = 0)
     end_topic: /episode_done       # any message on it; after a fall it comes with the 0 reward,
     end_topic_kind: truncated      # alone it is the robot's time limit: truncated
+    final_state: published         # the robot publishes the state an episode ends in (the fall);
+                                   # not_published: it sends the end, then its next start state
     action_topic: /cmd_vel
     action_adapter: "{adapter: twist_table, fields: [linear.x], table: [[1.0], [-1.0]]}"
+    n_actions: [2]                 # push right, push left: the table must have these rows
     neutral_action: ""             # a zero Twist (the default for a Twist table)
     action_timeout: 0.5            # free-running: no action for 0.5 s stops the robot
     reset_topic: ""                # the robot resets itself
 /**/clustering:
   ros__parameters:
-    executor: events               # the learners: rclpy's faster executor (env_bridge cannot: it
-                                   # needs each sensor message's MessageInfo)
     state_period: 10.0             # layer state and markers: milliseconds of work, rarely
     n_neurons: [100]
     obs_low: [-2.4, -0.75, -0.2095, -0.75]   # by dimension, in the order above
@@ -46,7 +47,6 @@
     eta_td_decay_episodes: 500.0
 /**/actor_critic:
   ros__parameters:
-    executor: events
     gamma: 0.95
     actor_lr: 0.1
     critic_lr: 0.1

@@ -189,6 +189,15 @@ def cmd_show(args: argparse.Namespace) -> int:
         head.append("# observation dimensions and the bounds eq. 1 maps to [0, 1]:")
         head += [f"#   {line}" for line in describe(names, p.clustering.obs_low,
                                                       p.clustering.obs_high, dim)]
+    if bridge.source == "topics":  # the commands the learner chooses from (checked counts)
+        adapter = bridge.actions()
+        table = getattr(adapter, "table", None)
+        head.append(f"# actions per group: {list(adapter.n_actions)} ({adapter.type_name} on"
+                    f" {bridge.action_topic})")
+        if table is not None:
+            head += [f"#   action {i}: " + ", ".join(f"{f} = {v:g}" for f, v in
+                                                     zip(adapter.fields, row, strict=True))
+                     for i, row in enumerate(table.tolist())]
     print(to_yaml(p, "\n".join(head)), end="")
     return 0
 
@@ -258,9 +267,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--set", action="append", metavar="NODE.KEY=VALUE",
                     help="a node parameter, e.g. clustering.eta=0.002 or env_bridge.action_timeout=5.0")
     pl.add_argument("--domain-id", type=int, default=None,
-                    help="ROS_DOMAIN_ID of the nodes (default: one derived from the pid, 1..232)")
-    pl.add_argument("--executor", choices=("single_threaded", "events"), default=None,
-                    help="rclpy executor of the nodes (default: the preset's, single_threaded)")
+                    help="ROS domain of the nodes (default: ROS_DOMAIN_ID when it is set, as beside"
+                    " a running robot; else a free one derived from the pid, 1..232)")
     pl.add_argument("--quiet", action="store_true", help="no progress bar; only warnings and errors")
     pl.add_argument("--namespace", default="", help="run the three nodes in this namespace (several"
                     " agents side by side on one domain)")

@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .monitor import OwnNodes
+
 NODES = ("env_bridge", "clustering", "actor_critic")
 
 
@@ -38,13 +40,14 @@ def die_with_parent() -> None:
 
 
 def stop_processes(procs: dict[str, subprocess.Popen], grace: float = 15.0) -> dict[str, int]:
-    """SIGINT every process still running (a node saves and exits), wait up to ``grace`` s in
+    """SIGINT (and SIGCONT) every process still running (a node saves and exits), wait up to ``grace`` s in
     all, then SIGKILL what is left (its process group: the children are session leaders);
     returns the exit codes."""
     for p in procs.values():
         if p.poll() is None:
             with contextlib.suppress(ProcessLookupError):
                 p.send_signal(signal.SIGINT)
+                p.send_signal(signal.SIGCONT)  # a paused node too: it saves and exits
     deadline = time.monotonic() + grace
     codes = {}
     for name, p in procs.items():
@@ -92,6 +95,19 @@ def _ros_value(v: Any) -> str:
     return str(v)
 
 
+def choose_domain(given: int | None) -> tuple[int, str]:
+    """The pipeline's ROS domain and why: ``--domain-id``, else ``ROS_DOMAIN_ID`` (beside a
+    running robot the nodes must be on its domain), else a free one of its own."""
+    if given is not None:
+        return given, "--domain-id"
+    env = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if env:
+        if not env.isdigit() or not 0 <= int(env) <= 232:
+            raise ValueError(f"ROS_DOMAIN_ID={env!r}: a domain is an integer in 0..232")
+        return int(env), "from ROS_DOMAIN_ID"
+    return free_domain_id(), "a free one: set ROS_DOMAIN_ID or --domain-id to join a robot's"
+
+
 def free_domain_id() -> int:
     """A domain id in 1..232 (Fast DDS exits above 232), derived from the pid."""
     return 1 + (os.getpid() * 7 + int(time.time())) % 232
@@ -137,6 +153,7 @@ class Pipeline:
         bridge's episode reports are counted."""
         self.foreign_episodes = 0
         self._threads: list[threading.Thread] = []
+        self.own = OwnNodes(self.namespace)
 
     def env(self) -> dict[str, str]:
         return node_env(self.domain_id, self.log_dir)
@@ -154,6 +171,7 @@ class Pipeline:
                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                  bufsize=1, start_new_session=True, preexec_fn=die_with_parent)
             self.procs[name] = p
+            self.own.pids[name] = p.pid
             t = threading.Thread(target=self._pump, args=(name, p), daemon=True)
             t.start()
             self._threads.append(t)
@@ -178,10 +196,11 @@ class Pipeline:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
-        from std_msgs.msg import Float64MultiArray
+        from std_msgs.msg import Float64MultiArray, String
 
         from .nodes import protocol as P
-        from .nodes.common import EPISODE_QOS
+        from .nodes.common import EPISODE_QOS, INFO_SUB_QOS
+        from .nodes.peers import INFO_TOPIC, instance_of
 
         # the monitor must discover the nodes the way they discover each other
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -198,13 +217,14 @@ class Pipeline:
         result = self.result
         seen: dict[int, tuple[int, float]] = {}
         progress = {"t": time.monotonic()}
+        own = self.own
 
-        def on_ep(msg: Any) -> None:
+        def on_ep(msg: Any, info: Any) -> None:
+            if not own.is_bridge(instance_of(info)):
+                self.foreign_episodes += 1  # another process on this domain: not our bridge
+                return
             try:
                 e, n, ret, _, _ = P.decode_episode(msg.data, self.run_id)
-            except P.ForeignRun:
-                self.foreign_episodes += 1  # another run's bridge on this domain: not ours
-                return
             except P.ProtocolError:
                 return
             if e in seen:
@@ -214,17 +234,32 @@ class Pipeline:
             if on_episode is not None:
                 on_episode(len(seen) - 1, n, ret)
 
-        bridge = f"{self.namespace}/env_bridge"
-
-        def on_diag(msg: Any) -> None:
+        def on_diag(msg: Any, info: Any) -> None:
+            instance = instance_of(info)
             for st in msg.status:
-                if st.hardware_id == bridge:
+                name = own.node_of(instance, st)
+                if name is None:
+                    continue
+                if name == "env_bridge":
                     steps = next((kv.value for kv in st.values if kv.key == "steps"), None)
                     if steps != progress.get("steps"):
                         progress["t"], progress["steps"] = time.monotonic(), steps
+                text = own.status(name, st.level, st.message)
+                if text is not None:
+                    self.log(text)
+
+        def on_info(role: str) -> Callable[[Any, Any], None]:
+            def cb(msg: Any, info: Any) -> None:
+                text = own.offer(role, msg.data, instance_of(info), self.run_id)
+                if text is not None:
+                    self.log(text)
+            return cb
 
         node.create_subscription(Float64MultiArray, f"{self.namespace}/episode", on_ep, EPISODE_QOS)
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+        for role, topic in INFO_TOPIC.items():
+            node.create_subscription(String, f"{self.namespace}/{topic}", on_info(role),
+                                     INFO_SUB_QOS)
         t0 = time.monotonic()
         try:
             self.start()
@@ -236,7 +271,8 @@ class Pipeline:
                 if len(seen) >= self.episodes:
                     break  # in lock-step an episode is announced once its last step was learned
                 if time.monotonic() - progress["t"] > self.stall_timeout:
-                    raise PipelineError(f"no progress for {self.stall_timeout:.0f} s")
+                    raise PipelineError(f"no progress for {self.stall_timeout:.0f} s"
+                                        + own.errors_text())
                 if self.episode_timeout is not None and \
                         time.monotonic() - progress.get("episode_t", t0) > self.episode_timeout:
                     raise PipelineError(f"no episode ended for {self.episode_timeout:.0f} s")
@@ -285,6 +321,7 @@ def run_pipeline_cli(args: Any) -> int:
                          namespace=args.namespace)  # a bad preset fails here, before any node
     node_params: dict[str, dict[str, Any]] = {sec: {k: v.value for k, v in vals.items()}
                                               for sec, vals in sets.items()}
+    domain, where = choose_domain(args.domain_id)  # before anything is written
     out = Path(args.out)
     prepare_out(out, force=args.force)
     bar = tqdm(total=args.episodes, desc="episodes", unit="ep", dynamic_ncols=True, file=sys.stderr,
@@ -301,15 +338,12 @@ def run_pipeline_cli(args: Any) -> int:
         if not args.quiet or "[ERROR]" in line or "[FATAL]" in line or "[WARN" in line:
             bar.write(line, file=sys.stderr)
 
-    if args.executor:
-        for n in NODES:
-            node_params.setdefault(n, {})["executor"] = args.executor
-    pipe = Pipeline(preset.path, args.episodes, args.seed, args.domain_id, node_params,
+    pipe = Pipeline(preset.path, args.episodes, args.seed, domain, node_params,
                     log_dir=out / "ros_log", log=log, namespace=args.namespace)
     source = describe_source(preset)
+    ns = f", namespace {pipe.namespace}" if pipe.namespace else ""
     print(f"feast-rl pipeline: {source}; preset {preset.path}, seed {args.seed}, run {pipe.run_id},"
-          f" ROS domain {pipe.domain_id}{', namespace ' + pipe.namespace if pipe.namespace else ''};"
-          f" nodes: {', '.join(NODES)}", file=sys.stderr)
+          f" ROS domain {pipe.domain_id} ({where}){ns}; nodes: {', '.join(NODES)}", file=sys.stderr)
     code = 0
     terminated: list[int] = []
 

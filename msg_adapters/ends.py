@@ -128,6 +128,10 @@ class StepInbox:
         self._items = keep
         return reward, end
 
+    def has_end(self, stamp_ns: int) -> bool:
+        """Whether an end signal sent up to ``stamp_ns`` waits."""
+        return any(sig.end is not None and sig.sent_ns <= stamp_ns for sig in self._items)
+
     def start(self, stamp_ns: int) -> None:
         """An episode may start at the observation sent at ``stamp_ns``: drop what came before."""
         self.start_ns = int(stamp_ns)

@@ -10,15 +10,18 @@ Wired by parameters alone (see ``docs/robots.md``):
 * **episode ends**, any combination, each terminated or truncated: a Bool ``terminal_topic``;
   any message on ``end_topic`` (of whatever type the graph says); a reward condition
   ``end_reward`` (``== 0``); an observation dimension leaving ``end_observation`` bounds; the
-  step limit ``max_episode_steps`` (truncated).  After an end: a neutral command, then a
-  ``reset_topic`` message, a ``reset_service`` call (``std_srvs/srv/Empty`` or ``Trigger``) or
-  nothing (the robot resets itself); the next episode starts at the first fresh observation
-  after the reset (and ``reset_settle`` seconds);
-* **commands**: ``action_topic`` through ``action_adapter``; ``neutral_action`` is sent on
-  shutdown, when no action has come for ``action_timeout`` (a watchdog), and at each episode end;
-* **types from the graph**: each configured topic's type is read from its publishers (the
-  action topic's from its subscribers); a configured adapter of another type, or a topic nobody
-  publishes after ``topic_timeout``, is one WARN line and a WARN on ``/diagnostics``;
+  step limit ``max_episode_steps`` (truncated).  ``final_state`` says which kind of robot it is:
+  one that publishes the state its episode ends in (the end belongs to that state), or one that
+  signals the end and then publishes its next start state (the end closes the episode at once,
+  the next state opens the next one).  After an end: a neutral command, then a ``reset_topic``
+  message, a ``reset_service`` call (``std_srvs/srv/Empty`` or ``Trigger``) or nothing (the robot
+  resets itself); a reset that is not answered (or has no subscriber) within ``reset_timeout``
+  is tried again, said in a WARN and on ``/diagnostics``; the next episode starts at the first
+  fresh observation after the reset (and ``reset_settle`` seconds);
+* **commands**: ``action_topic`` through ``action_adapter`` (its actions checked against
+  ``n_actions``); ``neutral_action`` is sent on shutdown (and confirmed delivered), when the last
+  command is older than ``action_timeout`` (a watchdog), and at each episode end;
+* **types and QoS from the graph** (:mod:`feast_rl_ros.nodes.robot_graph`);
 * **timing**: a step every 1 / ``rate_hz`` on the node's clock (``use_sim_time`` follows
   ``/clock``), or with ``rate_hz: 0`` one per message of the first observation topic.  The
   latency from the sensor message a step used to the command it produced, and the share of
@@ -34,10 +37,17 @@ from typing import Any
 import numpy as np
 
 from . import protocol as P
-from .common import LOOP_QOS, SENSOR_QOS
+from .common import LOOP_QOS
+from .robot_graph import SENSOR_DEPTH, SIGNAL_DEPTH, Wiring
 from .settings import BridgeSettings, yaml_value
 
 LATENCY_WINDOW = 5000
+END_WAIT = 0.05
+"""Seconds a robot that does not publish its final state is given, after its end signal, for
+the other signals sent with it (a reward on another topic) before the episode is closed."""
+NEUTRAL_CONFIRM = 3.5
+"""Seconds to wait on shutdown for the neutral command to be acknowledged by every reliable
+subscriber (Fast DDS acknowledges on its heartbeat, every 3 s by default)."""
 PIPELINE_TOPICS = ("observation", "reward", "episode", "env_info", "action", "spikes", "td_error",
                    "first_layer_spikes", "clustering_info", "actor_critic_info", "clustering_state",
                    "markers")
@@ -49,11 +59,11 @@ class RobotSource:
 
     def __init__(self, node: Any, s: BridgeSettings) -> None:
         import msg_adapters as ma
-        from msg_adapters.ends import ObservationLimits, RewardCondition, StepInbox, neutral_command
+        from msg_adapters.ends import ObservationLimits, RewardCondition, StepInbox
 
         self.node = node
         self.s = s
-        node.counters.declare("no_fresh", "neutral", "lost_signals")
+        node.counters.declare("no_fresh", "neutral", "lost_signals", "reset_retries")
         self._check_names()
         self.adapters: dict[str, Any] = {}
         self.order: list[str] = []
@@ -71,14 +81,7 @@ class RobotSource:
         self.obs_dim = int(self.assembler.size)
         self.names = self.assembler.names
         self.bounds = None
-        aspec = s.action_spec()
-        try:
-            self.action_adapter = ma.build_action_adapter(aspec["adapter"], **{
-                k: v for k, v in aspec.items() if k != "adapter"})
-            self.neutral_msg = neutral_command(yaml_value(s.neutral_action, "neutral_action"),
-                                               self.action_adapter)
-        except (KeyError, ValueError) as exc:
-            raise ValueError(f"action_adapter / neutral_action: {exc}") from None
+        self.action_adapter, self.neutral_msg = build_actions(s)
         self.n_actions = [int(n) for n in self.action_adapter.n_actions]
         self._commands: dict[tuple[int, ...], Any] = {}
         self.reward_options = {k: v for k, v in s.reward_spec().items() if k != "adapter"}
@@ -88,12 +91,19 @@ class RobotSource:
         self.end_reward = RewardCondition.parse(s.end_reward) if s.end_reward else None
         self.end_obs = ObservationLimits(yaml_value(s.end_observation, "end_observation"), self.names,
                                          self.obs_dim) if s.end_observation else None
+        self.closes_itself = s.final_state == "not_published"
         self.inbox = StepInbox()       # rewards and ends, each to the step it was sent with
         self.fresh = False
+        self.last_x: np.ndarray | None = None  # the state of the step last sent
+        self.closing: float | None = None  # not_published: when an end signal came (monotonic)
         self.resetting_until = 0.0     # monotonic: no episode starts before this
-        self.reset_pending = False     # a reset service call is out
+        self.reset_pending = False     # a reset is out and not done (answered or delivered)
+        self.reset_call: tuple[Any, float] | None = None  # (future, deadline) of a service call
+        self.reset_due = 0.0           # a reset topic without subscriber: published again then
+        self.first_reset = bool(s.reset_topic or s.reset_service)  # reset before the first episode
         self.last_obs_time = 0.0
-        self.last_action_time = self._now()
+        self.last_command = (self._now(), True)  # (when, neutral): the robot starts stopped
+        self.unanswered_since: float | None = None  # a step went out and no action came since
         self.watchdog_fired = False
         self.obs_stamp_ns = 0          # source time of the newest sensor message
         self.step_stamps: dict[P.Key, tuple[int, int]] = {}  # step -> (sensor ns, tick ns)
@@ -105,21 +115,10 @@ class RobotSource:
         self._intervals: deque[float] = deque(maxlen=200)
         self._last_first = 0.0
         self._n_intervals = 0
-        self.problems: dict[str, str] = {}  # topic -> what is wrong with it (on /diagnostics)
-        self.resolved: set[str] = set()
-        self._t0 = time.monotonic()
+        self.graph = Wiring(node, s.topic_timeout)
         self._seq: dict[tuple[str, bytes], int] = {}  # (topic, publisher) -> last sequence number
-        # reward and ends first: when they arrive with an observation, the executor handles them
-        # before it (subscriptions are served in creation order)
-        if self.reward_adapter is not None:
-            self._subscribe_reward()
-        if s.terminal_topic:
-            from std_msgs.msg import Bool
-
-            node.create_subscription(Bool, s.terminal_topic, self._on_terminal, SENSOR_QOS)
-        self.end_sub: Any = None
+        self.signal_subs: list[Any] = []  # reward, terminal and end: drained before each step
         self.obs_subscribed = False
-        self._subscribe_observations()
         self.cmd_pub = node.create_publisher(self.action_adapter.msg_type(), s.action_topic, LOOP_QOS)
         self.reset_pub = None
         if s.reset_topic:
@@ -132,12 +131,13 @@ class RobotSource:
         # graph query costs the executor milliseconds: at 200 Hz it would show in the latency)
         self._graph_timer = node.create_timer(0.5, self._check_graph, clock=node.steady)
         self._graph_slow = False
-        node.create_timer(min(0.1, s.action_timeout / 4), self._watchdog)
+        node.create_timer(min(0.05, s.action_timeout / 4), self._watchdog)
         if s.rate_hz > 0:
             node.create_timer(1.0 / s.rate_hz, self._step)
         if self.neutral_msg is None:
             node.get_logger().info("no neutral command for this action adapter: set neutral_action"
                                    " to stop the robot on shutdown, stalls and episode ends")
+        self._check_graph()
 
     def _check_names(self) -> None:
         """A robot topic must not be one of the pipeline's own (a driver's ``reward`` is not
@@ -163,10 +163,11 @@ class RobotSource:
             "observations": self.order, "reward": s.reward_topic, "terminal": s.terminal_topic,
             "end_topic": s.end_topic, "end_reward": s.end_reward,
             "end_observation": str(self.end_obs) if self.end_obs else "",
+            "final_state": s.final_state,
             "max_episode_steps": self.node.env_cfg.max_episode_steps, "action": s.action_topic,
             "reset_topic": s.reset_topic, "reset_service": s.reset_service}.items() if v}
 
-    # -- the ROS graph: types of the configured topics -------------------------------------------
+    # -- the ROS graph: types and QoS of the configured topics -----------------------------------
     def _build_reward(self, name: str) -> Any:
         import msg_adapters as ma
 
@@ -175,100 +176,59 @@ class RobotSource:
         except (KeyError, ValueError) as exc:
             raise ValueError(f"reward_adapter: {exc}") from None
 
-    def _subscribe_reward(self) -> None:
-        self.node.create_subscription(self.reward_adapter.msg_type(), self.s.reward_topic,
-                                      self._on_reward, SENSOR_QOS)
-
-    def _subscribe_observations(self) -> None:
-        """Subscribe to the observation topics once the reward's and the end topic's
-        subscriptions exist (their types may come from the graph): the executor serves ready
-        subscriptions in creation order, so a reward or end that arrives with an observation is
-        taken before the step that observation triggers."""
-        if self.obs_subscribed or self.reward_adapter is None or (
-                self.s.end_topic and self.end_sub is None):
-            return
-        self.obs_subscribed = True
-        for i, key in enumerate(self.order):
-            self.node.create_subscription(
-                self.adapters[key].msg_type(), key,
-                lambda m, info, k=key, first=(i == 0): self._on_obs(k, m, first, info), SENSOR_QOS)
-
-    def _graph_types(self, topic: str, subscribers: bool = False) -> set[str]:
-        n = self.node
-        name = n.resolve_topic_name(topic)
-        infos = n.get_subscriptions_info_by_topic(name) if subscribers else \
-            n.get_publishers_info_by_topic(name)
-        return {i.topic_type for i in infos if i.node_name != n.get_name()
-                or i.node_namespace != n.get_namespace()}
-
-    def _report(self, key: str, text: str) -> None:
-        """One WARN line per problem (``key``: what is wrong where), kept for /diagnostics."""
-        if self.problems.get(key) != text:
-            self.problems[key] = text
-            self.node.get_logger().warning(text)
-
-    def _check(self, topic: str, expected: str | None, role: str, subscribers: bool = False
-               ) -> str | None:
-        """The graph's type of ``topic`` (None while nobody is there); a mismatch with
-        ``expected`` or a silent topic after ``topic_timeout`` is reported once."""
-        types = self._graph_types(topic, subscribers)
-        late = time.monotonic() - self._t0 > self.s.topic_timeout
-        key = f"{role} {topic}"
-        if not types:
-            if late:
-                self._report(key, f"{role} '{topic}': no {'subscriber' if subscribers else 'publisher'}"
-                                  f" after {self.s.topic_timeout:g} s")
-            return None
-        actual = sorted(types)[0]
-        if expected is not None and expected not in types:
-            self._report(key, f"{role} '{topic}' is {', '.join(sorted(types))} on the ROS graph,"
-                              f" but the adapter expects {expected}: nothing will arrive (set the"
-                              " adapter that fits the topic's type)")
-            return actual
-        self.problems.pop(key, None)
-        return actual
-
     def _check_graph(self) -> None:
+        """Subscribe each configured topic once its publisher is on the graph (type and QoS from
+        it; the signals before the observations, so that the executor, which serves ready
+        subscriptions in creation order, takes a reward or end that arrives with an observation
+        first), and report what is missing or wrong."""
         import msg_adapters as ma
         from msg_adapters import import_message
 
-        s = self.s
-        for key, ad in self.adapters.items():
-            self._check(key, ad.type_name, "observation topic")
-        if s.reward_topic:
-            want = self.reward_adapter.type_name if self.reward_adapter is not None else None
-            actual = self._check(s.reward_topic, want, "reward topic")
-            if self.reward_adapter is None and actual is not None:
+        s, g = self.s, self.graph
+        want = self.reward_adapter.type_name if self.reward_adapter is not None else None
+        actual = g.check(s.reward_topic, want, "reward topic")
+        if actual is not None and s.reward_topic not in g.subscribed:
+            if self.reward_adapter is None:
                 try:
                     self.reward_adapter = ma.build_reward_adapter(actual, **self.reward_options)
                 except (KeyError, ValueError) as exc:
-                    self._report(f"reward topic {s.reward_topic}", f"reward topic"
-                                 f" '{s.reward_topic}' is {actual}: no reward adapter reads it ({exc})")
-                else:
-                    self._subscribe_reward()
-                    self.node.get_logger().info(f"reward topic '{s.reward_topic}': {actual},"
-                                                f" read by the {self.reward_adapter.adapter_name}"
-                                                " adapter")
-        if s.terminal_topic:
-            self._check(s.terminal_topic, "std_msgs/msg/Bool", "terminal topic")
+                    g.report(f"reward topic {s.reward_topic}", f"reward topic '{s.reward_topic}'"
+                             f" is {actual}: no reward adapter reads it ({exc})", stops=True)
+            if self.reward_adapter is not None:
+                self.signal_subs.append(g.subscribe(
+                    s.reward_topic, self.reward_adapter.msg_type(), self._on_reward, SIGNAL_DEPTH,
+                    f"reward topic ({self.reward_adapter.adapter_name} adapter)"))
+        if s.terminal_topic and g.check(s.terminal_topic, "std_msgs/msg/Bool", "terminal topic") \
+                and s.terminal_topic not in g.subscribed:
+            from std_msgs.msg import Bool
+
+            self.signal_subs.append(g.subscribe(s.terminal_topic, Bool, self._on_terminal,
+                                                SIGNAL_DEPTH, "terminal topic"))
         if s.end_topic:
-            actual = self._check(s.end_topic, None, "end topic")
-            if self.end_sub is None and actual is not None:
+            actual = g.check(s.end_topic, None, "end topic")
+            if actual is not None and s.end_topic not in g.subscribed:
                 try:
                     msg_type = import_message(actual)
                 except (ImportError, ValueError, AttributeError) as exc:
-                    self._report(f"end topic {s.end_topic}", f"end topic '{s.end_topic}' is"
-                                 f" {actual}, which this installation cannot read: {exc}")
-                else:  # an end must not be lost: reliable if its publishers are
-                    self.end_sub = self.node.create_subscription(
-                        msg_type, s.end_topic, self._on_end_topic, self._event_qos(s.end_topic))
-                    self.node.get_logger().info(f"end topic '{s.end_topic}': {actual}; any message"
-                                                f" ends the episode ({s.end_topic_kind})")
-        self._subscribe_observations()
-        self._check(s.action_topic, self.action_adapter.type_name, "action topic", subscribers=True)
+                    g.report(f"end topic {s.end_topic}", f"end topic '{s.end_topic}' is {actual},"
+                             f" which this installation cannot read: {exc}", stops=True)
+                else:
+                    self.signal_subs.append(g.subscribe(
+                        s.end_topic, msg_type, self._on_end_topic, SIGNAL_DEPTH,
+                        f"end topic (any message ends the episode, {s.end_topic_kind})"))
+        ready = [g.check(key, ad.type_name, "observation topic") for key, ad in self.adapters.items()]
+        if self.wired_signals() and all(ready) and not self.obs_subscribed:
+            self.obs_subscribed = True
+            for i, key in enumerate(self.order):
+                g.subscribe(key, self.adapters[key].msg_type(),
+                            lambda m, info, k=key, first=(i == 0): self._on_obs(k, m, first, info),
+                            SENSOR_DEPTH, "observation topic")
+        for topic in g.subscribed:
+            g.check_qos(topic, "robot topic")
+        g.check(s.action_topic, self.action_adapter.type_name, "action topic", subscribers=True)
         if s.reset_service and self.reset_client is None:
             self._find_reset_service()
-        settled = self.wired() is None and not self.problems and (
+        settled = self.wired() is None and not g.problems and (
             not s.reset_service or self.reset_client is not None)
         if settled != self._graph_slow:  # slow down once all is well, speed up on a problem
             self._graph_slow = settled
@@ -276,36 +236,25 @@ class RobotSource:
             self._graph_timer = self.node.create_timer(10.0 if settled else 0.5, self._check_graph,
                                                        clock=self.node.steady)
 
-    def _event_qos(self, topic: str) -> Any:
-        """QoS for an event topic: reliable, depth 10, when every publisher is reliable (a
-        reliable subscription would not match a best-effort publisher), else sensor-data QoS."""
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-        n = self.node
-        infos = n.get_publishers_info_by_topic(n.resolve_topic_name(topic))
-        if infos and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos):
-            return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        return SENSOR_QOS
-
     def _find_reset_service(self) -> None:
         s, n = self.s, self.node
         name = n.resolve_service_name(s.reset_service)
         types = {t for svc, ts in n.get_service_names_and_types() if svc == name for t in ts}
         known = {"std_srvs/srv/Empty", "std_srvs/srv/Trigger"}
+        key = f"reset service {s.reset_service}"
         if not types:
-            if time.monotonic() - self._t0 > s.topic_timeout:
-                self._report(f"reset service {s.reset_service}", f"reset service"
-                             f" '{s.reset_service}': nobody offers it after {s.topic_timeout:g} s")
+            if self.graph.late:
+                self.graph.report(key, f"reset service '{s.reset_service}': nobody offers it after"
+                                       f" {s.topic_timeout:g} s")
             return
         usable = sorted(types & known)
         if not usable:
-            self._report(f"reset service {s.reset_service}", f"reset service"
-                         f" '{s.reset_service}' is {', '.join(sorted(types))}; a reset service"
-                         " must be std_srvs/srv/Empty or Trigger")
+            self.graph.report(key, f"reset service '{s.reset_service}' is {', '.join(sorted(types))};"
+                                   " a reset service must be std_srvs/srv/Empty or Trigger")
             return
         from msg_adapters import import_message
 
-        self.problems.pop(f"reset service {s.reset_service}", None)
+        self.graph.clear(key)
         self.reset_client = n.create_client(import_message(usable[0]), s.reset_service)
         self._reset_request = self.reset_client.srv_type.Request
 
@@ -321,7 +270,7 @@ class RobotSource:
         try:
             r = self.reward_adapter(msg)
         except ValueError as exc:
-            self.node.reject(f"reward: {exc}")
+            self.node.reject(f"reward: {exc}", "reward topic")
             return
         end = (True, str(self.end_reward)) if self.end_reward is not None and \
             self.end_reward(r) else None
@@ -333,24 +282,42 @@ class RobotSource:
             self._keep(info, 0.0, (True, f"{self.s.terminal_topic} is true"))
 
     def _on_end_topic(self, msg: Any, info: Any = None) -> None:
+        self._count_lost(self.s.end_topic, info, "lost_signals")
         self._keep(info, 0.0, (self.s.end_topic_kind == "terminated",
                                f"a message on {self.s.end_topic}"))
 
     def _keep(self, info: Any, reward: float, end: tuple[bool, str] | None) -> None:
         """Into the inbox, by the time it was sent; a signal it had no room for is counted
-        ``lost_signals`` and said (throttled)."""
+        ``lost_signals`` and said (throttled).  An end of a robot that does not publish its final
+        state starts the episode's closing (:meth:`_close`)."""
         before = self.inbox.dropped
-        self.inbox.add(self._sent_ns(info), reward, end)
+        kept = self.inbox.add(self._sent_ns(info), reward, end)
         if self.inbox.dropped > before:
             self.node.counters.add("lost_signals", self.inbox.dropped - before)
             self.node.warn(f"{self.inbox.capacity} rewards/ends wait for an observation to take"
-                           " them: the oldest dropped (no observation arrives?)")
+                           " them: the oldest dropped (no observation arrives?)", kind="inbox full")
+        n = self.node
+        if kept and end is not None and self.closes_itself and self.closing is None and \
+                n.started and not n.prev_ended:
+            self.closing = time.monotonic()
+
+    def _drain_signals(self) -> None:
+        """Take the rewards and ends already waiting in their subscriptions' queues, before a
+        step: DDS orders each topic, not topics among themselves, so a reward or end sent just
+        before a state may still wait in its queue when the state is handled."""
+        for sub in self.signal_subs:
+            for _ in range(SIGNAL_DEPTH):
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    break
+                sub.callback(*taken)
 
     def _count_lost(self, key: str, info: Any, counter: str = "lost") -> None:
-        """Messages of topic ``key`` this node never got (overwritten in its sensor-data queue of
-        depth 5 while it was busy, or lost): gaps in the publisher's sequence numbers, counted
-        ``lost`` for the observation topics, ``lost_signals`` for the reward and terminal ones
-        (with those the inbox had no room for, :meth:`_keep`)."""
+        """Messages of topic ``key`` this node never got (overwritten in its queue while it was
+        busy, or lost on a best-effort topic): gaps in the publisher's sequence numbers, counted
+        ``lost`` for the observation topics, ``lost_signals`` for the reward and end ones (with
+        those the inbox had no room for, :meth:`_keep`)."""
         seq = info.get("publication_sequence_number") if info else None
         if not seq:
             return  # the middleware does not number its messages
@@ -362,14 +329,19 @@ class RobotSource:
 
     def _on_obs(self, key: str, msg: Any, first: bool, info: Any = None) -> None:
         self._count_lost(key, info)
+        if self.node.draining:
+            return
         try:
             self.assembler.update(key, msg)
         except ValueError as exc:
-            self.node.reject(f"{key}: {exc}")
+            self.node.reject(f"{key}: {exc}", "observation topic")
             return
+        self._drain_signals()
         self.fresh = True
         self.last_obs_time = time.monotonic()
         self.obs_stamp_ns = self._sent_ns(info)
+        if self.closing is not None:
+            self._close(self.obs_stamp_ns - 1)  # this state was sent after the end: the next start
         if not self.node.started or self.node.prev_ended:
             self.inbox.start(self.obs_stamp_ns)  # signals sent so far are the last episode's
         if first and self.s.rate_hz <= 0:
@@ -382,24 +354,33 @@ class RobotSource:
             self._step()
 
     # -- steps --------------------------------------------------------------------------------
+    def wired_signals(self) -> bool:
+        s, g = self.s, self.graph.subscribed
+        return s.reward_topic in g and (not s.terminal_topic or s.terminal_topic in g) and \
+            (not s.end_topic or s.end_topic in g)
+
     def wired(self) -> str | None:
         """None when every input is subscribed, else what is still waited for (the reward's and
         the end topic's types come from the graph: no step may go without them)."""
-        if self.reward_adapter is None:
-            return f"waiting for a publisher of the reward topic '{self.s.reward_topic}' (its type)"
-        if self.s.end_topic and self.end_sub is None:
-            return f"waiting for a publisher of the end topic '{self.s.end_topic}' (its type)"
+        stop = self.graph.stopping()
+        if stop is not None:
+            return stop
+        if not self.wired_signals():
+            return "waiting for publishers of the reward and end topics (their types and QoS)"
         if not self.assembler.ready:
             return f"waiting for the observation topics {self.assembler.missing()}"
         return None
 
     def _step(self) -> None:
         n = self.node
-        n.take_pending()
-        if self.wired() is not None or n._limit_reached():
+        if n.draining or self.wired() is not None or n._limit_reached():
             return
         if not n._ready():
             n._check_startup()
+            return
+        if self.first_reset:  # as an env is reset before its first episode (the robot may be
+            self.first_reset = False  # waiting for a reset already)
+            self._reset()
             return
         if not self.fresh:
             n.counters.add("no_fresh")  # a control period without a new observation: no step
@@ -414,59 +395,144 @@ class RobotSource:
                 return  # still outside the bounds that ended the last episode: not a start
             n.started = True
             n.step_t, n.ep_return, n.prev_ended = 0, 0.0, False
-            self.last_action_time = self._now()  # the watchdog counts from the episode's start
-            self._stamp((n.episode, 0))
-            n._publish_step(x.tolist(), 0.0, False, False)
+            self._send(x, 0.0, False, False)
+            return
+        r, end = self.inbox.take(self.obs_stamp_ns)  # what was sent up to this observation
+        if self.closes_itself and end is not None:
+            # the end was sent before this state: the episode closes on its own (its final step
+            # carries the last state again) and this state may open the next one
+            n.step_t += 1
+            self._finish_step(self.last_x, r, end)
+            self.inbox.start(self.obs_stamp_ns)
+            self.fresh = True
+            self._step()
             return
         n.step_t += 1
-        r, end = self.inbox.take(self.obs_stamp_ns)  # what was sent up to this observation
         if self.end_obs is not None and end is None:
             why = self.end_obs(x)
             if why is not None:
                 end = (True, why)
+        self._finish_step(x, r, end)
+
+    def _finish_step(self, x: np.ndarray, r: float, end: tuple[bool, str] | None) -> None:
+        """Send step ``(episode, step_t)`` with state ``x``, reward ``r`` and end ``end``; close the
+        episode if it ended (neutral command, reset)."""
+        from ..envs import end_flags
+
+        n = self.node
         term = end is not None and end[0]
         limit = n.env_cfg.max_episode_steps
         trunc = (end is not None and not end[0]) or (not term and limit > 0 and n.step_t >= limit)
         n.ep_return += r
         if term and n.env_cfg.replace_terminal_reward:
             r = n.env_cfg.terminal_reward
-        from ..envs import end_flags
-
         term, trunc = end_flags(n.env_cfg, term, trunc)
-        self._stamp((n.episode, n.step_t))
-        n._publish_step(x.tolist(), r, term, trunc)
+        self._send(x, r, term, trunc)
         if term or trunc:
             n._end_episode(term, trunc)
+            self.closing = None
             self.neutral("episode end")
             self._reset()
 
-    def _stamp(self, key: P.Key) -> None:
+    def _close(self, until_ns: int | None) -> None:
+        """A robot that does not publish its final state signalled the end: the episode's final
+        step carries the last state again, with the rewards and the end sent up to ``until_ns``
+        (the next state's time, or everything when it has not come)."""
+        n = self.node
+        if not n.started or n.prev_ended or self.last_x is None:
+            self.closing = None
+            return
+        until = until_ns if until_ns is not None else 2**63 - 1
+        if not self.inbox.has_end(until):
+            if until_ns is None:
+                self.closing = None  # the end was taken by a step meanwhile
+            return  # else: the end was sent after this state, it closes the episode after it
+        r, end = self.inbox.take(until)
+        self.closing = None
+        n.step_t += 1
+        self._finish_step(self.last_x, r, end)
+
+    def _send(self, x: np.ndarray, r: float, term: bool, trunc: bool) -> None:
+        n = self.node
+        key = (n.episode, n.step_t)
         self.step_stamps[key] = (self.obs_stamp_ns, time.time_ns())
         while len(self.step_stamps) > 64:
             self.step_stamps.pop(next(iter(self.step_stamps)))
+        self.last_x = x
+        if not (term or trunc) and self.unanswered_since is None:
+            self.unanswered_since = time.monotonic()
+        n._publish_step(x.tolist(), r, term, trunc)
 
     def _reset(self) -> None:
         self.resetting_until = time.monotonic() + self.s.reset_settle
         if self.reset_pub is not None:
-            self.reset_pub.publish(self._empty())
-        elif self.reset_client is not None:
-            if not self.reset_client.service_is_ready():
-                self.node.warn(f"reset service '{self.s.reset_service}' is not ready; the next"
-                               " episode starts without a reset")
-                return
             self.reset_pending = True
-            future = self.reset_client.call_async(self._reset_request())
-            future.add_done_callback(self._reset_done)
+            self._publish_reset()
+        elif self.reset_client is not None or self.s.reset_service:
+            self.reset_pending = True
+            self._call_reset()
+
+    def _publish_reset(self) -> None:
+        """The reset topic: published; delivered once a subscriber exists (until then it is
+        published again every ``reset_timeout`` s, said in a WARN and on /diagnostics)."""
+        s = self.s
+        self.reset_pub.publish(self._empty())
+        key = f"reset topic {s.reset_topic}"
+        if self.reset_pub.get_subscription_count() > 0:
+            self.reset_pending = False
+            self.resetting_until = time.monotonic() + s.reset_settle
+            self.graph.clear(key)
+            return
+        self.reset_due = time.monotonic() + s.reset_timeout
+        self.node.counters.add("reset_retries")
+        self.graph.report(key, f"reset topic '{s.reset_topic}': nobody subscribes to it; no episode"
+                               f" starts until the robot is reset (published again every"
+                               f" {s.reset_timeout:g} s)")
+
+    def _call_reset(self) -> None:
+        s = self.s
+        key = f"reset call {s.reset_service}"
+        if self.reset_client is None or not self.reset_client.service_is_ready():
+            self.reset_call = (None, time.monotonic() + s.reset_timeout)
+            self.graph.report(key, f"reset service '{s.reset_service}' is not ready; no episode starts"
+                                   f" until the robot is reset (called again every"
+                                   f" {s.reset_timeout:g} s)")
+            return
+        future = self.reset_client.call_async(self._reset_request())
+        future.add_done_callback(self._reset_done)
+        self.reset_call = (future, time.monotonic() + s.reset_timeout)
 
     def _reset_done(self, future: Any) -> None:
+        if self.reset_call is None or self.reset_call[0] is not future:
+            return  # a call given up on (timed out) that answered late
+        self.reset_call = None
         self.reset_pending = False
         self.resetting_until = time.monotonic() + self.s.reset_settle
+        self.graph.clear(f"reset call {self.s.reset_service}")
         result = future.result()
         if result is not None and hasattr(result, "success") and not result.success:
-            self.node.warn(f"reset service '{self.s.reset_service}' says: {result.message}")
+            self.node.warn(f"reset service '{self.s.reset_service}' says: {result.message}",
+                           kind="reset refused")
+
+    def _retry_reset(self) -> None:
+        """A reset not done within ``reset_timeout``: try again (said once per kind, counted)."""
+        now = time.monotonic()
+        if self.reset_pub is not None and self.reset_pending and now > self.reset_due:
+            self._publish_reset()
+        elif self.reset_call is not None and now > self.reset_call[1]:
+            future = self.reset_call[0]
+            if future is not None:
+                self.reset_client.remove_pending_request(future)
+                self.graph.report(f"reset call {self.s.reset_service}", f"reset service"
+                                  f" '{self.s.reset_service}' did not answer within"
+                                  f" {self.s.reset_timeout:g} s; calling it again")
+            self.node.counters.add("reset_retries")
+            self._call_reset()
 
     def act(self, key: P.Key, acts: list[int]) -> None:
         n = self.node
+        if n.draining:
+            return  # shutting down: the neutral command was the last one
         if key != (n.episode, n.step_t):
             n.counters.late += 1
             if key[0] != n.episode or n.prev_ended:
@@ -475,7 +541,8 @@ class RobotSource:
         if cmd is None:  # each action's message is built once (it never changes)
             cmd = self._commands[tuple(acts)] = self.action_adapter(np.asarray(acts, dtype=np.int64))
         self.cmd_pub.publish(cmd)
-        self.last_action_time = self._now()
+        self.last_command = (self._now(), False)
+        self.unanswered_since = None
         self.watchdog_fired = False
         stamps = self.step_stamps.pop(key, None)
         if stamps is not None:
@@ -491,23 +558,39 @@ class RobotSource:
         """Seconds on the node's clock (sim time with use_sim_time)."""
         return self.node.get_clock().now().nanoseconds * 1e-9
 
-    def neutral(self, why: str) -> None:
-        """Publish the neutral command (if there is one)."""
-        if self.neutral_msg is not None:
-            self.cmd_pub.publish(self.neutral_msg)
-            self.node.counters.add("neutral")
-            self.node.get_logger().debug(f"neutral command ({why})")
+    def neutral(self, why: str, confirm: bool = False) -> None:
+        """Publish the neutral command (if there is one); with ``confirm`` wait (bounded) until
+        every subscriber has acknowledged it (reliable QoS), as on shutdown."""
+        if self.neutral_msg is None:
+            return
+        self.cmd_pub.publish(self.neutral_msg)
+        self.last_command = (self._now(), True)
+        self.node.counters.add("neutral")
+        if confirm:
+            from rclpy.duration import Duration
+
+            if not self.cmd_pub.wait_for_all_acked(Duration(seconds=NEUTRAL_CONFIRM)):
+                self.node.get_logger().warning(f"the neutral command ({why}) was not acknowledged"
+                                               f" by every subscriber within {NEUTRAL_CONFIRM:g} s")
 
     def _watchdog(self) -> None:
-        """No action for ``action_timeout`` while an episode runs: stop the robot (once)."""
-        n = self.node
-        if not n.started or n.prev_ended or self.watchdog_fired:
+        """The last command is older than ``action_timeout`` and not the neutral one: stop the
+        robot (once per stale command); a robot end not closed yet, or a reset not done, goes on."""
+        if self.node.draining:
             return
-        if self._now() - self.last_action_time > self.s.action_timeout:
+        if self.closing is not None and time.monotonic() - self.closing > END_WAIT:
+            self._close(None)
+        self._retry_reset()
+        when, neutral = self.last_command
+        if not neutral and self._now() - when > self.s.action_timeout:
             self.watchdog_fired = True
             self.neutral("watchdog")
-            n.warn(f"no action for {self.s.action_timeout:g} s: sent the neutral command (is"
-                   " actor_critic running?)", period=10.0)
+            self.node.warn(f"no action for {self.s.action_timeout:g} s: sent the neutral command"
+                           " (is actor_critic running?)", period=10.0, kind="watchdog")
+
+    def unanswered(self) -> float:
+        """Seconds since a step went out that no action has answered (0: all answered)."""
+        return time.monotonic() - self.unanswered_since if self.unanswered_since else 0.0
 
     def status(self, level: int, msg: str, extra: dict[str, Any]) -> tuple[int, str]:
         for name, window in (("latency", self.latency_ms), ("latency_in", self.latency_in_ms),
@@ -515,15 +598,37 @@ class RobotSource:
             lat = np.asarray(window) if window else np.zeros(1)
             extra[f"{name}_p50_ms"] = float(np.percentile(lat, 50))
             extra[f"{name}_p99_ms"] = float(np.percentile(lat, 99))
+        waiting = self.unanswered()
         extra.update(late_share=float(np.mean(self.late_flags)) if self.late_flags else 0.0,
-                     control_period_ms=self.period * 1e3, watchdog=self.watchdog_fired)
-        for key, text in self.problems.items():
+                     control_period_ms=self.period * 1e3, watchdog=self.watchdog_fired,
+                     unanswered_s=round(waiting, 2), final_state=self.s.final_state)
+        for key, (text, _) in self.graph.problems.items():
             extra[f"problem: {key}"] = text
-        if self.problems:
-            return max(level, 1), next(iter(self.problems.values()))
-        waiting = self.wired()
-        if waiting is not None:
-            return max(level, 1), waiting
-        if self.watchdog_fired:
-            return max(level, 1), f"no action for {self.s.action_timeout:g} s: robot stopped"
+        stop = self.wired()
+        if stop is not None and self.graph.stopping() is not None:
+            return 2, stop
+        if self.graph.problems:
+            return max(level, 1), next(iter(self.graph.problems.values()))[0]
+        if stop is not None:
+            return max(level, 1), stop
+        limit = max(5.0, 10 * self.s.action_timeout)
+        if waiting > limit:
+            return 2, (f"the learners have not answered for {waiting:.0f} s (steps go out, no action"
+                       " comes back): the robot is stopped; is actor_critic running?")
+        if waiting > self.s.action_timeout:
+            return max(level, 1), f"no action for {waiting:.1f} s: robot stopped"
         return level, msg
+
+
+def build_actions(s: BridgeSettings) -> tuple[Any, Any]:
+    """The action adapter (checked, :meth:`BridgeSettings.actions`) and the neutral command."""
+    from msg_adapters.ends import neutral_command
+
+    from ..core.params import ParamError
+
+    try:
+        adapter = s.actions()
+        neutral = neutral_command(yaml_value(s.neutral_action, "neutral_action"), adapter)
+    except (ParamError, KeyError, ValueError) as exc:
+        raise ValueError(f"action_adapter / neutral_action: {exc}") from None
+    return adapter, neutral

@@ -1,7 +1,9 @@
 """A robot wired by parameters alone (config/robot_example.yaml and variants of it), against the
-test robot of ``pole_robot.py`` in a process of its own: every kind of episode end is detected,
-rewards and actions flow, the robot gets a neutral command on SIGTERM and on a stalled learner,
-and wiring mistakes (a topic of another type, a topic nobody publishes) are said in one line."""
+test robot ``feast_rl_ros/robots/pole_robot.py`` in a process of its own: every kind of episode
+end is detected and the package's episodes are the robot's own, for a robot that publishes the
+state its episode ends in and for one that does not; rewards and actions flow; the robot gets a
+neutral command on SIGTERM and on a stalled learner; and wiring mistakes (a topic of another
+type, a topic nobody publishes) are said in one line."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ import re
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -50,7 +53,7 @@ class Robot:
         self.log = tmp_path / "robot.log"
         self.fh = open(self.log, "w")  # noqa: SIM115 - closed in stop()
         # 20 Hz: a control period of 50 ms, room for a loaded 2-core machine
-        self.p = subprocess.Popen([sys.executable, str(ROOT / "test" / "system" / "pole_robot.py"),
+        self.p = subprocess.Popen([sys.executable, "-m", "feast_rl_ros.robots.pole_robot",
                                    "--rate", "20", *args], env=ros_env(tmp_path, domain), stdout=self.fh,
                                   stderr=subprocess.STDOUT, start_new_session=True,
                                   preexec_fn=die_with_parent)
@@ -67,6 +70,10 @@ class Robot:
                    if x.strip()]
         m = re.search(r"COMMANDS (\d+) NEUTRAL (\d+)", text)
         return lengths, int(m.group(1)), int(m.group(2))
+
+    @staticmethod
+    def value(text: str, key: str) -> int:
+        return int(re.search(rf"{key} (\d+)", text).group(1))
 
 
 def run_pipeline(tmp_path: Path, params: Path, episodes: int, domain: int, *robot_args: str,
@@ -102,23 +109,27 @@ def contiguous(sub: list[int], seq: list[int], slack: tuple[int, int]) -> bool:
                for i in range(len(seq) - len(sub) + 1))
 
 
-# Our step 0 is the robot's first state after its reset and its fall our last: an episode has one
-# step fewer than the robot counts.  Signals go to steps by the time they were sent, so only a
-# state lost in a busy bridge's queue shortens an episode (slack below), or a reward that
-# arrives after its state (the end a step later); an event topic comes after the state it ends,
-# so its end and the next start are both a step late; after a reset topic the agent waits
-# reset_settle (0.15 s: 3 of the robot's steps at 20 Hz) before it takes a state as the next
-# episode's first; after a reset service it waits for the answer, which a busy bridge may handle
-# after the robot's first new states (skipped: a state before the answer may be a stale one).
+# The robot publishes its start state and then a state per step; its end goes with (or, for a
+# robot that does not publish its final state, instead of) the state it ends: our episodes are
+# the robot's own, step for step, except for a state the bridge never got (a busy machine's
+# best-effort sensor queue; counted `lost`, a step fewer each).  After a reset topic the agent
+# waits reset_settle (0.15 s: 3 of the robot's steps at 20 Hz) before it takes a state as the
+# next episode's first; after a reset service it waits for the answer, which a busy bridge may
+# handle after the robot's first new states (skipped: a state before the answer may be stale).
 @pytest.mark.parametrize("case, bridge, robot_args, slack", [
     # the example: the fall from the reward (== 0), the time limit from episode_done (truncated)
-    ("reward condition", {}, (), (-2, 0)),
+    ("reward condition", {}, (), (0, 0)),
     ("any message on an event topic (Int32)", {"end_reward": None, "end_topic_kind": "terminated"},
-     (), (-3, 1)),
+     (), (0, 0)),
     ("a Bool terminal topic", {"end_reward": None, "end_topic": None, "terminal_topic": "/fallen"},
-     ("--bool",), (-2, 0)),
-    ("a reset topic", {"reset_topic": "/reset", "reset_settle": 0.15}, ("--reset", "topic"), (-6, 0)),
-    ("a reset service", {"reset_service": "/reset_robot"}, ("--reset", "service"), (-4, 0)),
+     ("--bool",), (0, 0)),
+    ("no final state: the reward and the event end it", {"final_state": "not_published"},
+     ("--final-state", "no"), (0, 0)),
+    ("no final state: only the event ends it", {"final_state": "not_published", "end_reward": None,
+                                                "end_topic_kind": "terminated"},
+     ("--final-state", "no"), (0, 0)),
+    ("a reset topic", {"reset_topic": "/reset", "reset_settle": 0.15}, ("--reset", "topic"), (-5, 0)),
+    ("a reset service", {"reset_service": "/reset_robot"}, ("--reset", "service"), (-3, 0)),
 ])
 def test_episode_ends_from_what_the_robot_publishes(ros, tmp_path, case, bridge, robot_args, slack):
     params = variant(tmp_path, **bridge)
@@ -128,8 +139,9 @@ def test_episode_ends_from_what_the_robot_publishes(ros, tmp_path, case, bridge,
     ours = run.lengths[1:]  # the first episode started wherever the robot was
     # the robot's states the bridge says it never got (a busy machine's queue), from its last
     # report (sent on shutdown): each is a step fewer in its episode
-    lost = [max(0, int(diag.get(f"/{NS}/env_bridge", "lost")))]
-    slack = (slack[0] - lost[0], slack[1])
+    lost = max(0, int(diag.get(f"/{NS}/env_bridge", "lost")))
+    assert int(diag.get(f"/{NS}/env_bridge", "lost_signals")) == 0  # reliable: none lost
+    slack = (slack[0] - lost, slack[1])
     assert contiguous(ours, robot_lengths, slack), (case, run.lengths, str(robot_lengths), lost)
     assert all(r > 0 for r in run.returns[1:]), run.returns  # the rewards arrive, not zeros
     assert commands > len(run.lengths) and neutral >= len(run.lengths) - 1  # a stop at each end
@@ -160,16 +172,24 @@ def test_episode_ends_from_observation_bounds_and_a_step_limit(ros, tmp_path):
 
 
 class CommandWatch:
-    """The commands on the robot's /cmd_vel, as the robot sees them."""
+    """The commands on the robot's /cmd_vel, as the robot sees them, with their arrival times."""
 
     def __init__(self, ros) -> None:
         self.got: list[Twist] = []
+        self.at: list[float] = []
         self.node = ros.node("cmd_watch")
-        self.node.create_subscription(Twist, "/cmd_vel", self.got.append, 50)
+        self.node.create_subscription(Twist, "/cmd_vel", self._on, 50)
+
+    def _on(self, m: Twist) -> None:
+        self.got.append(m)
+        self.at.append(time.monotonic())
 
     @staticmethod
     def zero(m: Twist) -> bool:
         return not any((m.linear.x, m.linear.y, m.linear.z, m.angular.x, m.angular.y, m.angular.z))
+
+    def learned(self, since: int = 0) -> int:
+        return sum(not self.zero(m) for m in self.got[since:])
 
 
 def _nodes(tmp_path: Path, domain: int, params: Path) -> dict[str, subprocess.Popen]:
@@ -181,41 +201,64 @@ def _nodes(tmp_path: Path, domain: int, params: Path) -> dict[str, subprocess.Po
     return procs
 
 
-def test_neutral_command_on_a_stalled_learner_and_on_sigterm(ros, tmp_path):
+def _node(n: str, tmp_path: Path, env: dict, params: Path, log: str, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", f"feast_rl_ros.nodes.{n}", "--ros-args", "-r", f"__ns:=/{NS}",
+         "--params-file", str(params), "-p", "diagnostics_period:=0.2", *extra], env=env,
+        stdout=open(tmp_path / log, "w"), stderr=subprocess.STDOUT, cwd=ROOT,
+        start_new_session=True, preexec_fn=die_with_parent)
+
+
+def test_a_paused_learner_heals_and_the_robot_never_moves_on_a_stale_command(ros, tmp_path):
+    """The shipped free-running robot example: a learner paused for 10 s (a GC pause, a swap
+    storm) stops the robot within action_timeout of its last command and drives it again within
+    2 s of its return (it used to refuse every later step as 'jumps 50 episodes ahead' for
+    good); SIGINT and SIGTERM of env_bridge end with the neutral command, acknowledged (the
+    robot's own last command), and a restarted bridge is followed by the learners."""
     domain = ros.ctx.get_domain_id()
     params = variant(tmp_path)
+    timeout = yaml.safe_load(params.read_text())["/**/env_bridge"]["ros__parameters"][
+        "action_timeout"]
     robot = Robot(tmp_path, domain)
     watch = CommandWatch(ros)
+    diag = Diag(ros)
     env = ros_env(tmp_path, domain)
-    run_id = ["-p", "run_id:=4242"]  # a restarted bridge goes on with the run of the learners
-    procs = {n: subprocess.Popen(
-        [sys.executable, "-m", f"feast_rl_ros.nodes.{n}", "--ros-args", "-r", f"__ns:=/{NS}",
-         "--params-file", str(params), "-p", "diagnostics_period:=0.2", *run_id], env=env,
-        stdout=open(tmp_path / f"{n}.log", "w"), stderr=subprocess.STDOUT, cwd=ROOT,  # noqa: SIM115
-        start_new_session=True, preexec_fn=die_with_parent)
-        for n in ("env_bridge", "clustering", "actor_critic")}
+    run_id = ("-p", "run_id:=4242")  # a restarted bridge goes on with the run of the learners
+    procs = {n: _node(n, tmp_path, env, params, f"{n}.log", *run_id)
+             for n in ("env_bridge", "clustering", "actor_critic")}
+    text = ""
     try:
-        ros.wait(lambda: sum(not CommandWatch.zero(m) for m in watch.got) > 30, 60,
-                 what="the learner driving the robot")
-        procs["actor_critic"].send_signal(signal.SIGSTOP)  # a stalled learner
-        n = len(watch.got)
-        ros.wait(lambda: any(CommandWatch.zero(m) for m in watch.got[n:]), 10,
-                 what="the watchdog's neutral command")
-        assert all(CommandWatch.zero(m) for m in watch.got[n + 2:]), "moved on while stalled"
-        procs["actor_critic"].send_signal(signal.SIGCONT)
-        n = len(watch.got)
-        ros.wait(lambda: sum(not CommandWatch.zero(m) for m in watch.got[n:]) > 10, 30,
-                 what="commands again once the learner is back")
+        ros.wait(lambda: watch.learned() > 30, 60, what="the learner driving the robot")
+        for learner, pause in (("actor_critic", 10.0), ("clustering", 5.0)):
+            episodes = diag.get(f"/{NS}/env_bridge", "episodes")
+            procs[learner].send_signal(signal.SIGSTOP)  # a paused learner
+            paused = time.monotonic()
+            n = len(watch.got)
+            ros.wait(lambda n=n: any(CommandWatch.zero(m) for m in watch.got[n:]), 10,
+                     what="the watchdog's neutral command")
+            last = max((i for i, m in enumerate(watch.got) if not CommandWatch.zero(m)), default=0)
+            stopped = next(i for i in range(last, len(watch.got)) if CommandWatch.zero(watch.got[i]))
+            assert watch.at[stopped] - watch.at[last] < timeout + 0.5, "stopped late"
+            ros.wait(lambda paused=paused, pause=pause: time.monotonic() - paused > pause, pause + 2)
+            assert watch.learned(stopped) <= 2, "moved on while the learner was paused"
+            assert diag.get(f"/{NS}/env_bridge", "episodes") > episodes  # the robot went on
+            procs[learner].send_signal(signal.SIGCONT)
+            back = time.monotonic()
+            n = len(watch.got)
+            ros.wait(lambda n=n: watch.learned(n) > 10, 30,
+                     what=f"commands again once {learner} is back")
+            first = next(i for i in range(n, len(watch.got)) if not CommandWatch.zero(watch.got[i]))
+            healed = watch.at[first] - back
+            print(f"{learner} paused {pause:g} s: learned commands again {healed:.2f} s after"
+                  " SIGCONT")
+            assert healed <= 2.0, f"healed after {healed:.2f} s"
+        for node in ("clustering", "actor_critic"):
+            assert diag.get(f"/{NS}/{node}", "rejected") == 0, diag.last.get(f"/{NS}/{node}")
         assert stop([procs["env_bridge"]]) == [0]  # SIGINT: a neutral command on the way out
         ros.wait(lambda: CommandWatch.zero(watch.got[-1]), 10, what="the neutral command on exit")
         n = len(watch.got)
-        procs["env_bridge"] = subprocess.Popen(
-            [sys.executable, "-m", "feast_rl_ros.nodes.env_bridge", "--ros-args", "-r",
-             f"__ns:=/{NS}", "--params-file", str(params), *run_id], env=env, cwd=ROOT,
-            stdout=open(tmp_path / "env_bridge2.log", "w"), stderr=subprocess.STDOUT,  # noqa: SIM115
-            start_new_session=True, preexec_fn=die_with_parent)
-        ros.wait(lambda: sum(not CommandWatch.zero(m) for m in watch.got[n:]) > 10, 60,
-                 what="a new bridge driving the robot")
+        procs["env_bridge"] = _node("env_bridge", tmp_path, env, params, "env_bridge2.log", *run_id)
+        ros.wait(lambda: watch.learned(n) > 10, 60, what="a new bridge driving the robot")
         procs["env_bridge"].send_signal(signal.SIGTERM)
         assert procs["env_bridge"].wait(20) == 0
         ros.wait(lambda: CommandWatch.zero(watch.got[-1]), 10, what="the neutral command on SIGTERM")
@@ -223,12 +266,13 @@ def test_neutral_command_on_a_stalled_learner_and_on_sigterm(ros, tmp_path):
         for p in procs.values():
             p.send_signal(signal.SIGCONT)
         stop(list(procs.values()))
-        robot.stop()
+        text = robot.stop()
+    assert Robot.value(text, "LAST_NEUTRAL") == 1, "the robot's last command was not the neutral one"
 
 
 @pytest.mark.parametrize("bridge, fragment", [
     ({"reward_adapter": "float64"}, "reward topic '/reward' is std_msgs/msg/Float32 on the ROS graph,"
-     " but the adapter expects std_msgs/msg/Float64"),
+     " but the adapter expects std_msgs/msg/Float64: no step is taken"),
     ({"terminal_topic": "/episode_done"}, "terminal topic '/episode_done' is std_msgs/msg/Int32 on"
      " the ROS graph, but the adapter expects std_msgs/msg/Bool"),
     ({"end_topic": "/nobody_publishes_this", "topic_timeout": 1.0},
@@ -260,8 +304,9 @@ def test_wiring_mistakes_are_one_clear_line(ros, tmp_path, bridge, fragment):
     try:
         ros.wait(lambda: any(fragment in x for x in lines), 30, what=f"the line {fragment!r}")
         assert sum(fragment in x for x in lines) == 1  # once, not every check
-        ros.wait(lambda: diag.get("level") == b"\x01" and fragment in diag.get("message", ""), 10,
-                 what=f"the problem as a WARN on /diagnostics (last: {diag})")
+        level = b"\x01" if "no publisher" in fragment else b"\x02"  # a mismatch stops the steps
+        ros.wait(lambda: diag.get("level") == level and fragment in diag.get("message", ""), 10,
+                 what="the problem on /diagnostics")
     finally:
         stop([proc])
         robot.stop()

@@ -1,0 +1,220 @@
+"""Only the run's own peers drive a run (three node processes, lock-step): a stranger that copies
+the run id from the latched env_info and publishes on every loop topic, and a second env_bridge
+of the same run, cannot change one episode of it; both are said (foreign counts, ERROR lines
+naming both processes, each process with its own identity on /diagnostics), and the pipeline
+counts only its own bridge's episodes."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import threading
+import time
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from std_msgs.msg import Float64MultiArray, Int64MultiArray, MultiArrayDimension, String
+
+from feast_rl_ros.config import load_preset
+from feast_rl_ros.experiments.runner import train
+from feast_rl_ros.nodes import protocol as P
+from feast_rl_ros.nodes.common import EPISODE_QOS, LATCHED_QOS, LOOP_QOS, floats, ints, layout
+from feast_rl_ros.pipeline import Pipeline, PipelineError, die_with_parent, node_command
+from test.rosutil import ROOT, Diag, ros_env
+
+pytestmark = pytest.mark.ros
+PRESET = ROOT / "config" / "cart_pole.yaml"
+FORGED = "x\n[FATAL] [clustering]: forged line\x1b[31m"
+
+
+class Stranger:
+    """Another process on the domain: it reads the run id from env_info, as anyone can, and
+    floods every loop topic with messages of the run's current and next steps."""
+
+    def __init__(self, ros) -> None:
+        self.ros = ros.other()
+        node = self.ros.node("stranger")
+        self.run: int | None = None
+        self.key = (0, 0)
+        self.sent = 0
+        node.create_subscription(String, "env_info", self._info, LATCHED_QOS)
+        node.create_subscription(Float64MultiArray, "observation", self._obs, LOOP_QOS)
+        self.pubs = {t: node.create_publisher(ty, t, EPISODE_QOS if t == "episode" else LOOP_QOS)
+                     for t, ty in (("observation", Float64MultiArray), ("reward", Float64MultiArray),
+                                   ("td_error", Float64MultiArray), ("spikes", Int64MultiArray),
+                                   ("action", Int64MultiArray), ("episode", Float64MultiArray))}
+
+    def _info(self, msg: String) -> None:
+        self.run = json.loads(msg.data)["run"]
+
+    def _obs(self, msg) -> None:
+        d = list(msg.data)
+        if self.run is not None and d[0] == self.run:
+            self.key = (int(d[1]), int(d[2]))
+
+    def attack(self) -> None:
+        if self.run is None:
+            return
+        e, t = self.key
+        run = self.run
+        for k in ((e, t), (e, t + 1), (e + 1, 0), (0, 0)):
+            x = [0.0, 0.0, 0.0, 0.0]
+            self.pubs["observation"].publish(floats(layout(P.OBSERVATION.format(4), 9),
+                                                    P.encode_observation(run, k, False, False, x)))
+            self.pubs["reward"].publish(floats(layout(P.REWARD, 6),
+                                               P.encode_reward(run, k, 0.9, False, False)))
+            self.pubs["td_error"].publish(floats(layout(P.TD_ERROR, 4), [run, *k, 50.0]))
+            self.pubs["spikes"].publish(ints(layout(P.SPIKES, 4), [run, *k, 3]))
+            self.pubs["action"].publish(ints(layout(P.ACTION.format(1), 4), [run, *k, 1]))
+        self.pubs["episode"].publish(floats(layout(P.EPISODE, 6),
+                                            P.encode_episode(run, e, 7, 7.0, True, False)))
+        bad = Float64MultiArray(data=[float(run), e, t + 1, 0, 0, 0, 0, 0, 0])  # an attacker's label
+        bad.layout.dim = [MultiArrayDimension(label=FORGED, size=9, stride=9)]
+        self.pubs["observation"].publish(bad)
+        self.sent += 1
+
+
+def run_with(ros, tmp_path, episodes: int, seed: int, during, run_id: int | None = None):
+    """A lock-step pipeline run (namespace-less) while ``during()`` is called from the test's
+    spinning thread; returns (run, log lines, pipeline)."""
+    lines: list[str] = []
+    pipe = Pipeline(PRESET, episodes, seed, ros.ctx.get_domain_id(), log_dir=tmp_path / "log",
+                    log=lines.append, stall_timeout=60, run_id=run_id)
+    done = threading.Event()
+
+    def spin() -> None:
+        while not done.is_set():
+            ros.spin()
+            during()
+
+    spinner = threading.Thread(target=spin)
+    spinner.start()
+    try:
+        run = pipe.run()
+    finally:
+        done.set()
+        spinner.join()
+    return run, lines, pipe
+
+
+def test_a_stranger_with_the_run_id_changes_nothing(ros, tmp_path):
+    """Stray (0, 0) observations, garbage for the next steps, rewards inside reward_limit, TD
+    errors and actions just ahead of the real ones, forged episode reports and a label holding a
+    newline and ANSI codes, all with the run's id, hundreds of times: the run is exactly
+    ``feast-rl train``'s, every node counts the stranger's messages ``foreign``, no forged line
+    appears, and episodes.csv holds only the bridge's own episodes."""
+    diag = Diag(ros)
+    evil = Stranger(ros)
+    run, lines, pipe = run_with(ros, tmp_path, 15, 4, evil.attack)
+    assert evil.sent > 100, evil.sent
+    ref = train(load_preset("cart_pole").with_seed(4), 15, 1).lengths[0]
+    assert run.lengths == ref
+    for node in ("/env_bridge", "/clustering", "/actor_critic"):
+        assert diag.get(node, "foreign") > 0, (node, diag.last.get(node))
+        assert diag.get(node, "rejected") == 0 and diag.get(node, "conflicts") == 0
+    assert diag.get("/clustering", "restarts") == 0 and diag.get("/actor_critic", "restarts") == 0
+    assert pipe.foreign_episodes > 0
+    assert not [x for x in lines if "[FATAL]" in x.split("]", 1)[-1][:12] or "forged line" in x]
+
+
+def _bridge_proc(tmp_path, domain: int, params: dict, log: str) -> subprocess.Popen:
+    cmd = node_command("env_bridge", PRESET, {"seed": 9, "diagnostics_period": 0.2, **params})
+    return subprocess.Popen(cmd, env=ros_env(tmp_path, domain), cwd=ROOT, start_new_session=True,
+                            stdout=open(tmp_path / log, "w"), stderr=subprocess.STDOUT,
+                            preexec_fn=die_with_parent)
+
+
+def test_a_second_bridge_of_the_run_is_an_error_and_never_followed(ros, tmp_path):
+    """A second env_bridge of the same run (a duplicated launch) that then stops: an ERROR that
+    names both, from the bridges, the learners and the pipeline; each bridge reports as itself
+    on /diagnostics; the run's own bridge is followed throughout, so the run is exactly
+    ``feast-rl train``'s, and goes on after the second one stops."""
+    diag: dict[int, dict] = {}
+
+    def on_diag(msg) -> None:
+        for st in msg.status:
+            values = {kv.key: kv.value for kv in st.values}
+            if st.hardware_id == "/env_bridge":
+                diag[int(values["pid"])] = {"level": st.level, "message": st.message,
+                                            "name": st.name}
+
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    ros.node("diag").create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+    progress = Diag(ros)
+    state: dict = {"second": None, "stopped": False}
+    run_id = 424242
+
+    def during() -> None:
+        second = state["second"]
+        if second is None and progress.get("/env_bridge", "episodes") >= 1:  # the run is bound
+            state["second"] = _bridge_proc(tmp_path, ros.ctx.get_domain_id(), {"run_id": run_id},
+                                           "second.log")
+        elif second is not None and not state["stopped"] and second.pid in diag and \
+                diag[second.pid]["level"] == b"\x02":
+            second.send_signal(signal.SIGINT)  # it said its ERROR: now it stops
+            state["stopped"] = True
+
+    try:
+        run, lines, _ = run_with(ros, tmp_path, 150, 6, during, run_id=run_id)
+    finally:
+        if state["second"] is not None:
+            state["second"].send_signal(signal.SIGINT)
+            state["second"].wait(20)
+    assert state["stopped"], "the second bridge never reported its ERROR"
+    ref = train(load_preset("cart_pole").with_seed(6), 150, 1).lengths[0]
+    assert run.lengths == ref
+    second = state["second"].pid
+    assert "another env_bridge on these topics" in diag[second]["message"]
+    assert f"pid {second}" in diag[second]["name"] and len(diag) == 2
+    text = "\n".join(lines)
+    assert "another env_bridge of run 424242 on this domain" in text  # the pipeline
+    assert f"pid {second}" in text and "two env_bridge processes" in text  # the learners
+    log = (tmp_path / "second.log").read_text()
+    assert "another env_bridge publishes env_info on these topics" in log
+
+
+def test_the_stall_detector_watches_its_own_bridge_only(ros, tmp_path):
+    """A second, free-running bridge of the run keeps stepping while the pipeline's own bridge
+    is stopped (SIGSTOP): the pipeline sees its own bridge stall (it used to count the other's
+    steps as progress and wait forever)."""
+    run_id = 515151
+    state: dict = {"second": None}
+    progress = Diag(ros)
+
+    def during() -> None:
+        if state["second"] is None and progress.get("/env_bridge", "episodes") >= 1:
+            state["second"] = _bridge_proc(tmp_path, ros.ctx.get_domain_id(), {
+                "run_id": run_id, "timing": "free_running", "rate_hz": 50.0}, "second.log")
+            state["stopped_at"] = time.monotonic() + 3
+        elif state.get("stopped_at") and time.monotonic() > state["stopped_at"] and \
+                "own" not in state:
+            state["own"] = pipe_holder["pipe"].procs["env_bridge"].pid
+            state["own_proc"] = pipe_holder["pipe"].procs["env_bridge"]
+            state["own_proc"].send_signal(signal.SIGSTOP)
+
+    pipe_holder: dict = {}
+    lines: list[str] = []
+    pipe = Pipeline(PRESET, 10**6, 1, ros.ctx.get_domain_id(), log_dir=tmp_path / "log",
+                    log=lines.append, stall_timeout=8, run_id=run_id)
+    pipe_holder["pipe"] = pipe
+    done = threading.Event()
+    spinner = threading.Thread(target=lambda: [(ros.spin(), during()) for _ in
+                                               iter(done.is_set, True)])
+    spinner.start()
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(PipelineError, match="no progress for 8 s"):
+            pipe.run()
+    finally:
+        done.set()
+        spinner.join()
+        if "own_proc" in state:
+            state["own_proc"].send_signal(signal.SIGCONT)
+        if state["second"] is not None:
+            state["second"].send_signal(signal.SIGINT)
+            state["second"].wait(20)
+    assert "own" in state and time.monotonic() - t0 < 60
