@@ -147,13 +147,16 @@ def main(argv: list[str] | None = None) -> int:
         node.create_subscription(Empty, "reset", lambda m: on_reset(m), 10)
     elif args.reset == "service":
         if args.no_answer:
+            from rclpy.callback_groups import ReentrantCallbackGroup
             from rclpy.task import Future
 
             async def never(req: object, res: object) -> object:
                 st["reset_calls"] = st.get("reset_calls", 0) + 1
                 await Future()  # a future nobody completes: the caller never gets an answer
                 return res
-            node.create_service(EmptySrv, "reset_robot", never)
+            # a group of its own: the pending calls must not hold the state stream's timer
+            node.create_service(EmptySrv, "reset_robot", never,
+                                callback_group=ReentrantCallbackGroup())
         else:
             node.create_service(EmptySrv, "reset_robot", lambda req, res: on_reset(req, res))
     node.create_timer(1.0 / args.rate, tick)

@@ -310,3 +310,41 @@ def test_wiring_mistakes_are_one_clear_line(ros, tmp_path, bridge, fragment):
     finally:
         stop([proc])
         robot.stop()
+
+
+@pytest.mark.parametrize("bridge, robot_args, fragment", [
+    ({"reset_service": "/reset_robot", "reset_timeout": 1.0}, ("--reset", "service", "--no-answer"),
+     "reset service '/reset_robot' did not answer within 1 s; calling it again"),
+    ({"reset_topic": "/nobody_resets", "reset_timeout": 1.0}, (),
+     "reset topic '/nobody_resets': nobody subscribes to it"),
+])
+def test_a_reset_that_never_happens_is_said_and_tried_again(ros, tmp_path, bridge, robot_args,
+                                                            fragment):
+    """A reset service that never answers, a reset topic nobody subscribes to: a WARN, the
+    status on /diagnostics, the reset tried again every reset_timeout, and no episode starts on
+    a robot that was not reset (it used to wait in silence, /diagnostics OK)."""
+    domain = ros.ctx.get_domain_id()
+    params = variant(tmp_path, **bridge)
+    robot = Robot(tmp_path, domain, *robot_args)
+    diag = Diag(ros)
+    lines: list[str] = []
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    ros.node("reset_watch").create_subscription(Log, "/rosout", lambda m: lines.append(m.msg)
+                                                if m.level >= Log.WARN else None, qos)
+    env = ros_env(tmp_path, domain)
+    procs = [_node(n, tmp_path, env, params, f"{n}.log")
+             for n in ("env_bridge", "clustering", "actor_critic")]
+    bridge_id = f"/{NS}/env_bridge"
+    try:
+        ros.wait(lambda: any(fragment in x for x in lines), 60, what=f"the line {fragment!r}")
+        ros.wait(lambda: diag.get(bridge_id, "reset_retries") >= 3, 30, what="three retries")
+        status = diag.last[bridge_id]
+        assert any(fragment in v for k, v in status.items() if k.startswith("problem"))
+        assert sum(fragment in x for x in lines) == 1  # said once, counted every time
+        assert diag.get(bridge_id, "episodes") == 0 and diag.get(bridge_id, "steps") == 0
+    finally:
+        stop(procs)
+        text = robot.stop()
+    if "--no-answer" in robot_args:
+        assert Robot.value(text, "RESET_CALLS") >= 3
