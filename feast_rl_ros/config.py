@@ -35,6 +35,7 @@ from .core.params import ParamError, build, check_value, param_fields
 from .envs import EnvConfig
 from .experiments.baselines.ppo import PPOConfig
 from .experiments.baselines.tac import TabularConfig
+from .files import check_regular
 from .nodes.settings import NODE_SETTINGS
 from .params_file import ParamsFileError as PresetError  # one error type for files and options
 from .params_file import Value, clip, is_wildcard, node_values, parse_value, read_file
@@ -108,9 +109,8 @@ def preset_names() -> list[str]:
 def resolve_preset(name_or_path: str | os.PathLike) -> Path:
     """A preset name or a path to the YAML file."""
     p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        if not p.is_file():
-            raise PresetError(f"{p}: no such preset file")
+    if p.suffix in (".yaml", ".yml") or os.path.lexists(p) or os.sep in str(p):
+        check_regular(p, PresetError, "preset file (YAML)")  # says what the path is instead
         return p
     for d in config_dirs():
         cand = d / f"{name_or_path}.yaml"
@@ -177,8 +177,10 @@ def build_section(name: str, values: dict[str, Value | Any], where: str) -> list
                 raise PresetError(f"{v.source}: {exc}") from None
         try:
             out.append(build(cls, mine))
-        except ParamError as exc:
-            raise PresetError(f"{where}: section '{name}': {exc}") from None
+        except ParamError as exc:  # a check across keys: name where the keys it names came from
+            named = sorted({v.source for k, v in vals.items() if f"'{k}'" in str(exc)}
+                           - {where}) or [f"{where}: section '{name}'"]
+            raise PresetError(f"{'; '.join(named)}: {exc}") from None
     return out
 
 
@@ -194,6 +196,8 @@ def load_preset(name_or_path: str | os.PathLike,
         if sec not in SECTIONS:
             raise PresetError(f"override: unknown section '{sec}'; known: {sorted(SECTIONS)}")
         for k, v in vals.items():
+            if is_ros_builtin(k):  # rclpy's own (use_sim_time, ...): accepted as in a file
+                continue
             sections[sec][k] = v if isinstance(v, Value) else Value(v, f"override {sec}.{k}")
     present = set(SECTIONS) - {"tac", "ppo"} | {n for n in ("tac", "ppo") if sections[n]}
     built = {name: build_section(name, vals, str(path)) for name, vals in sections.items()
