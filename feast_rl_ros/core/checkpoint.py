@@ -2,10 +2,17 @@
 
 A checkpoint is a numpy ``.npz`` archive of named arrays plus one JSON document (``__meta__``,
 stored as a unicode scalar array) holding the format version, the settings, RNG states and a
-SHA-256 checksum of every array.  It is written to a temporary file in the same directory,
-flushed with ``fsync`` and renamed over the target, so a crash leaves either the old or the new
-file, never half of one; the previous file is kept as ``<name>.prev.npz``.  Loading never
-unpickles (``allow_pickle=False``) and checks the version and the checksum.
+SHA-256 checksum of every array and (from version 2) of the metadata itself.  It is written to
+a temporary file in the same directory, flushed with ``fsync`` and renamed over the target, so a
+crash leaves either the old or the new file, never half of one; the previous file is kept as
+``<name>.prev.npz``.
+
+Loading trusts nothing in the file: only a regular file of at most :data:`MAX_BYTES` is opened,
+the archive's members are sized from its directory before any is read (a small file holding a
+huge compressed member is refused unread), nothing is unpickled (``allow_pickle=False``), the
+version and the checksum are checked, and every metadata field this package reads is checked
+for its type and range (:func:`check_meta`; a forger can recompute a checksum).  Every problem
+is one :class:`CheckpointError` line.
 """
 
 from __future__ import annotations
@@ -13,33 +20,48 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..files import open_regular
 from .actor_critic import ActorCriticConfig
 from .agent import ActorCriticStage, Agent, ClusteringStage
 from .clustering import ClusteringConfig
 
 FORMAT = "feast_rl_ros.checkpoint"
-VERSION = 1
+VERSION = 2
+READS = (1, 2)
+"""Versions this code reads: 1 (the checksum covers the arrays; the metadata is checked field by
+field only) and 2 (the checksum covers the metadata too)."""
+MAX_BYTES = 256 * 1024**2
+"""The largest checkpoint read, on disk and unpacked (a seed's agent takes ~100 kB)."""
+MAX_MEMBERS = 1000
 
 
 class CheckpointError(ValueError):
     """A checkpoint that is missing, truncated, corrupted, of another version or another shape."""
 
 
-def _digest(arrays: dict[str, np.ndarray]) -> str:
+def _digest(arrays: dict[str, np.ndarray], meta: dict[str, Any] | None = None) -> str:
+    """SHA-256 of the arrays (names, types, shapes, bytes) and, from version 2, of the metadata
+    (its JSON with sorted keys, without the checksum itself)."""
     h = hashlib.sha256()
     for name in sorted(arrays):
         a = np.ascontiguousarray(arrays[name])
         h.update(name.encode())
         h.update(str(a.dtype).encode())
         h.update(str(a.shape).encode())
-        h.update(a.tobytes())
+        h.update(a.reshape(-1).view(np.uint8) if a.dtype.itemsize else a.tobytes())  # no copy
+    if meta is not None:
+        h.update(b"__meta__")
+        h.update(json.dumps({k: v for k, v in meta.items() if k != "sha256"}, sort_keys=True
+                            ).encode())
     return h.hexdigest()
 
 
@@ -47,7 +69,8 @@ def save_arrays(path: str | os.PathLike, arrays: dict[str, np.ndarray], meta: di
     """Atomically write ``arrays`` and the JSON-able ``meta`` to ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    doc = {"format": FORMAT, "version": VERSION, "sha256": _digest(arrays), **meta}
+    doc = json.loads(json.dumps({**meta, "format": FORMAT, "version": VERSION}))  # as read back
+    doc["sha256"] = _digest(arrays, doc)
     payload = {k: np.asarray(v) for k, v in arrays.items()}
     payload["__meta__"] = np.array(json.dumps(doc))
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -90,8 +113,10 @@ def previous(path: str | os.PathLike) -> Path:
 
 
 def exists(path: str | os.PathLike) -> bool:
-    """A checkpoint (or its previous file) is there to resume from."""
-    return Path(path).is_file() or previous(path).is_file()
+    """Something is at ``path`` (or its previous file is there) to resume from: loading it then
+    says what is wrong with anything that is not a good checkpoint (a directory, a FIFO, ...),
+    rather than a fresh start hiding it."""
+    return os.path.lexists(path) or previous(path).is_file()
 
 
 _GOOD: dict[str, tuple[int, int, int]] = {}  # path -> (inode, mtime, size) of a file known good
@@ -124,30 +149,116 @@ def _rotate(path: Path) -> None:
     os.replace(link, prev)
 
 
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` file, each member's unpacked size checked from the archive's
+    directory before anything is unpacked (reading a member never goes past its stated size)."""
+    what = "feast_rl_ros checkpoint (.npz)"
+    with open_regular(path, MAX_BYTES, CheckpointError, what) as fh:
+        try:
+            with zipfile.ZipFile(fh) as zf:
+                infos = zf.infolist()
+                total = sum(i.file_size for i in infos)
+                if len(infos) > MAX_MEMBERS or total > MAX_BYTES:
+                    raise CheckpointError(f"{path}: {len(infos)} arrays of {total:,} bytes"
+                                          f" unpacked; a checkpoint may hold at most {MAX_MEMBERS}"
+                                          f" arrays of {MAX_BYTES:,} bytes")
+                arrays: dict[str, np.ndarray] = {}
+                for info in infos:
+                    name = info.filename.removesuffix(".npy")
+                    if name == info.filename or name in arrays:
+                        raise CheckpointError(f"{path}: member {info.filename[:80]!r} is not one"
+                                              " array of a checkpoint")
+                    with zf.open(info) as member:
+                        arrays[name] = np.lib.format.read_array(member, allow_pickle=False)
+                return arrays
+        except CheckpointError:
+            raise
+        except Exception as exc:  # zipfile / numpy raise many types for damaged files
+            raise CheckpointError(f"{path}: unreadable or truncated checkpoint"
+                                  f" ({type(exc).__name__}: {str(exc)[:160]})") from None
+
+
 def load_arrays(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Read and verify a checkpoint; raises :class:`CheckpointError` with the reason."""
     path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no checkpoint there")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except Exception as exc:  # zipfile / numpy raise many types for damaged files
-        raise CheckpointError(f"{path}: unreadable or truncated checkpoint ({exc})") from None
+    arrays = _read_npz(path)
     if "__meta__" not in arrays:
         raise CheckpointError(f"{path}: not a feast_rl_ros checkpoint (no metadata)")
+    raw = arrays.pop("__meta__")
+    if raw.shape != () or raw.dtype.kind != "U":
+        raise CheckpointError(f"{path}: corrupted metadata (not one JSON text)")
     try:
-        meta = json.loads(str(arrays.pop("__meta__")))
-    except json.JSONDecodeError as exc:
-        raise CheckpointError(f"{path}: corrupted metadata ({exc})") from None
-    if meta.get("format") != FORMAT:
+        meta = json.loads(str(raw))
+    except (ValueError, RecursionError) as exc:
+        raise CheckpointError(f"{path}: corrupted metadata ({type(exc).__name__}:"
+                              f" {str(exc)[:120]})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a feast_rl_ros checkpoint")
-    if meta.get("version") != VERSION:
-        raise CheckpointError(f"{path}: format version {meta.get('version')}, this code reads"
-                              f" {VERSION}")
-    if meta.get("sha256") != _digest(arrays):
+    version = meta.get("version")
+    if version not in READS or isinstance(version, bool):
+        raise CheckpointError(f"{path}: format version {str(version)[:20]}, this code reads"
+                              f" {' and '.join(map(str, READS))}")
+    if meta.get("sha256") != _digest(arrays, meta if version >= 2 else None):
         raise CheckpointError(f"{path}: checksum mismatch, the file is corrupted")
+    check_meta(meta, arrays, path)
     return arrays, meta
+
+
+def _is_int(v: Any, low: int = 0, high: int = 10**9) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and low <= v <= high
+
+
+def _is_rng_state(v: Any) -> bool:
+    """A numpy bit generator state (what ``rng.bit_generator.state`` gives), checked by setting
+    it on a fresh generator."""
+    if not isinstance(v, dict):
+        return False
+    try:
+        np.random.PCG64().state = v
+    except (TypeError, ValueError, KeyError, OverflowError):
+        return False
+    return True
+
+
+def check_meta(meta: dict[str, Any], arrays: dict[str, np.ndarray], where: Any) -> None:
+    """Every metadata field this package reads, by type and range (any of them may have been
+    edited, and a checksum can be recomputed): the run's history (``lengths`` and ``returns``,
+    as many as the episodes the arrays have learned), the RNG states, sizes and names."""
+    def bad(field: str, why: str) -> CheckpointError:
+        return CheckpointError(f"{where}: metadata field '{field}' {why}; the checkpoint was"
+                               " edited or damaged")
+
+    for key in ("batch", "obs_dim", "episode", "run"):
+        if key in meta and meta[key] is not None and not _is_int(meta[key], 0, 2**63 - 1):
+            raise bad(key, "is not a count")
+    for key in ("kind", "env_id"):
+        if key in meta and meta[key] is not None and not (
+                isinstance(meta[key], str) and len(meta[key]) <= 200):
+            raise bad(key, "is not a name")
+    for key in ("clustering", "actor_critic"):
+        if key in meta and not isinstance(meta[key], dict):
+            raise bad(key, "is not a mapping of settings")
+    if "interrupted" in meta and not isinstance(meta["interrupted"], bool):
+        raise bad("interrupted", "is not true or false")
+    if "rng" in meta:
+        rng = meta["rng"]
+        if not isinstance(rng, list) or not all(_is_rng_state(r) for r in rng) or (
+                _is_int(meta.get("batch")) and len(rng) != meta["batch"]):
+            raise bad("rng", "is not one generator state per agent")
+    if meta.get("env_rng") is not None and not _is_rng_state(meta["env_rng"]):
+        raise bad("env_rng", "is not a generator state")
+    if "lengths" in meta or "returns" in meta:
+        lengths, returns = meta.get("lengths"), meta.get("returns")
+        if not isinstance(lengths, list) or not all(_is_int(n) for n in lengths):
+            raise bad("lengths", "is not a list of episode lengths")
+        if not isinstance(returns, list) or len(returns) != len(lengths) or not all(
+                isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r)
+                for r in returns):
+            raise bad("returns", f"is not {len(lengths)} finite episode returns")
+        learned = arrays.get("episode")
+        if learned is not None and learned.shape == (1,) and int(learned[0]) != len(lengths):
+            raise bad("lengths", f"lists {len(lengths)} episodes where the agent has learned"
+                      f" {int(learned[0])}")
 
 
 def load_with_fallback(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any], Path]:
@@ -216,7 +327,7 @@ def restore_actor_critic(stage: ActorCriticStage, arrays: dict[str, np.ndarray],
     """Load an actor-critic state into ``stage``; on mismatch raise and leave ``stage`` untouched."""
     try:
         stage.load_state_arrays(arrays, list(meta["rng"]))
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, OverflowError) as exc:
         raise CheckpointError(f"checkpoint does not fit this actor-critic: {exc}") from None
 
 
@@ -236,8 +347,8 @@ def _agent_from_meta(meta: dict[str, Any], batch: int, where: Any) -> Agent:
         return Agent(cc, ac, obs_dim, n_actions, batch)
     except CheckpointError:
         raise
-    except (KeyError, TypeError, ValueError, ParamError) as exc:
-        raise CheckpointError(f"{where}: its settings are not valid ({exc})") from None
+    except (KeyError, TypeError, ValueError, OverflowError, ParamError) as exc:
+        raise CheckpointError(f"{where}: its settings are not valid ({str(exc)[:200]})") from None
 
 
 def load_agent(path: str | os.PathLike) -> tuple[Agent, dict[str, Any]]:
