@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import NoReturn
 
-from .clitools import MAX_EPISODES, MAX_SEEDS, bounded_int
+from .clitools import MAX_EPISODES, MAX_SEEDS, SAVE_EVERY, bounded_float, bounded_int, namespace_arg
 from .config import PresetError, load_preset, preset_names
 from .core.checkpoint import CheckpointError
 
@@ -19,11 +20,20 @@ def _progress(total: int, initial: int = 0, desc: str = "episodes"):
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .clitools import StopOnSignal, checked_env, merge, prepare_out, seed_overrides, state_warnings
+    from .clitools import (
+        StopOnSignal,
+        checked_env,
+        checked_workers,
+        merge,
+        prepare_out,
+        seed_overrides,
+        state_warnings,
+    )
     from .config import set_overrides
+    from .experiments.periodic import train_and_save
     from .experiments.plots import learning_curves
-    from .experiments.runner import check_algo, default_workers, train
-    from .experiments.store import save_run, seed_checkpoint
+    from .experiments.runner import check_algo, default_workers
+    from .experiments.store import check_resumable, save_run
     from .params_file import Value
 
     overrides = merge(seed_overrides(args.seed), set_overrides(args.set))
@@ -35,14 +45,11 @@ def cmd_train(args: argparse.Namespace) -> int:
                           " pipeline, not in process")
     algo = check_algo(preset, args.algo)
     checked_env(preset.env).close()  # an unknown env id fails here, before anything is written
+    workers = default_workers(args.seeds) if args.workers == 0 else checked_workers(args.workers)
     out = Path(args.out)
-    prepare_out(out, resume=args.resume, force=args.force)
-    resume = out if args.resume else None
-    if resume is not None:
-        missing = [str(seed_checkpoint(out, args.seed + i)) for i in range(args.seeds)
-                   if not seed_checkpoint(out, args.seed + i).exists()]
-        if missing:
-            raise CheckpointError(f"--resume: no checkpoint {missing[0]}")
+    prepare_out(out, resume=args.resume, force=args.force)  # and locks it for this process
+    if args.resume:  # every seed's checkpoint read and checked now, before any work
+        check_resumable(out, [args.seed + i for i in range(args.seeds)])
     recent: list[int] = []
     bar = _progress(args.episodes * args.seeds)
 
@@ -53,13 +60,13 @@ def cmd_train(args: argparse.Namespace) -> int:
         bar.set_postfix_str(f"mean length (last 100 episodes, all seeds) {sum(recent) / len(recent):.1f}",
                             refresh=False)
 
-    workers = default_workers(args.seeds) if args.workers == 0 else args.workers
+    extra = {"algo": algo, "target_episodes": args.episodes}
     with StopOnSignal() as stopper:
-        result = train(preset, args.episodes, args.seeds, native=args.env_batch == "native",
-                       on_episode=on_episode, resume=resume, workers=workers, algo=algo,
-                       stop=stopper.event)
+        result = train_and_save(preset, args.episodes, args.seeds, out, args.save_every,
+                                args.resume, lambda r: save_run(out, preset, r, extra),
+                                native=args.env_batch == "native", on_episode=on_episode,
+                                workers=workers, algo=algo, stop=stopper.event)
     bar.close()
-    save_run(out, preset, result)
     done = min((len(r) for r in result.lengths), default=0)
     if result.interrupted:
         print(f"feast-rl train: stopped by signal {stopper.signum} after {done} episode(s) of every"
@@ -103,8 +110,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_readings(args: argparse.Namespace) -> int:
+    from .clitools import checked_workers
     from .experiments.readings import measure
 
+    checked_workers(args.workers)
     measure(args.preset, args.seeds, args.episodes, Path(args.out), workers=args.workers,
             only=args.only)
     print(f"wrote {args.out}/{args.preset}.md")
@@ -118,8 +127,10 @@ def cmd_pipeline(args: argparse.Namespace) -> int:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
+    from .clitools import checked_workers
     from .experiments.suite import EXPERIMENTS, run_experiment
 
+    checked_workers(args.workers or 1)
     names = sorted(EXPERIMENTS) if args.name == "all" else [args.name]
     for name in names:
         md = run_experiment(name, Path(args.out), quick=args.quick, workers=args.workers)
@@ -152,8 +163,10 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    from .clitools import checked_workers
     from .experiments.validate import validate
 
+    checked_workers(args.workers)
     r = validate(args.preset, Path(args.study_dir), top=args.top, seeds=args.seeds, seed=args.seed,
                  test_seed=args.test_seed, episodes=args.episodes, study=args.study,
                  storage=args.storage, workers=args.workers)
@@ -193,8 +206,15 @@ def cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a usage error in one line (exit 2) instead of the usage text and a line."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="feast-rl", description=__doc__)
+    ap = _Parser(prog="feast-rl", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("train", help="train the proposed agent on a gymnasium env")
@@ -218,10 +238,16 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", action="store_true", help="continue from OUT/checkpoints/;"
                    " --episodes is the total per seed")
     t.add_argument("--force", action="store_true", help="replace a run already in OUT")
-    t.add_argument("--namespace", default="/", help="the namespace whose sections of the preset"
-                   " apply (as the nodes read it under -r __ns:=...)")
+    t.add_argument("--namespace", default="/", type=namespace_arg, help="the namespace whose"
+                   " sections of the preset apply (as the nodes read it under -r __ns:=...)")
     t.add_argument("--workers", type=bounded_int(0, 256), default=0,
-                   help="processes sharing the seeds (0: one per core, at most one per seed)")
+                   help="processes sharing the seeds (0: one per core, at most one per seed; at"
+                        " most what the machine's cores and free memory hold, ~250 MB each)")
+    t.add_argument("--save-every", type=bounded_float(0.0, 86_400.0), default=SAVE_EVERY,
+                   metavar="SECONDS", help="save the checkpoints, episodes.csv and run.json about"
+                   f" this often (default {SAVE_EVERY:g}; 0: only at the end), each seed at an"
+                   " episode boundary, so a kill loses at most that much and --resume continues"
+                   " with the same episodes as an uninterrupted run")
     t.set_defaults(func=cmd_train)
 
     ev = sub.add_parser("evaluate", help="greedy episodes from saved agents, nothing learned (mean"
@@ -234,7 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="first seed of the evaluation envs (default: each agent's seed + 100000)")
     ev.add_argument("--through-nodes", action="store_true", help="play them through the three ROS"
                     " nodes (lock-step, learning: false)")
-    ev.add_argument("--namespace", default="/")
+    ev.add_argument("--namespace", default="/", type=namespace_arg)
     ev.add_argument("--out", default=None, help="where evaluation.json goes (default: --checkpoints)")
     ev.set_defaults(func=cmd_evaluate)
 
@@ -243,7 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--preset", default="cart_pole")
     r.add_argument("--seeds", type=int, default=5)
     r.add_argument("--episodes", type=int, default=1000)
-    r.add_argument("--workers", type=int, default=1)
+    r.add_argument("--workers", type=bounded_int(1, 256), default=1)
     r.add_argument("--only", nargs="*", help="variant names to run (default: all)")
     r.add_argument("--out", default="docs/readings")
     r.set_defaults(func=cmd_readings)
@@ -262,8 +288,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--executor", choices=("single_threaded", "events"), default=None,
                     help="rclpy executor of the nodes (default: the preset's, single_threaded)")
     pl.add_argument("--quiet", action="store_true", help="no progress bar; only warnings and errors")
-    pl.add_argument("--namespace", default="", help="run the three nodes in this namespace (several"
-                    " agents side by side on one domain)")
+    pl.add_argument("--namespace", default="", type=namespace_arg, help="run the three nodes in"
+                    " this namespace (several agents side by side on one domain)")
     pl.add_argument("--force", action="store_true", help="replace a run already in OUT")
     pl.set_defaults(func=cmd_pipeline)
 
@@ -271,7 +297,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("name", help="presets, curves, states, ablation_cart_pole, ablation_acrobot,"
                    " td_modulation, td_readings, toy, compute, or all")
     e.add_argument("--quick", action="store_true", help="few seeds and episodes (the test suite's)")
-    e.add_argument("--workers", type=int, default=None, help="processes per run (default 2)")
+    e.add_argument("--workers", type=bounded_int(1, 256), default=None,
+                   help="processes per run (default 2)")
     e.add_argument("--out", default="results")
     e.set_defaults(func=cmd_experiment)
     rp = sub.add_parser("report", help="assemble docs/results.md from the experiments' results")
@@ -307,7 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
     va.add_argument("--episodes", type=int, default=1000)
     va.add_argument("--study", default=None)
     va.add_argument("--storage", default=None)
-    va.add_argument("--workers", type=int, default=2)
+    va.add_argument("--workers", type=bounded_int(1, 256), default=2)
     va.set_defaults(func=cmd_validate)
 
     rd = sub.add_parser("render", help="PNG of the first clustering layer from a checkpoint (.npz) or"
@@ -322,7 +349,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("show", help="print a preset with every default filled in, and its"
                        " observation dimensions by name beside their bounds")
     s.add_argument("preset")
-    s.add_argument("--namespace", default="/", help="the namespace whose sections apply")
+    s.add_argument("--namespace", default="/", type=namespace_arg,
+                   help="the namespace whose sections apply")
     s.set_defaults(func=cmd_show)
     return ap
 

@@ -1,5 +1,6 @@
-"""What the ``feast-rl`` commands share: checked arguments, output folders checked before any
-work, and signals that stop a run cleanly (a partial run is written and can be resumed)."""
+"""What the ``feast-rl`` commands share: checked arguments, output folders checked (and locked)
+before any work, and signals that stop a run cleanly (a partial run is written and can be
+resumed)."""
 
 from __future__ import annotations
 
@@ -14,10 +15,13 @@ from typing import Any
 import numpy as np
 
 from .config import PresetError
+from .core.params import clip
 from .params_file import Value
 
 MAX_SEEDS = 10_000
 MAX_EPISODES = 10**8
+SAVE_EVERY = 60.0
+"""Default seconds between two saves of ``feast-rl train`` (``--save-every``)."""
 
 
 def checked_env(cfg: Any) -> Any:
@@ -48,6 +52,71 @@ def bounded_int(low: int, high: int) -> Any:
     return parse
 
 
+NAMESPACE_MAX = 200
+
+
+def check_namespace(text: str) -> str:
+    """A ROS namespace as ``--namespace`` takes it, normalized (``agent1`` -> ``/agent1``, empty
+    -> ``/``), or a :class:`ValueError` saying which rule it breaks: tokens of letters, digits and
+    underscores separated by single ``/``, none starting with a digit; no ``..``, ``~`` or
+    ``{}`` substitutions (ROS's rules for a node's namespace)."""
+    import re
+
+    if len(text) > NAMESPACE_MAX:
+        raise ValueError(f"{clip(text, 40)!r} has {len(text)} characters; at most {NAMESPACE_MAX}")
+    body = text[1:] if text.startswith("/") else text
+    if body == "":
+        return "/"
+    for tok in body.split("/"):
+        if tok == "":
+            raise ValueError(f"{clip(text, 60)!r} has an empty name between two '/' (or a '/' at"
+                             " the end)")
+        if tok in (".", ".."):
+            raise ValueError(f"{clip(text, 60)!r}: '{tok}' is not a name (a namespace is not a"
+                             " path)")
+        if "~" in tok or "{" in tok or "}" in tok:
+            raise ValueError(f"{clip(text, 60)!r}: '~' and '{{}}' substitutions are not taken here")
+        if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", tok):
+            first = "starts with a digit" if tok[:1].isdigit() else \
+                "holds characters other than letters, digits and '_'"
+            raise ValueError(f"{clip(text, 60)!r}: the name {clip(tok, 40)!r} {first}")
+    return "/" + body
+
+
+def namespace_arg(text: str) -> str:
+    """An argparse type: :func:`check_namespace`, its error a one-line usage error."""
+    try:
+        return check_namespace(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def bounded_float(low: float, high: float) -> Any:
+    """An argparse type: a finite number in ``[low, high]``, else a one-line usage error."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not low <= v <= high:  # NaN fails this too
+            raise argparse.ArgumentTypeError(f"{text} is outside [{low:g}, {high:g}]")
+        return v
+    return parse
+
+
+def checked_workers(n: int, option: str = "--workers") -> int:
+    """``n`` worker processes, if the machine holds them (cores and free memory,
+    :func:`~feast_rl_ros.experiments.parallel.worker_limit`); else a one-line error saying why."""
+    from .experiments.parallel import worker_limit
+
+    if n <= 1:
+        return max(n, 1)
+    limit, why = worker_limit()
+    if n > limit:
+        raise PresetError(f"{option} {n}: this machine holds at most {limit} ({why})")
+    return n
+
+
 def seed_overrides(seed: int, sections: tuple[str, ...] = ("env_bridge", "clustering",
                                                             "actor_critic")
                    ) -> dict[str, dict[str, Value]]:
@@ -76,9 +145,51 @@ def prepare_out(out: Path, resume: bool = False, force: bool = False,
         probe.unlink()
     except OSError as exc:
         raise PresetError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+    lock_run_dir(out)
     if (out / marker).exists() and not (resume or force):
         raise PresetError(f"--out {out}: holds a run already ({marker}); --resume continues it,"
                           " --force replaces it")
+
+
+LOCK_FILE = ".lock"
+_HELD: dict[str, int] = {}  # run directory -> the descriptor of its lock, held until exit
+
+
+def lock_run_dir(out: Path) -> None:
+    """Make this process the one writer of the run directory ``out`` until it exits: an
+    exclusive ``flock`` on ``out/.lock``, which names the holder (pid and command).  A second
+    writer is refused, naming the first; a lock left by a dead process is no lock (the kernel
+    drops it with the process), so it never blocks.  Leftovers of a save that was killed
+    (``.pending-*`` folders, ``*.tmp`` files) are removed once the lock is held."""
+    import fcntl
+    import shlex
+    import shutil
+    import sys
+
+    key = str(out.resolve())
+    if key in _HELD:
+        return
+    path = out / LOCK_FILE
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 400, 0).decode(errors="replace").strip() or "a process"
+        os.close(fd)
+        raise PresetError(f"--out {out}: in use by another process ({clip(holder, 300)}); wait"
+                          " for it to end, or choose another --out") from None
+    except OSError:  # a file system without locks: go on unlocked, as before
+        os.close(fd)
+        return
+    cmd = " ".join(shlex.quote(a) for a in ["feast-rl", *sys.argv[1:]])
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"pid {os.getpid()}: {clip(cmd, 300)}\n".encode(), 0)
+    _HELD[key] = fd
+    for stale in [*out.glob(".pending-*"), *out.glob("checkpoints/.*.tmp")]:
+        if stale.is_dir():
+            shutil.rmtree(stale, ignore_errors=True)
+        else:
+            stale.unlink(missing_ok=True)
 
 
 class StopOnSignal:

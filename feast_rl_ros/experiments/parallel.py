@@ -12,10 +12,11 @@ workers waiting on the pool's task queue).
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import queue
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -23,6 +24,32 @@ import numpy as np
 from .store import RunResult
 
 START_METHOD = "spawn"
+WORKER_BYTES = 250 * 1024**2
+"""What one spawned worker takes (numpy, numba, gymnasium and a batch: ~230 MB measured)."""
+
+
+def worker_limit() -> tuple[int, str]:
+    """How many worker processes this machine holds, and why: one per core this process may
+    use, and no more than the available memory (``MemAvailable`` of ``/proc/meminfo``) holds at
+    :data:`WORKER_BYTES` each.  The one place that says it (``--workers`` is checked here)."""
+    import os
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    free = None
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    free = int(line.split()[1]) * 1024
+                    break
+    except (OSError, ValueError, IndexError):
+        pass
+    if free is None:
+        return cores, f"{cores} core{'s' if cores != 1 else ''}"
+    by_memory = max(1, free // WORKER_BYTES)
+    why = (f"{cores} core{'s' if cores != 1 else ''}; {free / 1024**3:.1f} GB of memory available"
+           f" at ~{WORKER_BYTES // 1024**2} MB per worker")
+    return min(cores, by_memory), why
 
 
 def _ignore_sigint() -> None:
@@ -57,18 +84,63 @@ def _worker(args: tuple, events: Any) -> RunResult:
     return result
 
 
+_KEPT: dict[int, tuple[Any, Any]] | None = None  # pool size -> (pool, manager) while kept
+
+
+@contextlib.contextmanager
+def kept_workers() -> Iterator[None]:
+    """Within the block, :func:`train_in_workers` keeps its worker processes between calls (a
+    run trained in stretches spawns its workers, and loads their compiled kernels, once)."""
+    global _KEPT
+    if _KEPT is not None:  # nested: the outer block keeps them
+        yield
+        return
+    _KEPT = {}
+    try:
+        yield
+    finally:
+        kept, _KEPT = _KEPT, None
+        for pool, manager in kept.values():
+            pool.terminate()
+            pool.join()
+            manager.shutdown()
+
+
+@contextlib.contextmanager
+def _workers(n: int) -> Iterator[tuple[Any, Any]]:
+    """A pool of ``n`` spawned workers and a manager: kept ones inside :func:`kept_workers`,
+    else new ones, ended after the block.  A pool a failure went through is never kept."""
+    if _KEPT is not None and n in _KEPT:
+        pool, manager = _KEPT.pop(n)
+    else:
+        ctx = mp.get_context(START_METHOD)
+        manager = ctx.Manager()
+        pool = ctx.Pool(n, initializer=_ignore_sigint)
+    try:
+        yield pool, manager
+    except BaseException:
+        pool.terminate()
+        pool.join()
+        manager.shutdown()
+        raise
+    if _KEPT is not None:
+        _KEPT[n] = (pool, manager)
+    else:
+        pool.terminate()
+        pool.join()
+        manager.shutdown()
+
+
 def train_in_workers(preset: Any, episodes: int, seeds: Sequence[int], workers: int,
                      native: bool, on_episode: Callable[..., None] | None, resume: Any,
                      algo: str, probe: Any, stop: Any) -> RunResult:
     """``runner.train`` with ``workers`` processes, each running a contiguous share of
     ``seeds`` as one batch; ``on_episode`` is called in this process as episodes end."""
     chunks = [list(c) for c in np.array_split(list(seeds), workers) if len(c)]
-    ctx = mp.get_context(START_METHOD)
-    manager = ctx.Manager()
-    events = manager.Queue()
-    shared_stop = manager.Event() if stop is not None else None
     t0 = time.perf_counter()
-    with ctx.Pool(len(chunks), initializer=_ignore_sigint) as pool:
+    with _workers(len(chunks)) as (pool, manager):
+        events = manager.Queue()
+        shared_stop = manager.Event() if stop is not None else None
         pending = [pool.apply_async(_worker, ((preset, episodes, [int(s) for s in c], native, resume,
                                                algo, probe, shared_stop), events))
                    for c in chunks]
@@ -83,9 +155,9 @@ def train_in_workers(preset: Any, episodes: int, seeds: Sequence[int], workers: 
                 for ev in evs:
                     on_episode(*ev)
         parts = [p.get() for p in pending]
-    while on_episode is not None and not events.empty():
-        for ev in events.get():
-            on_episode(*ev)
+        while on_episode is not None and not events.empty():
+            for ev in events.get():
+                on_episode(*ev)
     out = RunResult(seeds=list(seeds), seconds=time.perf_counter() - t0)
     for part in parts:
         out.lengths += part.lengths
@@ -94,7 +166,6 @@ def train_in_workers(preset: Any, episodes: int, seeds: Sequence[int], workers: 
         out.steps += part.steps
         out.diagnostics += part.diagnostics
         out.interrupted |= part.interrupted
-    manager.shutdown()
     return out
 
 

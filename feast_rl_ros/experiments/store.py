@@ -59,6 +59,24 @@ def seed_checkpoint(out: Path, seed: int) -> Path:
     return out / "checkpoints" / f"seed_{seed}.npz"
 
 
+def check_resumable(out: Path, seeds: list[int]) -> list[int]:
+    """The episodes saved for each of ``seeds`` in the run ``out``, every checkpoint read and
+    checked (a missing, damaged or forged one is a one-line
+    :class:`~feast_rl_ros.core.checkpoint.CheckpointError` now, before any work)."""
+    from ..core.checkpoint import CheckpointError, exists, load_with_fallback
+
+    counts = []
+    for s in seeds:
+        path = seed_checkpoint(out, s)
+        if not exists(path):
+            raise CheckpointError(f"--resume: no checkpoint {path}")
+        _, meta, used = load_with_fallback(path)
+        if meta.get("kind") != "agent" or meta.get("batch") != 1 or "lengths" not in meta:
+            raise CheckpointError(f"{used}: not a checkpoint of one seed of a feast-rl train run")
+        counts.append(len(meta["lengths"]))
+    return counts
+
+
 class RunWriteError(OSError):
     """A run could not be written (disk full, permissions); the previous files are untouched."""
 
