@@ -95,6 +95,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     preset = load_preset(args.preset, namespace=args.namespace)
     paths = ev.checkpoints(Path(args.checkpoints))
+    training = ev.trained_with(preset, Path(args.checkpoints), paths)
     if args.through_nodes:
         results = ev.evaluate_through_nodes(preset.path, paths, args.episodes, args.seed)
     else:
@@ -102,7 +103,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path(args.checkpoints)
     out.mkdir(parents=True, exist_ok=True)
     text = ev.write(out, results, {"preset": str(preset.path), "checkpoints": str(args.checkpoints),
-                                   "through_nodes": args.through_nodes, "seed": args.seed})
+                                   "through_nodes": args.through_nodes, "seed": args.seed,
+                                   **training})
     print(f"{preset.env.env_id}: greedy episodes, nothing learned"
           f"{' (through the three ROS nodes)' if args.through_nodes else ''}\n{text}"
           f"wrote {out}/evaluation.json, evaluation.md")

@@ -14,6 +14,7 @@ in lock-step they are the same episodes, step for step.
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import tempfile
@@ -37,6 +38,40 @@ def checkpoints(folder: Path) -> dict[int, Path]:
     if not out:
         raise ValueError(f"{folder}: no checkpoints/seed_<s>.npz (a feast-rl train --out folder)")
     return out
+
+
+RUN_FILE_BYTES = 16 * 1024**2
+
+
+def trained_with(preset: Any, folder: Path, paths: dict[int, Path]) -> dict[str, Any]:
+    """What trained the agents of ``folder`` (its ``run.json`` and the checkpoints' own
+    metadata), refusing a preset of another algorithm or env in one line: the agents are the
+    proposed agent's (TAC, PPO and random runs keep no checkpoint), on the env they were
+    trained on.  Returns what ``evaluation.json`` records of the training run."""
+    from ..core.checkpoint import CheckpointError, load_with_fallback
+    from ..files import read_text
+    from .runner import algo_of
+
+    run: dict[str, Any] = {}
+    run_file = folder / "run.json"
+    if os.path.lexists(run_file):
+        try:
+            run = json.loads(read_text(run_file, RUN_FILE_BYTES, CheckpointError, "run.json"))
+        except (ValueError, RecursionError) as exc:
+            raise CheckpointError(f"{run_file}: not a run summary ({str(exc)[:120]})") from None
+        if not isinstance(run, dict):
+            raise CheckpointError(f"{run_file}: not a run summary")
+    algo = run.get("algo", "proposed")
+    if algo_of(preset) != algo:
+        source = f" (trained with {run['preset']})" if run.get("preset") else ""
+        raise CheckpointError(f"--preset {preset.path} is a preset of the {algo_of(preset)} agent;"
+                              f" the checkpoints in {folder} are of the {algo} agent{source}")
+    env_ids = {load_with_fallback(p)[1].get("env_id") for p in paths.values()}
+    env_ids |= {run["env_id"]} if isinstance(run.get("env_id"), str) else set()
+    if env_ids - {None, preset.env.env_id}:
+        raise CheckpointError(f"--preset {preset.path} is for {preset.env.env_id}; the checkpoints"
+                              f" in {folder} are for {', '.join(sorted(str(e) for e in env_ids - {None}))}")
+    return {"trained_with": run.get("preset"), "algo": algo}
 
 
 def evaluate_in_process(preset: Any, paths: dict[int, Path], episodes: int,

@@ -22,18 +22,73 @@
 from __future__ import annotations
 
 import json
+import os
 import warnings
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from ..config import PresetError, config_dirs, load_preset, to_yaml
+from ..files import read_text
+from ..params_file import MAX_BYTES, parse_yaml
 from .runner import train
 
 HIGHER_IS_BETTER = {"CartPole-v1": True}
 REPORT_EVERY = 100
 HEARTBEAT = 30  # seconds
+
+
+STORAGE_DRIVERS = {"sqlite": ("", "pysqlite"), "postgresql": ("", "psycopg2")}
+"""Storage URL schemes taken (``sqlite:///FILE``, ``postgresql[+psycopg2]://...``)."""
+CONNECT_TIMEOUT = 2  # seconds; libpq's least
+
+
+def _masked(url: str) -> str:
+    """``url`` with any password hidden, cut for a message."""
+    import re
+
+    return re.sub(r"(://[^:/@]*):[^@/]*@", r"\1:***@", url)[:160]
+
+
+def check_storage(url: str) -> str:
+    """An Optuna storage URL that can be used (PostgreSQL's with its driver named), or a one-line
+    :class:`PresetError` within a few
+    seconds: the scheme (SQLite or PostgreSQL through psycopg2), a SQLite file's folder, and a
+    PostgreSQL server that answers (``connect_timeout`` :data:`CONNECT_TIMEOUT` s) - all before
+    Optuna is imported, instead of its traceback after retries."""
+    from ..files import check_regular
+
+    scheme, sep, rest = url.partition("://")
+    dialect, _, driver = scheme.partition("+")
+    if not sep or driver not in STORAGE_DRIVERS.get(dialect, ()):
+        raise PresetError(f"--storage {_masked(url)}: not a storage this takes; give"
+                          " sqlite:///FILE or postgresql+psycopg2://USER@HOST/DATABASE")
+    if dialect == "sqlite":
+        db = Path(rest[1:].split("?", 1)[0]) if rest.startswith("/") else None
+        if db is None or str(db) in ("", ":memory:"):
+            raise PresetError(f"--storage {_masked(url)}: give a file (sqlite:///FILE), a study"
+                              " in memory is lost when the process ends")
+        if not db.parent.is_dir():
+            raise PresetError(f"--storage {_masked(url)}: no folder {db.parent}")
+        if os.path.lexists(db):
+            check_regular(db, PresetError, "SQLite database file")
+        return url
+    url = f"postgresql+psycopg2://{rest}"  # SQLAlchemy's default driver may be another
+    try:
+        import sqlalchemy
+        from sqlalchemy.pool import NullPool
+
+        engine = sqlalchemy.create_engine(url, poolclass=NullPool,
+                                          connect_args={"connect_timeout": CONNECT_TIMEOUT})
+        with engine.connect():
+            pass
+    except ImportError as exc:
+        raise PresetError(f"--storage {_masked(url)}: needs {exc.name} (pip install"
+                          " psycopg2-binary)") from None
+    except Exception as exc:  # sqlalchemy wraps the driver's error; its first line says it
+        reason = str(getattr(exc, "orig", None) or exc).strip().splitlines() or ["no reason given"]
+        raise PresetError(f"--storage {_masked(url)}: cannot connect ({reason[0][:200]})"
+                          ) from None
+    return url
 
 
 def load_space(preset: str, path: str | None = None) -> dict[str, dict[str, list[Any]]]:
@@ -47,7 +102,8 @@ def load_space(preset: str, path: str | None = None) -> dict[str, dict[str, list
                 break
         else:
             raise PresetError(f"no search space config/tune_{name}.yaml; give --space FILE")
-    space = yaml.safe_load(Path(path).read_text())
+    space = parse_yaml(read_text(path, MAX_BYTES, PresetError, "search space (YAML)"), str(path),
+                       flat_lists=False)
     if not isinstance(space, dict):
         raise PresetError(f"{path}: expected {{section: {{key: [choices]}}}}")
     for sec, keys in space.items():
@@ -117,6 +173,8 @@ def tune(preset: str, trials: int, episodes: int = 1000, seeds: int = 3, storage
     from .seeds import check_selection
 
     check_selection(range(seed, seed + seeds), "feast-rl tune")
+    out.mkdir(parents=True, exist_ok=True)
+    storage = check_storage(storage or f"sqlite:///{(out / 'study.db').resolve()}")
     import optuna
 
     if not progress:
@@ -124,8 +182,6 @@ def tune(preset: str, trials: int, episodes: int = 1000, seeds: int = 3, storage
     base = load_preset(preset)
     space = load_space(preset, space_file)
     higher = HIGHER_IS_BETTER.get(base.env.env_id, False)
-    out.mkdir(parents=True, exist_ok=True)
-    storage = storage or f"sqlite:///{(out / 'study.db').resolve()}"
     name = study or f"feast_{Path(preset).stem}"
     # report steps are episode counts; no pruning before half the episodes (early CartPole lengths
     # are ~20 for every setting and say nothing)

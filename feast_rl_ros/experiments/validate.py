@@ -47,7 +47,9 @@ def validate(preset: str, study_dir: Path, top: int = 10, seeds: int = 10, seed:
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     base = load_preset(preset)
     higher = HIGHER_IS_BETTER.get(base.env.env_id, False)
-    storage = storage or f"sqlite:///{(study_dir / 'study.db').resolve()}"
+    from .tune import check_storage
+
+    storage = check_storage(storage or f"sqlite:///{(study_dir / 'study.db').resolve()}")
     name = study or f"feast_{Path(preset).stem}"
     st = optuna.load_study(study_name=name, storage=storage)
     complete = [t for t in st.trials if t.state == optuna.trial.TrialState.COMPLETE]

@@ -51,4 +51,10 @@ def test_evaluate_refuses_what_it_cannot_use(tmp_path):
     run = tmp_path / "run"
     assert feast("train", "--preset", "cart_pole", "--episodes", "3", "--out", str(run)).returncode == 0
     p = feast("evaluate", "--preset", "acrobot", "--checkpoints", str(run))
-    assert p.returncode == 2 and "the checkpoints are for ['CartPole-v1']" in p.stderr, p.stderr
+    assert p.returncode == 2 and f"the checkpoints in {run} are for CartPole-v1" in p.stderr, p.stderr
+    p = feast("evaluate", "--preset", "ppo_acrobot", "--checkpoints", str(run))  # another algorithm
+    assert p.returncode == 2 and "is a preset of the ppo agent; the checkpoints in" in p.stderr
+    assert p.stderr.count("\n") == 1 and not (run / "evaluation.json").exists(), p.stderr
+    p = feast("evaluate", "--preset", "cart_pole", "--checkpoints", str(run), "--episodes", "1")
+    assert p.returncode == 0, p.stderr  # the checkpoints' own preset recorded beside the one given
+    assert json.loads((run / "evaluation.json").read_text())["trained_with"].endswith("cart_pole.yaml")
