@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import os
 import random
@@ -57,6 +58,69 @@ def run_proc(cmd: list[str], timeout: float, env: dict[str, str] | None = None,
         raise AssertionError(f"{' '.join(map(str, cmd))}: still running after {timeout:g} s;"
                              f" its stacks:\n{err[-8000:]}") from None
     return subprocess.CompletedProcess(cmd, p.returncode, out, err)
+
+
+_DRIVER = """\
+import importlib, os, sys, time
+module = importlib.import_module(sys.argv[1])
+with open(os.environ["FEAST_T0"], "w") as fh:
+    fh.write(repr(time.monotonic()))
+sys.argv = [sys.argv[1], *sys.argv[2:]]
+sys.exit(module.main())
+"""
+
+
+@dataclasses.dataclass
+class Measured:
+    """A child process run to its end: exit code, output, the whole run's and the command's own
+    seconds (after the imports every command pays), and its peak memory (MB)."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+    seconds: float
+    own_seconds: float
+    peak_mb: float
+
+    def one_line_refusal(self, fragment: str) -> None:
+        """Assert a refusal: exit 2, one line on stderr holding ``fragment``, no traceback."""
+        lines = [x for x in self.stderr.splitlines() if x.strip()]
+        assert self.returncode == 2, self
+        assert len(lines) == 1 and fragment in lines[0] and "Traceback" not in self.stderr, self
+
+
+def measure(module: str, args: list[str], timeout: float = 60.0,
+            env: dict[str, str] | None = None, cwd: Path | None = None) -> Measured:
+    """``module.main()`` with ``args`` as its command line (what ``python -m module args``
+    runs) in a child of its own: its peak memory from the kernel (``wait4``'s rusage of that
+    child alone), its time from its start and from the moment ``module`` was imported (the
+    start-up every command pays, not the command's work)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="measure_") as tmp:
+        t0_file, out, err = Path(tmp) / "t0", Path(tmp) / "out", Path(tmp) / "err"
+        full_env = {**(os.environ if env is None else env), "FEAST_T0": str(t0_file),
+                    "PYTHONFAULTHANDLER": "1"}
+        start = time.monotonic()
+        with open(out, "w") as fo, open(err, "w") as fe:
+            p = subprocess.Popen([sys.executable, "-c", _DRIVER, module, *args],
+                                 stdout=fo, stderr=fe, env=full_env, cwd=cwd)
+        deadline = start + timeout
+        while True:  # the child's own rusage: reaped here with wait4, not by Popen
+            pid, status, usage = os.wait4(p.pid, os.WNOHANG)
+            if pid:
+                end = time.monotonic()
+                break
+            if time.monotonic() > deadline:
+                p.kill()
+                os.wait4(p.pid, 0)
+                raise AssertionError(f"{module} {args}: still running after {timeout:g} s;"
+                                     f" {err.read_text()[-2000:]}")
+            time.sleep(0.01)
+        p.returncode = os.waitstatus_to_exitcode(status)
+        t0 = float(t0_file.read_text()) if t0_file.exists() and t0_file.read_text() else start
+        return Measured(p.returncode, out.read_text(), err.read_text(), end - start, end - t0,
+                        usage.ru_maxrss / 1024)
 
 
 def wait_for(cond: Callable[[], bool], timeout: float, spin: Callable[[], None] | None = None,

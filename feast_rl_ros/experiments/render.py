@@ -17,6 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from ..core.checkpoint import load_arrays
+from ..files import read_text
+
+STATE_BYTES = 64 * 1024**2
 
 
 def first_layer(source: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -26,13 +29,19 @@ def first_layer(source: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if "layer0.w" not in arrays:
             raise ValueError(f"{source}: no clustering layers in this checkpoint")
         return arrays["layer0.w"][0], arrays["layer0.theta"][0], arrays["layer0.wins"][0]
-    doc = json.loads(source.read_text())
-    if isinstance(doc, str):  # the echoed field may be the JSON string itself
-        doc = json.loads(doc)
-    layer = doc["layers"][0]
-    g, n, d = layer["shape"]
-    return (np.asarray(layer["w"], float).reshape(g, n, d), np.asarray(layer["theta"], float).reshape(g, n),
-            np.asarray(layer["wins"], float).reshape(g, n))
+    text = read_text(source, STATE_BYTES, ValueError, "clustering_state message (JSON) or .npz")
+    try:
+        doc = json.loads(text)
+        if isinstance(doc, str):  # the echoed field may be the JSON string itself
+            doc = json.loads(doc)
+        layer = doc["layers"][0]
+        g, n, d = layer["shape"]
+        return (np.asarray(layer["w"], float).reshape(g, n, d),
+                np.asarray(layer["theta"], float).reshape(g, n),
+                np.asarray(layer["wins"], float).reshape(g, n))
+    except (ValueError, RecursionError, KeyError, TypeError, IndexError) as exc:
+        raise ValueError(f"{source}: not a clustering_state message ({type(exc).__name__}:"
+                         f" {str(exc)[:120]})") from None
 
 
 def render(source: Path, out: Path, dims: tuple[int, int] = (0, 1)) -> Path:
