@@ -39,17 +39,31 @@ def checked_env(cfg: Any) -> Any:
                          f" {clip(str(exc).splitlines()[0] if str(exc) else '', 160)})") from None
 
 
-def bounded_int(low: int, high: int) -> Any:
-    """An argparse type: an integer in ``[low, high]``, else a one-line usage error."""
-    def parse(text: str) -> int:
+def _bounded(kind: type, low: float, high: float) -> Any:
+    """An argparse type: a ``kind`` (int or float) in ``[low, high]``, else a one-line usage
+    error."""
+    name = "an integer" if kind is int else "a number"
+
+    def parse(text: str) -> Any:
         try:
-            v = int(text)
+            v = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if not low <= v <= high:
-            raise argparse.ArgumentTypeError(f"{v} is outside [{low}, {high}]")
+            raise argparse.ArgumentTypeError(f"{text!r} is not {name}") from None
+        if not low <= v <= high:  # NaN fails this too
+            raise argparse.ArgumentTypeError(f"{v} is outside [{low:g}, {high:g}]" if kind is float
+                                             else f"{v} is outside [{low}, {high}]")
         return v
     return parse
+
+
+def bounded_int(low: int, high: int) -> Any:
+    """An argparse type: an integer in ``[low, high]``, else a one-line usage error."""
+    return _bounded(int, low, high)
+
+
+def bounded_float(low: float, high: float) -> Any:
+    """An argparse type: a finite number in ``[low, high]``, else a one-line usage error."""
+    return _bounded(float, low, high)
 
 
 NAMESPACE_MAX = 200
@@ -89,19 +103,6 @@ def namespace_arg(text: str) -> str:
         return check_namespace(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def bounded_float(low: float, high: float) -> Any:
-    """An argparse type: a finite number in ``[low, high]``, else a one-line usage error."""
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-        if not low <= v <= high:  # NaN fails this too
-            raise argparse.ArgumentTypeError(f"{text} is outside [{low:g}, {high:g}]")
-        return v
-    return parse
 
 
 def checked_workers(n: int, option: str = "--workers") -> int:
