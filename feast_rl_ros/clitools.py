@@ -137,8 +137,10 @@ def prepare_out(out: Path, resume: bool = False, force: bool = False,
                 marker: str = "episodes.csv") -> None:
     """Check ``out`` before any work: a folder that can be written, and no finished run in it
     unless ``resume`` (continue it) or ``force`` (replace it)."""
-    if out.exists() and not out.is_dir():
-        raise PresetError(f"--out {out}: is a file, not a folder")
+    if os.path.lexists(out) and not out.is_dir():
+        from .files import describe
+
+        raise PresetError(f"--out {out}: {describe(out)}, not a folder")
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / f".write-test-{os.getpid()}"

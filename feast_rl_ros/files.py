@@ -29,7 +29,7 @@ def kind_of(mode: int) -> str:
     return "a regular file" if stat.S_ISREG(mode) else "not a regular file"
 
 
-def _problem(path: Path, exc: OSError) -> str:
+def _problem(exc: OSError) -> str:
     if exc.errno == errno.ENOENT:
         return "does not exist"
     if exc.errno == errno.ELOOP:
@@ -37,6 +37,16 @@ def _problem(path: Path, exc: OSError) -> str:
     if exc.errno == errno.ENOTDIR:
         return "does not exist (a part of the path is a file, not a folder)"
     return f"cannot be read ({exc.strerror or exc})"
+
+
+def describe(path: str | os.PathLike) -> str:
+    """What is at ``path``, in words: ``is a file``, ``is a FIFO (named pipe)``, ``does not
+    exist``, ``is a symlink loop ...``."""
+    try:
+        st = os.stat(path)
+    except OSError as exc:
+        return _problem(exc)
+    return "is a file" if stat.S_ISREG(st.st_mode) else f"is {kind_of(st.st_mode)}"
 
 
 def check_regular(path: str | os.PathLike, error: type[Exception] = ValueError,
@@ -47,7 +57,7 @@ def check_regular(path: str | os.PathLike, error: type[Exception] = ValueError,
     try:
         st = os.stat(p)
     except OSError as exc:
-        raise error(f"{p}: {_problem(p, exc)}; expected a {what}") from None
+        raise error(f"{p}: {_problem(exc)}; expected a {what}") from None
     if not stat.S_ISREG(st.st_mode):
         raise error(f"{p}: is {kind_of(st.st_mode)}, not a regular file; expected a {what}")
     return st
@@ -65,7 +75,7 @@ def open_regular(path: str | os.PathLike, limit: int, error: type[Exception] = V
     try:
         fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except OSError as exc:
-        raise error(f"{p}: {_problem(p, exc)}; expected a {what}") from None
+        raise error(f"{p}: {_problem(exc)}; expected a {what}") from None
     fh = os.fdopen(fd, "rb")
     st = os.fstat(fd)
     if not stat.S_ISREG(st.st_mode) or st.st_size > limit:  # replaced after the look
