@@ -44,8 +44,15 @@ class ActorCriticConfig:
     epsilon_min: float = param(0.01, "final exploration probability (eq. 7)", low=0.0, high=1.0)
     epsilon_decay_episodes: float = param(500.0, "episodes over which epsilon falls from 1 to"
                                           " epsilon_min", low=0.0, high=1e9)
-    epsilon_decay_mode: str = param("linear", "shape of the epsilon decay",
-                                    choices=("linear", "exponential"))
+    epsilon_decay_mode: str = param("linear", "shape of the epsilon decay (as decay_mode)",
+                                    choices=("linear", "exponential", "step"))
+    epsilon_decay_unit: str = param("episode", "the clock of the epsilon decay: finished episodes, or"
+                                    " learned steps (epsilon_decay_episodes then counts steps)",
+                                    choices=("episode", "step"))
+    epsilon_restart: str = param("run", "'run': one epsilon schedule over the whole run; 'episode':"
+                                 " epsilon is 1 at every episode's first step and decays over that"
+                                 " episode's steps (epsilon_decay_episodes counts steps; the unit is"
+                                 " then not used)", choices=("run", "episode"))
     init_value: float = param(0.0, "initial critic weights w_v", low=-1e6, high=1e6, live=False)
     seed: int = param(0, "seed of the exploration noise", low=0, high=2**31 - 1, live=False)
 

@@ -19,6 +19,7 @@ from ._jit import kernel
 from .actor_critic import ActorCriticConfig, ActorCriticState, ac_step
 from .clustering import ClusteringConfig, LayerState, layer_step, multi_hot
 from .modulation import td_modulate
+from .schedules import ETA, ETA_TD, ETA_TH, THETA_OPEN, advance_clocks, fill_epsilon, fill_rates
 from .stages import ActorCriticStage, ClusteringStage, StateError
 
 __all__ = ["ActorCriticStage", "Agent", "Arena", "ClusteringStage", "StateError", "fused_step"]
@@ -70,6 +71,9 @@ class IntField(IntEnum):
     live = 11
     n_live = 12
     slot = 13
+    steps_c = 14
+    steps_a = 15
+    episode_steps_a = 16
 
 
 class BoolField(IntEnum):
@@ -161,6 +165,9 @@ def fused_step(obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray, trun
         _f1(ib, il, N.n_actions)
     action, winner = _f2(ib, il, N.action), _f1(ib, il, N.winner)
     live, n_live, slot = _f2(ib, il, N.live), _f1(ib, il, N.n_live), _f2(ib, il, N.slot)
+    episode_c, steps_c = _f1(ib, il, N.episode_c), _f1(ib, il, N.steps_c)
+    episode_a, steps_a = _f1(ib, il, N.episode_a), _f1(ib, il, N.steps_a)
+    episode_steps_a = _f1(ib, il, N.episode_steps_a)
     el0, el1, has_prev = _f2(bb, bl, B.eligible0), _f2(bb, bl, B.eligible1), _f1(bb, bl, B.has_prev)
     active, ended = _f1(bb, bl, B.active), _f1(bb, bl, B.ended)
     h = hp[0]
@@ -174,6 +181,11 @@ def fused_step(obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray, trun
             for k in range(dim):
                 if not np.isfinite(obs[b, k]):
                     return 1
+    if update and h["decay_per_step"]:  # schedules on the step clock (decay_unit: step)
+        fill_rates(rates, episode_c, steps_c, hp, active)
+    if update and (h["epsilon_per_step"] or h["epsilon_restart"]):
+        fill_epsilon(eps, episode_a, steps_a, episode_steps_a, hp, active)
+    eta, eta_th, theta_open = rates[ETA], rates[ETA_TH], rates[THETA_OPEN]
     d0 = x0.shape[2]
     for b in range(n_batch):
         for k in range(dim):
@@ -183,12 +195,12 @@ def fused_step(obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray, trun
                 if clip:
                     z = min(max(z, 0.0), 1.0)
             x0[b, k // d0, k % d0] = z
-    layer_step(w0, th0, tr0, xt0, wins0, win0, el0, trp0, xtp0, x0, rates[0], rates[1], rates[2],
-               hp, active)
+    layer_step(w0, th0, tr0, xt0, wins0, win0, el0, trp0, xtp0, x0, eta, eta_th, theta_open, hp,
+               active)
     if two_layers:
         multi_hot(win0, n0, x1)
-        layer_step(w1, th1, tr1, xt1, wins1, win1, el1, trp1, xtp1, x1, rates[0], rates[1],
-                   rates[2], hp, active)
+        layer_step(w1, th1, tr1, xt1, wins1, win1, el1, trp1, xtp1, x1, eta, eta_th, theta_open,
+                   hp, active)
         for b in range(n_batch):
             winner[b] = win1[b, 0]
     else:
@@ -200,9 +212,14 @@ def fused_step(obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray, trun
             terminated, ended, hp, eps, n_actions, u, active, delta, action)
     if h["td_on"] and update:
         if not two_layers or not h["td_last_only"]:
-            td_modulate(w0, th0, tr0, xt0, trp0, xtp0, x0, delta, rates[3], hp, active)
+            td_modulate(w0, th0, tr0, xt0, trp0, xtp0, x0, delta, rates[ETA_TD], hp, active)
         if two_layers:
-            td_modulate(w1, th1, tr1, xt1, trp1, xtp1, x1, delta, rates[3], hp, active)
+            td_modulate(w1, th1, tr1, xt1, trp1, xtp1, x1, delta, rates[ETA_TD], hp, active)
+    if update:  # the clocks of the schedules (the episode counts advance in Agent.step)
+        for b in range(n_batch):
+            if active[b]:
+                steps_c[b] += 1
+        advance_clocks(steps_a, episode_steps_a, ended, active)
     n_ended = 0
     for b in range(n_batch):
         if ended[b] and active[b] and update:
@@ -267,7 +284,8 @@ class Agent:
         ints = {"prev_j": s.prev_j, "prev_a": s.prev_a, "n_actions": acs.n_actions,
                 "action": np.zeros((B, acs.n_actions.size), np.int64),
                 "winner": np.zeros(B, np.int64), "episode_c": cs.episode, "episode_a": acs.episode,
-                "live": s.live, "n_live": s.n_live, "slot": s.slot}
+                "live": s.live, "n_live": s.n_live, "slot": s.slot, "steps_c": cs.steps,
+                "steps_a": acs.steps, "episode_steps_a": acs.episode_steps}
         bools = {"has_prev": s.has_prev, "active": np.ones(B, np.bool_),
                  "ended": np.zeros(B, np.bool_)}
         for i, layer in enumerate(layers):
@@ -287,12 +305,13 @@ class Agent:
         if two:
             cs.inputs[1] = f["x1"]
         cs.inputs[0] = f["x0"]
-        cs.rates, cs.episode = f["rates"], i["episode_c"]
+        cs.rates, cs.episode, cs.steps = f["rates"], i["episode_c"], i["steps_c"]
         if cs._low is not None:
             cs._low, cs._high = f["low"], f["high"]
         acs.state = ActorCriticState(f["w_v"], f["c_c"], f["w_a"], f["c_a"], i["prev_j"],
                                      i["prev_a"], b["has_prev"], i["live"], i["n_live"], i["slot"])
         acs.eps, acs.episode, acs.n_actions = f["eps"], i["episode_a"], i["n_actions"]
+        acs.steps, acs.episode_steps = i["steps_a"], i["episode_steps_a"]
         self._active, self._paused = b["active"], False
         self._out = (i["action"], f["delta"], i["winner"])
 

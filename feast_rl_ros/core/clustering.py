@@ -17,7 +17,8 @@ For every group, at every step (eqs. 1-6):
 * the eligible neuron of least ``v`` wins (eq. 2) and adapts:
   ``theta_i += eta_th * (v_i - theta_i)`` (eqs. 3, 5), ``w_i += eta * (x - w_i)`` (eqs. 4, 6);
 * if no neuron is eligible, the overall nearest neuron spikes without adapting, and every
-  threshold of the group grows by ``theta_open``.
+  threshold of the group (or, with ``theta_open_scope: layer``, of the layer) grows by
+  ``theta_open``.
 
 The neuron traces used by the TD modulation (eqs. 13-14, :mod:`feast_rl_ros.core.modulation`)
 are decayed and set here, because "eligible" is decided here.
@@ -61,13 +62,23 @@ class ClusteringConfig:
     theta_open_decay_factor: float = param(1.0, "theta_open decay factor (Table 3)", low=0.0, high=1.0)
     theta_open_decay_episodes: float = param(100.0, "theta_open decay time in episodes (Table 3)",
                                              low=0.0, high=1e9)
-    decay_mode: str = param("linear", "how eta and theta_open move between their start and decayed"
-                            " values", choices=("linear", "exponential"))
+    decay_mode: str = param("linear", "how eta, theta_open and eta_td move from their start to their"
+                            " decayed value: a straight line, geometrically, or in one step at the"
+                            " decay time (core/schedules.py)",
+                            choices=("linear", "exponential", "step"))
+    decay_unit: str = param("episode", "the clock of those decays: finished episodes (Table 3's '# of"
+                            " episodes'), or learned steps (the decay times then count steps)",
+                            choices=("episode", "step"))
     eta_td: float = param(1e-2, "TD-modulation rate eta_td (eqs. 13-14); 0 disables TD modulation",
                           low=0.0, high=100.0)
     eta_td_decay_factor: float = param(1.0, "eta_td reaches eta_td * factor after eta_td_decay_episodes"
                                        " (not in Table 3; 1 = constant, the text)", low=0.0, high=1.0)
     eta_td_decay_episodes: float = param(100.0, "eta_td decay time in episodes", low=0.0, high=1e9)
+    theta_open_scope: str = param("group", "when no neuron of a WTA group is eligible, the thresholds"
+                                  " of that group open (the eq. 2 text: 'all neurons within the"
+                                  " group'), or of every neuron of the layer, once per step (the"
+                                  " Fig. 4 text: 'all neurons in the layer')",
+                                  choices=("group", "layer"))
     tau_i: float = param(10.0, "neuron trace time constant tau_i (eqs. 13-14; not given in Table 3)",
                          low=1.0, high=1e9)
     winner_rule: str = param("eligible", "eq. 2: the nearest *eligible* neuron spikes (the text), or the"
@@ -90,8 +101,12 @@ class ClusteringConfig:
     td_trace_floor: float = param(1e-6, "neuron traces below this are not modulated (eqs. 13-14):"
                                   " 1e-6 keeps each spike modulated for ~130 steps at tau_i = 10,"
                                   " 0.5 for ~7", low=0.0, high=1.0)
-    theta_init: float = param(0.0, "initial thresholds are drawn uniformly from [0, theta_init]",
-                              low=0.0, high=1e6, live=False)
+    theta_init: float = param(0.0, "initial thresholds are drawn uniformly from [0, theta_init] (0: all"
+                              " thresholds start at 0)", low=0.0, high=1e6, live=False)
+    theta_init_mode: str = param("absolute", "theta_init as a distance ('absolute'), or as a share of"
+                                 " the layer's input diameter ('diameter': sqrt(d) for scaled inputs"
+                                 " in [0, 1]^d, sqrt(2 G) for the multi-hot code of G groups)",
+                                 choices=("absolute", "diameter"), live=False)
     w_init: str = param("uniform", "initial weights: uniform in [0, 1] of the scaled input, or all at"
                         " its centre 0.5", choices=("uniform", "center"), live=False)
     hidden_w_init: float = param(-1.0, "hidden-layer initial weights are uniform in [0, hidden_w_init];"
@@ -177,14 +192,17 @@ def layer_step(w: np.ndarray, theta: np.ndarray, trace: np.ndarray, x_trace: np.
 
     ``nearest_wins`` selects the reading of eq. 2 in which the overall nearest neuron always
     spikes and adapts only if it is itself eligible (otherwise the group's thresholds open),
-    instead of the nearest among the eligible neurons.  With ``update`` false (learning off) only
-    ``winner`` and ``eligible`` are written.
+    instead of the nearest among the eligible neurons.  ``open_layer``: a group without an
+    eligible neuron opens the thresholds of every neuron of the layer instead of its own group's,
+    once per step however many groups had none, after every group has chosen its winner.  With
+    ``update`` false (learning off) only ``winner`` and ``eligible`` are written.
     """
     h = hp[0]
     update = h["update"]
     learn = h["learn"] and update
     trace_all_eligible = h["trace_on_eligible"]
     nearest_wins = h["nearest_wins"]
+    open_layer = h["open_layer"]
     snapshot = h["td_before"] and h["td_on"] and update
     snapshot_x = snapshot and h["td_stored"]
     n_batch, n_groups, n_neurons, dim = w.shape
@@ -192,6 +210,7 @@ def layer_step(w: np.ndarray, theta: np.ndarray, trace: np.ndarray, x_trace: np.
     for b in range(n_batch):
         if not active[b]:
             continue
+        closed = False  # some group had no eligible neuron (read with open_layer)
         for g in range(n_groups):
             best_all = 0
             v_all = np.inf
@@ -239,10 +258,17 @@ def layer_step(w: np.ndarray, theta: np.ndarray, trace: np.ndarray, x_trace: np.
                 winner[b, g] = best_all
                 eligible[b, g] = False
                 if learn:
-                    for i in range(n_neurons):
-                        theta[b, g, i] += theta_open[b]
+                    if open_layer:
+                        closed = True
+                    else:
+                        for i in range(n_neurons):
+                            theta[b, g, i] += theta_open[b]
             if update:
                 wins[b, g, winner[b, g]] += 1
+        if closed:  # open_layer: every threshold of the layer, once
+            for g in range(n_groups):
+                for i in range(n_neurons):
+                    theta[b, g, i] += theta_open[b]
 
 
 def probe_winners(w: np.ndarray, theta: np.ndarray, x: np.ndarray, nearest_wins: bool

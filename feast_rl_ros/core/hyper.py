@@ -10,7 +10,9 @@ and the stage-by-stage paths cannot drift apart.  Adding a reading of the paper 
 field, a field here and its line in ``fill_*``, and the kernel line that reads it.
 
 Per-agent scheduled values (eta, eta_th, theta_open, eta_td, epsilon) are not here: they change
-per episode and per agent and live in the stages' ``rates`` and ``eps`` arrays.
+with each agent's clock and live in the stages' ``rates`` (rows ``schedules.ETA`` ...) and ``eps``
+arrays; the record holds the schedules' start values, factors, decay times, forms and clocks
+(:mod:`feast_rl_ros.core.schedules`).
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+
+from .schedules import mode_code
 
 HYPER = np.dtype([
     # -- clustering layers (eqs. 1-6)
@@ -28,6 +32,20 @@ HYPER = np.dtype([
     ("trace_on_eligible", np.bool_),   # every eligible neuron gets its trace set, not just the winner
     ("nearest_wins", np.bool_),        # eq. 2 as a minimum over all neurons
     ("learn", np.bool_),               # unsupervised plasticity (eqs. 3-6); false: static clusters
+    ("open_layer", np.bool_),          # no neuron eligible: open every threshold of the layer
+    # -- their schedules (Table 3): start value, decay factor, decay time
+    ("eta", np.float64),
+    ("eta_th", np.float64),            # decays with eta's factor and time
+    ("eta_factor", np.float64),
+    ("eta_time", np.float64),
+    ("theta_open", np.float64),
+    ("theta_open_factor", np.float64),
+    ("theta_open_time", np.float64),
+    ("eta_td", np.float64),
+    ("eta_td_factor", np.float64),
+    ("eta_td_time", np.float64),
+    ("decay_mode", np.int64),          # schedules.LINEAR, EXPONENTIAL or STEP
+    ("decay_per_step", np.bool_),      # the clock counts learned steps, not finished episodes
     # -- TD modulation (eqs. 13-14)
     ("td_on", np.bool_),               # eta_td > 0 and learn
     ("td_stored", np.bool_),           # x of eqs. 13-14: the input that set the trace (else latest)
@@ -42,6 +60,11 @@ HYPER = np.dtype([
     ("inv_tau_c", np.float64),         # 1 / tau_c (eq. 8)
     ("inv_tau_a", np.float64),         # 1 / tau_a (eq. 9)
     ("trace_gamma", np.bool_),         # gamma also enters the trace decay (the TAC text)
+    ("epsilon_min", np.float64),       # eq. 7: epsilon from 1 to epsilon_min over epsilon_time
+    ("epsilon_time", np.float64),
+    ("epsilon_mode", np.int64),        # schedules.LINEAR, EXPONENTIAL or STEP
+    ("epsilon_per_step", np.bool_),    # the clock counts learned steps, not finished episodes
+    ("epsilon_restart", np.bool_),     # 1 again at every episode start, decaying over its steps
     # -- both
     ("update", np.bool_),              # learning on; false: greedy actions, no state changes
 ])
@@ -72,6 +95,19 @@ def fill_clustering(rec: np.ndarray, cfg: Any, n_layers: int, n0: int) -> None:
     r["td_last_only"] = cfg.td_layers == "last"
     r["td_before"] = cfg.td_timing == "before"
     r["td_floor"] = cfg.td_trace_floor
+    r["open_layer"] = cfg.theta_open_scope == "layer"
+    r["eta"] = cfg.eta
+    r["eta_th"] = cfg.eta_th_value()
+    r["eta_factor"] = cfg.eta_decay_factor
+    r["eta_time"] = cfg.eta_decay_episodes
+    r["theta_open"] = cfg.theta_open
+    r["theta_open_factor"] = cfg.theta_open_decay_factor
+    r["theta_open_time"] = cfg.theta_open_decay_episodes
+    r["eta_td"] = cfg.eta_td
+    r["eta_td_factor"] = cfg.eta_td_decay_factor
+    r["eta_td_time"] = cfg.eta_td_decay_episodes
+    r["decay_mode"] = mode_code(cfg.decay_mode)
+    r["decay_per_step"] = cfg.decay_unit == "step"
 
 
 def fill_actor_critic(rec: np.ndarray, cfg: Any) -> None:
@@ -84,3 +120,8 @@ def fill_actor_critic(rec: np.ndarray, cfg: Any) -> None:
     r["inv_tau_c"] = 1.0 / cfg.tau_c
     r["inv_tau_a"] = 1.0 / cfg.tau_a
     r["trace_gamma"] = cfg.trace_gamma
+    r["epsilon_min"] = cfg.epsilon_min
+    r["epsilon_time"] = cfg.epsilon_decay_episodes
+    r["epsilon_mode"] = mode_code(cfg.epsilon_decay_mode)
+    r["epsilon_per_step"] = cfg.epsilon_decay_unit == "step"
+    r["epsilon_restart"] = cfg.epsilon_restart == "episode"

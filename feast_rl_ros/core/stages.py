@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from . import hyper, schedules
+from . import hyper
 from .actor_critic import LIVE_CAP, ActorCriticConfig, ActorCriticState, ac_step, init_actor_critic
 from .clustering import (
     ClusteringConfig,
@@ -33,6 +33,7 @@ from .clustering import (
 )
 from .modulation import td_modulate
 from .params import ParamError, ParamInfo, param_fields
+from .schedules import ETA, ETA_TD, ETA_TH, THETA_OPEN, advance_clocks, fill_epsilon, fill_rates
 from .state_checks import check_actor_critic_state, check_clustering_state, check_shapes
 
 CLUSTERING_STREAM = 1
@@ -128,8 +129,10 @@ class ClusteringStage(_Stage):
             for i in range(len(self.shapes))
         ]
         self.episode = np.zeros(batch, dtype=np.int64)
+        self.steps = np.zeros(batch, dtype=np.int64)  # learned steps: the clock of decay_unit: step
+        self._all = np.ones(batch, dtype=np.bool_)
         self.inputs = [np.zeros((batch, g, d)) for g, _, d in self.shapes]
-        self.rates = np.zeros((4, batch))  # eta, eta_th, theta_open, eta_td of each agent (in place)
+        self.rates = np.zeros((4, batch))  # rows schedules.ETA ... of each agent (in place)
         self.hp = hyper.new_record()
         self.cfg = cfg
 
@@ -152,9 +155,20 @@ class ClusteringStage(_Stage):
             else:
                 w_high = self.cfg.hidden_w_init if self.cfg.hidden_w_init >= 0 else \
                     1.0 / self.shapes[i - 1][1]
-            out.append(init_layer(rng, 1, g, n, d, w_high, self.cfg.theta_init,
+            out.append(init_layer(rng, 1, g, n, d, w_high, self.theta_high(i),
                                   center=self.cfg.w_init == "center" and i == 0))
         return out
+
+    def theta_high(self, layer: int) -> float:
+        """Initial thresholds of ``layer`` are uniform in [0, this]: ``theta_init``, times the
+        largest distance between two of the layer's inputs with ``theta_init_mode: diameter``
+        (sqrt(d) in [0, 1]^d; sqrt(2 G) between two multi-hot codes of G groups)."""
+        c = self.cfg
+        if c.theta_init_mode == "absolute":
+            return c.theta_init
+        diameter = np.sqrt(self.shapes[0][2]) if layer == 0 else \
+            np.sqrt(2.0 * self.shapes[layer - 1][0])
+        return float(c.theta_init * diameter)
 
     @property
     def n_hidden(self) -> int:
@@ -162,17 +176,9 @@ class ClusteringStage(_Stage):
         return self.shapes[-1][1]
 
     def _update_rates(self) -> None:
-        """Scheduled eta, eta_th, theta_open and eta_td of every agent for its episode count
-        (Table 3)."""
-        c = self.cfg
-        self.rates[0] = schedules.decayed(c.eta, c.eta_decay_factor, c.eta_decay_episodes,
-                                          self.episode, c.decay_mode)
-        self.rates[1] = schedules.decayed(c.eta_th_value(), c.eta_decay_factor,
-                                          c.eta_decay_episodes, self.episode, c.decay_mode)
-        self.rates[2] = schedules.decayed(c.theta_open, c.theta_open_decay_factor,
-                                          c.theta_open_decay_episodes, self.episode, c.decay_mode)
-        self.rates[3] = schedules.decayed(c.eta_td, c.eta_td_decay_factor, c.eta_td_decay_episodes,
-                                          self.episode, c.decay_mode)
+        """Scheduled eta, eta_th, theta_open and eta_td of every agent at its clock (Table 3,
+        :mod:`~feast_rl_ros.core.schedules`)."""
+        fill_rates(self.rates, self.episode, self.steps, self.hp, self._all)
 
     def scale(self, obs: np.ndarray) -> np.ndarray:
         """Observations (B, D) to the layer's [0, 1] input space."""
@@ -193,7 +199,10 @@ class ClusteringStage(_Stage):
         return self._guarded(lambda: self._step(obs, active), "this observation")
 
     def _step(self, obs: np.ndarray, active: np.ndarray) -> np.ndarray:
-        eta, eta_th, theta_open, _ = self.rates
+        learning = self.learning
+        if learning and self.hp[0]["decay_per_step"]:
+            fill_rates(self.rates, self.episode, self.steps, self.hp, active)
+        eta, eta_th, theta_open = self.rates[ETA], self.rates[ETA_TH], self.rates[THETA_OPEN]
         x = self.scale(obs)
         g0, _, d0 = self.shapes[0]
         self.inputs[0][...] = x.reshape(self.batch, g0, d0)
@@ -203,6 +212,8 @@ class ClusteringStage(_Stage):
             layer_step(layer.w, layer.theta, layer.trace, layer.x_trace, layer.wins, layer.winner,
                        layer.eligible, layer.trace_prev, layer.x_trace_prev, self.inputs[i], eta,
                        eta_th, theta_open, self.hp, active)
+        if learning:
+            self.steps[active] += 1
         return self.layers[-1].winner[:, 0].copy()
 
     def first_layer_winners(self) -> np.ndarray:
@@ -244,7 +255,7 @@ class ClusteringStage(_Stage):
         first = len(self.layers) - 1 if self.hp[0]["td_last_only"] else 0
         for layer, x in list(zip(self.layers, self.inputs, strict=True))[first:]:
             td_modulate(layer.w, layer.theta, layer.trace, layer.x_trace, layer.trace_prev,
-                        layer.x_trace_prev, x, delta, self.rates[3], self.hp, active)
+                        layer.x_trace_prev, x, delta, self.rates[ETA_TD], self.hp, active)
 
     def end_episode(self, ended: np.ndarray) -> None:
         """Agents with ``ended[b]`` finished an episode: clear neuron traces, advance schedules
@@ -284,7 +295,7 @@ class ClusteringStage(_Stage):
 
     # -- checkpointing -------------------------------------------------------------------------
     def state_arrays(self) -> dict[str, np.ndarray]:
-        out: dict[str, np.ndarray] = {"episode": self.episode}
+        out: dict[str, np.ndarray] = {"episode": self.episode, "steps": self.steps}
         for i, layer in enumerate(self.layers):
             for name, arr in layer._asdict().items():
                 out[f"layer{i}.{name}"] = arr
@@ -297,6 +308,8 @@ class ClusteringStage(_Stage):
         """Copy a checkpoint's arrays into the state (in place) after checking every shape, type,
         finiteness and index range (``ValueError`` naming the array; the state is untouched)."""
         arrays = dict(arrays)
+        if "steps" not in arrays and "episode" in arrays:  # written before the step clock existed
+            arrays["steps"] = np.zeros_like(self.steps)
         for i in range(len(self.layers)):  # written before the snapshot arrays existed
             for new, old in (("trace_prev", "trace"), ("x_trace_prev", "x_trace")):
                 if f"layer{i}.{new}" not in arrays and f"layer{i}.{old}" in arrays:
@@ -325,6 +338,9 @@ class ActorCriticStage(_Stage):
         self.state: ActorCriticState = init_actor_critic(batch, n_hidden, self.n_actions,
                                                          cfg.init_value)
         self.episode = np.zeros(batch, dtype=np.int64)
+        self.steps = np.zeros(batch, dtype=np.int64)  # learned steps (epsilon_decay_unit: step)
+        self.episode_steps = np.zeros(batch, dtype=np.int64)  # steps of this episode (restart)
+        self._all = np.ones(batch, dtype=np.bool_)
         self._rngs = [_rng(cfg.seed + b, ACTOR_CRITIC_STREAM) for b in range(batch)]
         self._noise = np.zeros((batch, NOISE_BLOCK, self.n_actions.size, 2))
         self._noise_pos = np.full(batch, NOISE_BLOCK, dtype=np.int64)  # next unused draw per agent
@@ -347,10 +363,9 @@ class ActorCriticStage(_Stage):
         self._update_epsilon()
 
     def _update_epsilon(self) -> None:
-        """Exploration probability of every agent for its episode count (eq. 7)."""
-        c = self.cfg
-        self.eps[:] = schedules.epsilon(c.epsilon_min, c.epsilon_decay_episodes, self.episode,
-                                        c.epsilon_decay_mode)
+        """Exploration probability of every agent at its clock (eq. 7,
+        :mod:`~feast_rl_ros.core.schedules`)."""
+        fill_epsilon(self.eps, self.episode, self.steps, self.episode_steps, self.hp, self._all)
 
     def _draw(self, active: np.ndarray | None = None) -> np.ndarray:
         """(B, K, 2) uniform draws: agent ``b`` reads its own generator's stream in blocks, one
@@ -402,15 +417,20 @@ class ActorCriticStage(_Stage):
             active = np.ones(self.batch, dtype=np.bool_)
         self._guarded(lambda: self._step(winner, reward, terminated, ended, active),
                       "this reward")
-        done = ended & active
-        if done.any() and self.learning:
-            self.episode[done] += 1
-            self._update_epsilon()
+        if self.learning:
+            advance_clocks(self.steps, self.episode_steps, ended, active)
+            done = ended & active
+            if done.any():
+                self.episode[done] += 1
+                self._update_epsilon()
         return self._delta.copy(), self._action.copy()
 
     def _step(self, winner: np.ndarray, reward: np.ndarray, terminated: np.ndarray,
               ended: np.ndarray, active: np.ndarray) -> None:
         s = self.state
+        h = self.hp[0]
+        if h["update"] and (h["epsilon_per_step"] or h["epsilon_restart"]):
+            fill_epsilon(self.eps, self.episode, self.steps, self.episode_steps, self.hp, active)
         u = self._draw(None if active.all() else active)
         ac_step(s.w_v, s.c_c, s.w_a, s.c_a, s.prev_j, s.prev_a, s.has_prev, s.live, s.n_live, s.slot,
                 winner, reward, terminated, ended, self.hp, self.eps, self.n_actions, u, active,
@@ -444,6 +464,7 @@ class ActorCriticStage(_Stage):
         s.slot[:] = -1
         s.n_live[:] = 0
         self.episode += n
+        self.episode_steps[:] = 0
         self._update_epsilon()
 
     def drop_open_episode(self, which: np.ndarray) -> None:
@@ -457,6 +478,7 @@ class ActorCriticStage(_Stage):
                 s.slot[b, h] = -1
             s.n_live[b] = 0
             s.has_prev[b] = False
+            self.episode_steps[b] = 0
 
     def warm_up(self) -> None:
         """Load the compiled kernels by one step of a throwaway copy (see ClusteringStage)."""
@@ -475,6 +497,8 @@ class ActorCriticStage(_Stage):
     def state_arrays(self) -> dict[str, np.ndarray]:
         out = {f"ac.{k}": v for k, v in self.state._asdict().items()}
         out["ac.episode"] = self.episode
+        out["ac.steps"] = self.steps
+        out["ac.episode_steps"] = self.episode_steps
         if self._aligned:
             self._noise_pos[:] = self._pos
         out["ac.noise"] = self._noise
@@ -488,6 +512,10 @@ class ActorCriticStage(_Stage):
         """Copy a checkpoint's arrays and RNG states in (in place) after checking every shape,
         type, finiteness and index range (``ValueError`` naming the array; state untouched)."""
         targets = self.state_arrays()
+        arrays = dict(arrays)
+        for key in ("ac.steps", "ac.episode_steps"):  # written before the step clocks existed
+            if key not in arrays and "ac.episode" in arrays:
+                arrays[key] = np.zeros_like(targets[key])
         check_shapes(targets, arrays)
         check_actor_critic_state(arrays, self.n_hidden, self.n_actions, NOISE_BLOCK,
                                  min(self.n_hidden, LIVE_CAP))

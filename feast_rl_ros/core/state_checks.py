@@ -41,6 +41,7 @@ def _within(arrays: dict[str, np.ndarray], key: str, low: float, high: float) ->
 def check_clustering_state(arrays: dict[str, np.ndarray], shapes: list[tuple[int, int, int]]) -> None:
     """Weights, thresholds and inputs finite, traces in [0, 1], winners inside their group."""
     _within(arrays, "episode", 0, 2**62)
+    _within(arrays, "steps", 0, 2**62)
     for i, (_, n, _) in enumerate(shapes):
         for name in ("w", "theta", "x_trace", "x_trace_prev"):
             _finite(arrays, f"layer{i}.{name}")
@@ -61,7 +62,8 @@ def check_actor_critic_state(arrays: dict[str, np.ndarray], n_hidden: int, n_act
         _finite(arrays, name)
         _within(arrays, name, 0.0, 1.0)
     _within(arrays, "ac.noise", 0.0, 1.0)
-    _within(arrays, "ac.episode", 0, 2**62)
+    for name in ("ac.episode", "ac.steps", "ac.episode_steps"):
+        _within(arrays, name, 0, 2**62)
     _within(arrays, "ac.prev_j", 0, n_hidden - 1)
     _within(arrays, "ac.noise_pos", 0, noise_block)
     prev_a = arrays["ac.prev_a"]

@@ -17,6 +17,18 @@ def test_round_trip_gives_bit_identical_continuation(tmp_path, preset):
         np.testing.assert_array_equal(w1, w2)
 
 
+def _middle_of(path, member: str) -> int:
+    """The offset in ``path`` (an uncompressed .npz) of the middle byte of ``member``'s data."""
+    import struct
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        info = z.getinfo(member)
+    raw = path.read_bytes()
+    name_len, extra_len = struct.unpack("<HH", raw[info.header_offset + 26:info.header_offset + 30])
+    return info.header_offset + 30 + name_len + extra_len + info.file_size // 2
+
+
 def test_corrupted_file_is_detected_and_previous_kept(tmp_path):
     a = agent_for("cart_pole")
     path = tmp_path / "a.npz"
@@ -24,7 +36,7 @@ def test_corrupted_file_is_detected_and_previous_kept(tmp_path):
     drive(a, 50)
     ck.save_agent(path, a)  # the first file becomes a.prev.npz
     data = bytearray(path.read_bytes())
-    data[len(data) // 2] ^= 0xFF
+    data[_middle_of(path, "layer0.w.npy")] ^= 0xFF  # a weight's byte (a zip header's time is not checked)
     path.write_bytes(bytes(data))
     with pytest.raises(ck.CheckpointError):
         ck.load_arrays(path)
