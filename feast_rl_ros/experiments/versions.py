@@ -78,11 +78,26 @@ def settings_of(preset: Any, algo: str, seeds: list[int], episodes: int) -> dict
             "extra": {k: _plain(v) for k, v in sorted(preset.extra.items()) if k not in NODE_ONLY}}
 
 
+ADDED_LATER: dict[str, dict[str, Any]] = {
+    "clustering": {"theta_open_scope": "group", "theta_init_mode": "absolute",
+                   "decay_unit": "episode"},
+    "actor_critic": {"epsilon_decay_unit": "episode", "epsilon_restart": "run"},
+}
+"""Settings added after runs were stored, each with the value that does what the code did before
+it existed (shown number-neutral when it was added): at that value a setting is left out of the
+key, so the runs stored without it keep theirs; any other value makes a new key."""
+
+
 def settings_hash(settings: dict[str, Any]) -> str:
-    """16 hex digits of ``settings`` under the current rules (node-only sections left out, so a
-    run stored with them keeps its key)."""
+    """16 hex digits of ``settings`` under the current rules (node-only sections left out, and
+    :data:`ADDED_LATER` settings at their old behaviour, so a run stored with or without them
+    keeps its key)."""
     kept = {**settings, "extra": {k: v for k, v in (settings.get("extra") or {}).items()
                                   if k not in NODE_ONLY}}
+    for section, neutral in ADDED_LATER.items():
+        if isinstance(kept.get(section), dict):
+            kept[section] = {k: v for k, v in kept[section].items()
+                             if not (k in neutral and v == neutral[k])}
     return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()[:16]
 
 

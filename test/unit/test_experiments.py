@@ -178,3 +178,26 @@ def test_rekey_readings_moves_only_the_entries_of_that_version(tmp_path):
     got = json.loads(store.read_text())
     assert got == {"a@5x10": {"code_version": versions.code_version()},
                    "b@5x10": {"code_version": "other"}}
+
+
+def test_stored_runs_keep_their_settings_key_when_settings_are_added():
+    """A run stored before the ADDED_LATER settings existed has the key of the same preset now;
+    any of those settings at another value gives another key."""
+    import json
+    from pathlib import Path
+
+    from feast_rl_ros.config import load_preset
+    from feast_rl_ros.experiments import versions
+
+    meta = json.loads((Path(__file__).resolve().parents[2] / "results" / "runs" /
+                       "preset_acrobot_single_layer_10x1000.json").read_text())
+    stored = meta["settings"]
+    assert "theta_open_scope" not in stored["clustering"]  # stored before it existed
+    now = versions.settings_of(load_preset("acrobot_single_layer"), "proposed", stored["seeds"],
+                               stored["episodes"])
+    assert versions.settings_hash(now) == versions.settings_hash(stored) == meta["settings_hash"]
+    for section, neutral in versions.ADDED_LATER.items():
+        for key in neutral:
+            other = json.loads(json.dumps(now))
+            other[section][key] = "something else"
+            assert versions.settings_hash(other) != meta["settings_hash"], key
