@@ -269,7 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("experiment", help="run one of the paper's experiments (resumable)")
     e.add_argument("name", help="presets, curves, states, ablation_cart_pole, ablation_acrobot,"
-                   " td_modulation, td_readings, toy, compute, or all")
+                   " td_modulation, td_readings, readings_screen, toy, compute, or all")
     e.add_argument("--quick", action="store_true", help="few seeds and episodes (the test suite's)")
     e.add_argument("--workers", type=int, default=None, help="processes per run (default 2)")
     e.add_argument("--out", default="results")

@@ -2,7 +2,8 @@
 
 Built from the stored runs of ``feast-rl experiment curves`` and ``ablation_*``
 (``results/runs/*.csv``), on two blocks of seeds: the paper's protocol (seeds 0-29, on which some
-of our readings were chosen) and the held-out block (1000-1029, which no choice ever saw; see
+of our readings were chosen) and the held-out block (1000-1029, which no choice saw but the
+``td_readings`` adoption for ``cart_pole`` and ``acrobot_single_layer``; see
 :mod:`feast_rl_ros.experiments.seeds`).  For each paper table and figure: what we measured, on
 which seeds, and whether the difference is significant:
 
@@ -17,7 +18,11 @@ which seeds, and whether the difference is significant:
 * Figs. 11-13 (learning curves, no numbers in the paper): the claims of the text about them,
   tested on the per-run mean of the last 100 of 1000 episodes.
 
-Standard deviations are sample standard deviations (ddof = 1) everywhere.
+Standard deviations are sample standard deviations (ddof = 1) everywhere.  Beside our mean of the
+ablations: the std over seeds (of each run's average: what a t-test over 30 runs needs) and the
+curve std (of the seed-averaged latency curve over the last 1000 episodes: what the captions of
+Tables 5-6 name, "average and standard deviation of the latency curve");
+:func:`which_std` sets both against the paper's.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ import numpy as np
 
 from . import paper
 from .seeds import HELD_OUT
-from .stats import mean_std, run_means
+from .stats import curve_std, mean_std, run_means
 from .store import read_csv
 from .suite import HIGHER_IS_BETTER as HIGHER
 from .suite import block_label, block_tag
@@ -57,11 +62,14 @@ class Claim:
     outcomes: list[Outcome] = field(default_factory=list)
 
 
-def _means(runs: Path, tag: str, last: int) -> np.ndarray | None:
+def _matrix(runs: Path, tag: str) -> np.ndarray | None:
     path = runs / f"{tag}.csv"
-    if not path.exists():
-        return None
-    return run_means(read_csv(path).matrix(), last)
+    return read_csv(path).matrix() if path.exists() else None
+
+
+def _means(runs: Path, tag: str, last: int) -> np.ndarray | None:
+    m = _matrix(runs, tag)
+    return None if m is None else run_means(m, last)
 
 
 def _paper_stats(text: str) -> tuple[float, float]:
@@ -111,7 +119,9 @@ def ablation_claims(runs: Path) -> list[Claim]:
                 x = ours[(variant, b)]
                 if x is not None:
                     p, verdict = versus_paper(x, text, higher)
-                    c.outcomes.append(Outcome(block_label(b, x.size), mean_std(x, 0), p, verdict))
+                    m = _matrix(runs, block_tag(f"ablation_{env}_{variant}_30x2000", b))
+                    c.outcomes.append(Outcome(block_label(b, x.size), mean_std(x, 0)[:-1]
+                                              + f"; curve {curve_std(m, 1000):.0f})", p, verdict))
             if c.outcomes:
                 out.append(c)
         rm, rs = _paper_stats(table["proposed"])
@@ -202,6 +212,31 @@ def curve_claims(runs: Path) -> list[Claim]:
     return out
 
 
+def which_std(runs: Path) -> str:
+    """The paper's stds of Tables 5-6 beside the range of each of our two stds over the same
+    variants (the stored ablation runs of both blocks): which one they are like."""
+    paper_stds = [_paper_stats(t)[1] for table in (paper.TABLE_5, paper.TABLE_6)
+                  for t in table.values()]
+    seeds, curves = [], []
+    for env, table in (("cart_pole", paper.TABLE_5), ("acrobot", paper.TABLE_6)):
+        for variant in table:
+            for b in BLOCKS:
+                m = _matrix(runs, block_tag(f"ablation_{env}_{variant}_30x2000", b))
+                if m is not None:
+                    seeds.append(float(run_means(m, 1000).std(ddof=1)))
+                    curves.append(curve_std(m, 1000))
+    if not seeds:
+        return ""
+    return (f"Which std the paper prints: its Tables 5-6 give stds from {min(paper_stds):.0f} to"
+            f" {max(paper_stds):.0f}; over the same variants our std over seeds runs from"
+            f" {min(seeds):.0f} to {max(seeds):.0f} and our curve std from {min(curves):.0f} to"
+            f" {max(curves):.0f}.  A seed-averaged curve of 30 runs cannot vary as much as the"
+            " paper's largest stds, and its t-tests over 30 runs need one value per run, so we"
+            " read the paper's std as the std over seeds (the Welch tests against the paper use"
+            " it) although the captions name the latency curve.  The figures' shaded band is a"
+            " third one, the std over the runs at each episode, which our plots shade too.\n")
+
+
 def markdown(claims: list[Claim]) -> str:
     if not claims:
         return "_no stored runs yet: `feast-rl experiment curves` and `ablation_*`_\n"
@@ -219,7 +254,9 @@ def claims_text(results: Path) -> str:
     runs = results / "runs"
     claims = ablation_claims(runs) + curve_claims(runs)
     return ("## Beside the paper\n\nEach number and claim of the paper that our experiments"
-            " measure, on the paper's seeds and on the held-out block that no choice of ours ever"
-            " saw (see the module docstring of `feast_rl_ros/experiments/claims.py` for the tests);"
+            " measure, on the paper's seeds and on the held-out block, on which no choice of ours"
+            " was made but the td_readings adoption for cart_pole and acrobot_single_layer (see"
+            " \"Which seeds chose what\" and the module docstring of"
+            " `feast_rl_ros/experiments/claims.py` for the tests);"
             " significance at 95 %.  *No significant difference* means the runs cannot tell the"
-            " two apart, not that they match.\n\n" + markdown(claims))
+            " two apart, not that they match.\n\n" + markdown(claims) + "\n" + which_std(runs))

@@ -14,8 +14,11 @@ INTRO = """# Results
 Every table and figure below was produced by `feast-rl experiment NAME --out {results}` on this
 project's 2-core machine and assembled by `feast-rl report`; the paper's numbers stand beside ours
 where the paper gives them.  Every experiment runs on the paper's seeds and again on a held-out
-block of seeds (1000-1029) that no choice of ours ever saw: the held-out numbers are the
-headline ones (see "Which seeds chose what").  Missing sections have not been run yet.
+block of seeds (1000-1029) on which no tuning, reading or factorial chose, with one exception:
+the `td_readings` adoption of `td_timing: before` for `cart_pole` and `acrobot_single_layer`
+was decided there.  A new reporting block (2000-2029) that no choice has seen takes its place
+for the numbers decided after it (see "Which seeds chose what").  Missing sections have not been
+run yet.
 """
 
 
@@ -27,9 +30,11 @@ def seeds_text() -> str:
              "| --- | --- | --- |"]
     for name, (first, n, what) in BLOCKS.items():
         lines.append(f"| {name} | {first}-{first + n - 1} | {what} |")
-    return "\n".join(lines) + ("\n\nA choice is never made on the held-out block: `feast-rl tune`,"
-                               " `validate`, `readings` and `experiment td_readings` refuse its"
-                               " seeds.\n")
+    return "\n".join(lines) + ("\n\nNo choice is made on the held-out or the reporting block:"
+                               " `feast-rl tune`, `validate`, `readings`, `experiment td_readings`"
+                               " and `experiment readings_screen` refuse their seeds.  The"
+                               " held-out block took part in one adoption (its row says which),"
+                               " so it is spent for reporting that adoption.\n")
 
 
 def stale_text(results: Path) -> str:

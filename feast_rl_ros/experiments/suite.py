@@ -12,6 +12,8 @@ name               what (paper)
 ``states``         discrete states seen by the actor, proposed vs TAC (Table 4)
 ``ablation_cart_pole``  CartPole ablation, 30 runs, t-tests (Table 5, Fig. 11)
 ``ablation_acrobot``    Acrobot ablation, 30 runs, t-tests (Table 6, Fig. 12)
+``td_readings``    the readings of eqs. 13-14 against each other (``factorial.py``)
+``readings_screen``  the open points of eqs. 1-12 in one fractional factorial (``screen.py``)
 ``toy``            the 1-D clustering figures (Figs. 3-4) and the linear track (Fig. 7)
 ``compute``        wall time and floating-point operations per step, proposed vs PPO
 =================  ==========================================================================
@@ -32,8 +34,8 @@ from ..config import load_preset
 from . import paper
 from .plots import learning_curves
 from .runner import train
-from .seeds import HELD_OUT
-from .stats import compare, mean_std, run_means
+from .seeds import HELD_OUT, reporting_name
+from .stats import compare, mean_std, run_means, with_curve_stds
 from .store import RunResult, read_csv, write_csv
 from .versions import code_version, package_versions, settings_hash, settings_of
 
@@ -63,8 +65,9 @@ HIGHER_IS_BETTER = {"mountain_car": False, "cart_pole": True, "acrobot": False}
 
 
 def block_label(first: int, n: int) -> str:
-    """``seeds 0-29`` or ``held out 1000-1029``: a table's column head for a block of runs."""
-    return f"{'held out ' if first in HELD_OUT else 'seeds '}{first}-{first + n - 1}"
+    """``seeds 0-29``, ``held out 1000-1029`` or ``reporting 2000-2029``: a table's column head
+    for a block of runs."""
+    return f"{reporting_name(first) or 'seeds'} {first}-{first + n - 1}"
 
 
 def block_tag(tag: str, first: int) -> str:
@@ -251,6 +254,10 @@ ABLATIONS = {
         "no_unsupervised": ("acrobot", {"clustering": {"eta": 0.0, "eta_th": 0.0}}),
     },
 }
+CURVE_STD_DOC = ("Beside each mean: the std over seeds (of each run's average, what the t-tests"
+                 " use) and the curve std (of the seed-averaged latency curve over those"
+                 " episodes, what the captions of the paper's Tables 5-6 name); which of them"
+                 " the paper's stds are is discussed under \"Beside the paper\".")
 ABLATION_DOC = """Variants, as the paper describes them: *no_td* sets eta_td = 0 (eqs. 13-14 off);
 *no_unsupervised* sets eta = eta_th = 0 (eqs. 5-6 off; threshold opening and TD modulation stay);
 *static* freezes every weight and threshold at its random initial value (learn = false: the
@@ -277,9 +284,10 @@ def blocks_table(env: str, variants: dict[str, tuple[str, dict]], scale: Scale, 
     for b in scale.blocks:
         runs = ablation_runs(env, variants, scale, out, b)
         means = {k: run_means(r.matrix(), scale.ablation_last) for k, r in runs.items()}
-        per_block[block_label(b, scale.ablation_seeds)] = compare(
+        per_block[block_label(b, scale.ablation_seeds)] = with_curve_stds(compare(
             means[reference], {k: v for k, v in means.items() if k != reference},
-            reference_name=reference)
+            reference_name=reference), {k: r.matrix() for k, r in runs.items()},
+            scale.ablation_last)
         if b == scale.blocks[0] and paper_numbers is not None:
             learning_curves({k: r.matrix() for k, r in runs.items()}, out / f"ablation_{env}.png",
                             f"{ENVS[env]}: ablation", HIGHER_IS_BETTER[env], window=50)
@@ -290,7 +298,8 @@ def exp_ablation(env: str, out: Path, scale: Scale) -> str:
     table = paper.TABLE_5 if env == "cart_pole" else paper.TABLE_6
     return (f"Average latency over the last {scale.ablation_last} of {scale.ablation_episodes}"
             f" episodes, {scale.ablation_seeds} runs each; Student's unpaired t-test against"
-            " *proposed* at 95 %, on the paper's seeds and on the held-out block.\n\n"
+            " *proposed* at 95 %, on the paper's seeds and on the held-out block.  " + CURVE_STD_DOC
+            + "\n\n"
             + blocks_table(env, ABLATIONS[env], scale, out, "proposed", table) + "\n"
             + ABLATION_DOC + f"\n\n![ablation](ablation_{env}.png)\n")
 
@@ -426,6 +435,12 @@ def _td_readings(out: Path, scale: Scale) -> str:
     return exp_td_readings(out, scale)
 
 
+def _readings_screen(out: Path, scale: Scale) -> str:
+    from .screen import exp_readings_screen  # it builds on this module
+
+    return exp_readings_screen(out, scale)
+
+
 EXPERIMENTS: dict[str, Callable[[Path, Scale], str]] = {
     "presets": exp_presets,
     "curves": exp_curves,
@@ -434,6 +449,7 @@ EXPERIMENTS: dict[str, Callable[[Path, Scale], str]] = {
     "ablation_acrobot": lambda out, s: exp_ablation("acrobot", out, s),
     "td_modulation": exp_td_modulation,
     "td_readings": lambda out, s: _td_readings(out, s),
+    "readings_screen": lambda out, s: _readings_screen(out, s),
     "tac_check": exp_tac_check,
     "toy": exp_toy,
     "compute": exp_compute,

@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from feast_rl_ros.cli import main
@@ -201,3 +202,48 @@ def test_stored_runs_keep_their_settings_key_when_settings_are_added():
             other = json.loads(json.dumps(now))
             other[section][key] = "something else"
             assert versions.settings_hash(other) != meta["settings_hash"], key
+
+
+@pytest.mark.parametrize("block", ["held_out", "reporting"])
+def test_every_choice_refuses_the_reporting_blocks(tmp_path, monkeypatch, block):
+    """feast-rl tune, validate, readings and every factorial refuse the held-out block and the
+    reporting block, before any work."""
+    from feast_rl_ros.experiments import factorial, screen, seeds, suite
+    from feast_rl_ros.experiments.readings import measure
+    from feast_rl_ros.experiments.tune import tune
+    from feast_rl_ros.experiments.validate import validate
+
+    first = seeds.BLOCKS[block][0]
+    what = "held-out" if block == "held_out" else "reporting"
+    refused = pytest.raises(seeds.HeldOutError,
+                            match=f"would use {what} seeds .*: seeds {first}-{first + 29} are kept")
+    with refused:
+        tune("cart_pole", 1, episodes=2, seeds=3, out=tmp_path / "t", seed=first - 1, progress=False)
+    with refused:
+        validate("cart_pole", tmp_path / "v", seeds=3, seed=first)
+    with refused:
+        validate("cart_pole", tmp_path / "v", seeds=3, seed=10, test_seed=first + 1)
+    with pytest.raises(seeds.HeldOutError):  # its seeds start at 0: both blocks are in 0-2000
+        measure("cart_pole", first + 1, 1, tmp_path / "r", only=["preset"])
+    for name in ("factorial", "screen", "confirmation"):
+        monkeypatch.setitem(seeds.BLOCKS, name, (first, 30, "a mistake"))
+    with refused:
+        factorial.exp_td_readings(tmp_path / "f", suite.QUICK)
+    with refused:
+        screen.exp_readings_screen(tmp_path / "s", suite.QUICK)
+    with refused:
+        screen.screen(screen.SETUPS[2], suite.QUICK, tmp_path / "s")
+    assert not any((tmp_path / d / "runs").exists() for d in "tvrfs")
+
+
+def test_the_curve_std_is_the_std_of_the_seed_averaged_curve():
+    from feast_rl_ros.experiments.stats import compare, curve_std, markdown_blocks, with_curve_stds
+
+    m = np.array([[1.0, 2.0, 10.0, 20.0], [3.0, 4.0, 30.0, 40.0]])  # curve 2, 3, 20, 30
+    assert curve_std(m, 2) == pytest.approx(np.std([20.0, 30.0], ddof=1))
+    assert curve_std(m, 4) == pytest.approx(np.std([2.0, 3.0, 20.0, 30.0], ddof=1))
+    rows = with_curve_stds(compare(m[:, -2:].mean(axis=1), {"b": np.array([5.0, 6.0])},
+                                   reference_name="a"), {"a": m}, 2)
+    assert rows[0].curve_std == pytest.approx(7.0710678) and rows[1].curve_std is None
+    text = markdown_blocks({"seeds 0-1": rows})
+    assert "mean (std over seeds; curve std)" in text and "| a | 25 (14; 7), n=2 |" in text
