@@ -27,43 +27,56 @@ from dataclasses import dataclass
 import numpy as np
 
 
-def _words(gens: list[int], m: int) -> list[int]:
-    """Lengths of the defining relation's words: each nonempty sum of generators, counting the
-    basic columns of the sum and one column per generator used."""
+def _word_masks(gens: list[int], m: int) -> list[int]:
+    """The defining relation's words as bit masks over all columns: each nonempty sum of
+    generators, its basic columns and one column (bit ``m + j``) per generator ``j`` used."""
     out = []
     for r in range(1, len(gens) + 1):
-        for combo in itertools.combinations(gens, r):
+        for combo in itertools.combinations(range(len(gens)), r):
             x = 0
-            for g in combo:
-                x ^= g
-            out.append(bin(x).count("1") + r)
+            for j in combo:
+                x ^= gens[j] | 1 << (m + j)
+            out.append(x)
     return out
 
 
-def _score(gens: list[int], m: int) -> tuple[int, int, int]:
-    w = _words(gens, m)
+def _words(gens: list[int], m: int) -> list[int]:
+    """The lengths of the defining relation's words."""
+    return [bin(w).count("1") for w in _word_masks(gens, m)]
+
+
+def _score(gens: list[int], m: int, pairs: tuple[tuple[int, int], ...]
+           ) -> tuple[int, int, int, int]:
+    masks = _word_masks(gens, m)
+    w = [bin(x).count("1") for x in masks]
     r = min(w)
-    return r, -w.count(r), -w.count(r + 1)
+    # a word of length 5 holding both columns of a three-level factor aliases an interaction of
+    # that factor with another one to a two-factor interaction of two others
+    bad = sum(1 for x, n in zip(masks, w, strict=True) if n <= 5 and any(
+        x >> a & 1 and x >> b & 1 for a, b in pairs))
+    return r, -bad, -w.count(r), -w.count(r + 1)
 
 
-def generators(k: int, m: int, restarts: int = 30) -> list[int]:
+def generators(k: int, m: int, pairs: tuple[tuple[int, int], ...] = (), restarts: int = 30
+               ) -> list[int]:
     """Generators (bit masks over the ``m`` basic columns) of ``k - m`` added columns: highest
-    resolution, then fewest shortest words (a greedy search with seeded restarts; deterministic)."""
+    resolution, then no short word holding both columns of a three-level factor (``pairs``), then
+    fewest shortest words (a greedy search with seeded restarts; deterministic)."""
     if k <= m:
         return []
     if k - m > 2 ** m - m - 1:
         raise ValueError(f"{k} factors do not fit in {2 ** m} runs")
     cands = [x for x in range(1, 2 ** m) if bin(x).count("1") >= 2]
     rng = np.random.default_rng(0)
-    best: tuple[tuple[int, int, int], list[int]] | None = None
+    best: tuple[tuple[int, int, int, int], list[int]] | None = None
     for restart in range(restarts + 1):
         gens: list[int] = []
         for _ in range(k - m):
-            scored = sorted(((_score([*gens, c], m), c) for c in cands if c not in gens),
+            scored = sorted(((_score([*gens, c], m, pairs), c) for c in cands if c not in gens),
                             reverse=True)
             pick = 0 if restart == 0 else int(rng.integers(min(3, len(scored))))
             gens.append(scored[pick][1])
-        s = _score(gens, m)
+        s = _score(gens, m, pairs)
         if best is None or s > best[0]:
             best = (s, gens)
     assert best is not None
@@ -81,9 +94,11 @@ def word_counts(gens: list[int], m: int) -> dict[int, int]:
     return {n: w.count(n) for n in sorted(set(w))}
 
 
-def fraction(k: int, m: int) -> tuple[np.ndarray, list[int]]:
-    """The (2^m, k) 0/1 matrix of a fraction for ``k`` columns and its generators."""
-    gens = generators(k, m)
+def fraction(k: int, m: int, pairs: tuple[tuple[int, int], ...] = ()
+             ) -> tuple[np.ndarray, list[int]]:
+    """The (2^m, k) 0/1 matrix of a fraction for ``k`` columns (``pairs``: the column pairs of
+    three-level factors) and its generators."""
+    gens = generators(k, m, pairs)
     base = np.array(list(itertools.product((0, 1), repeat=m)), dtype=np.int64)[:, ::-1]
     cols = [base[:, i] for i in range(m)]
     for g in gens:
@@ -113,7 +128,9 @@ class Model:
     Each non-first level of a factor is an indicator, centred on its mean over the design's runs
     (so that a main effect is the average change from the first level over the design, not the
     change at the first level of every other factor); an interaction is the product of two
-    centred indicators of different factors."""
+    centred indicators of different factors.  When the runs cannot tell all interactions apart
+    (the matrix is not of full column rank, e.g. a fraction of resolution III), only the main
+    effects are fitted (``with_interactions`` false)."""
 
     names: list[str]
     n_levels: list[int]
@@ -121,6 +138,7 @@ class Model:
     beta: np.ndarray = dataclasses.field(init=False)
     main: list[Effect] = dataclasses.field(init=False)
     interactions: list[Effect] = dataclasses.field(init=False)
+    with_interactions: bool = dataclasses.field(init=False, default=True)
 
     def fit(self, levels: np.ndarray, y: np.ndarray) -> Model:
         """Fit to (runs, factors) level indices and (runs,) responses."""
@@ -128,7 +146,11 @@ class Model:
 
         raw = self._indicators(levels)
         self.centres = raw.mean(axis=0)
+        self.with_interactions = True
         x, terms, kinds = self._matrix(raw)
+        if np.linalg.matrix_rank(x) < x.shape[1]:
+            self.with_interactions = False
+            x, terms, kinds = self._matrix(raw)
         self.beta, *_ = np.linalg.lstsq(x, y, rcond=None)
         resid = y - x @ self.beta
         dof = max(len(y) - int(np.linalg.matrix_rank(x)), 1)
@@ -163,7 +185,7 @@ class Model:
             terms.append(term)
             kinds.append(1)
         for (i, (f1, t1)), (j, (f2, t2)) in itertools.combinations(enumerate(owner), 2):
-            if f1 != f2:
+            if f1 != f2 and self.with_interactions:
                 cols.append(centred[:, i] * centred[:, j])
                 terms.append(f"{t1} x {t2}")
                 kinds.append(2)

@@ -8,10 +8,13 @@ of them go into one screen on Table 3's own values: Acrobot (c) as printed (``ac
 
 **Design.**  A regular two-level fraction (:mod:`~feast_rl_ros.experiments.design`) of 256 cells
 (16 with ``--quick``), a three-level factor taking two columns: 13 columns for (c) and
-MountainCar (resolution V), 12 for (d) (resolution VI).  At resolution V every main effect and
-every two-factor interaction is estimable, aliased only with interactions of three or more
-factors; those (and whether a three-factor interaction matters) the screen cannot tell.  At
-resolution III (``--quick``) main effects are aliased with two-factor interactions.  Each cell
+MountainCar (resolution V), 12 for (d) (resolution VI), with no word of length 5 holding both
+columns of a three-level factor.  So every main effect and every two-factor interaction,
+three-level factors included, is estimated apart from every other (uncorrelated estimates; a
+test checks it), aliased only with interactions of three or more factors: whether such an
+interaction matters, and which of an alias pair it is, the screen cannot tell.  At resolution III
+(``--quick``) main effects are aliased with two-factor interactions and only main effects are
+fitted.  Each cell
 is run on 2 seeds of the screen block (cell i on seeds 200 + 2 (i mod 15) and the next), under
 the ablation protocol (2000 episodes, mean of the last 1000; MountainCar 1000, last 500).
 
@@ -139,10 +142,24 @@ def protocol(setup: Setup, scale: Scale) -> tuple[int, int]:
     return scale.episodes, max(1, scale.episodes // 2)
 
 
+def basic_columns(scale: Scale) -> int:
+    """log2 of the cells: 256, or 16 with ``--quick``."""
+    return 8 if scale.ablation_seeds >= 30 else 4
+
+
+def fraction(setup: Setup, scale: Scale) -> tuple[np.ndarray, list[int]]:
+    """The fraction's columns (two per three-level factor) and generators."""
+    pairs, c = [], 0
+    for f in setup.factors:
+        if f.columns == 2:
+            pairs.append((c, c + 1))
+        c += f.columns
+    return design.fraction(c, basic_columns(scale), tuple(pairs))
+
+
 def cell_levels(setup: Setup, scale: Scale) -> np.ndarray:
-    """(cells, factors) level indices of the fraction (256 cells, 16 with ``--quick``)."""
-    m = 8 if scale.ablation_seeds >= 30 else 4
-    cols, _ = design.fraction(sum(f.columns for f in setup.factors), m)
+    """(cells, factors) level indices of the fraction."""
+    cols, _ = fraction(setup, scale)
     out, c = [], 0
     for f in setup.factors:
         if f.columns == 1:
@@ -246,6 +263,9 @@ def _effects_table(setup: Setup, model: design.Model, levels: np.ndarray, y: np.
             eff = "" if e is None else f"{e.estimate:+.1f} | {e.se:.1f} | {e.p:.2g}"
             rows.append(f"| {f.name if lv == 0 else ''} | {name} | {mean:.1f} |"
                         f" {eff or ' | | '} |")
+    if not model.with_interactions:
+        return "\n".join(rows) + ("\n\nThe runs of this fraction cannot tell its two-factor"
+                                   " interactions apart: main effects only.\n")
     top = sorted(model.interactions, key=lambda e: e.p)[:10]
     label = {f"{f.name}[{lv}]": f"{f.name}={name}" for f in setup.factors
              for lv, (name, _) in enumerate(f.levels)}
@@ -291,8 +311,8 @@ def exp_readings_screen(out: Path, scale: Scale) -> str:
         levels, y = screen(setup, scale, out)
         names = [f.name for f in setup.factors]
         model = design.Model(names, [len(f.levels) for f in setup.factors]).fit(levels, y)
-        m = 8 if scale.ablation_seeds >= 30 else 4
-        _, gens = design.fraction(sum(f.columns for f in setup.factors), m)
+        m = basic_columns(scale)
+        _, gens = fraction(setup, scale)
         words = ", ".join(f"{c} of length {n}" for n, c in
                           list(design.word_counts(gens, m).items())[:2])
         factors = "\n".join(f"| {f.name} | {', '.join(lv for lv, _ in f.levels)} | {f.doc} |"
@@ -316,7 +336,9 @@ def exp_readings_screen(out: Path, scale: Scale) -> str:
         best = min(winners, key=lambda k: got[k][0].mean() * (-1 if higher else 1), default=None)
         parts.append(f"Confirmation on {block_label(confirm, scale.ablation_seeds)} (Student's"
                      f" t-test against the preset; adopted only with p < {alpha:.3g}):\n\n"
-                     + table + "\n" + (f"**Adopted: {best}** ({describe(setup, dict(cells)[best])})."
+                     + table + "\n" + (f"**{best} wins the confirmation**"
+                                       f" ({describe(setup, dict(cells)[best])}): by the rule it"
+                                       f" is adopted, in `config/{setup.preset}.yaml` by hand."
                                        if best else "**Nothing adopted**: no candidate beats the"
                                        " preset significantly on the confirmation block.") + "\n")
         report = [("preset", base), ("preset, TD off", off)]

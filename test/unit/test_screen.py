@@ -76,3 +76,40 @@ def test_the_screen_and_its_confirmation_refuse_reporting_seeds(tmp_path, monkey
     with pytest.raises(seeds.HeldOutError, match="held-out seeds 1000-"):
         screen.exp_readings_screen(tmp_path, QUICK)
     assert not (tmp_path / "runs").exists()  # refused before anything ran
+
+
+def test_a_fraction_too_small_for_interactions_fits_main_effects_only():
+    cols, _ = design.fraction(13, 4)
+    y = 5.0 * cols[:, 0] + np.arange(16) * 0.01
+    model = design.Model([f"f{i}" for i in range(13)], [2] * 13).fit(cols, y)
+    assert not model.with_interactions and model.interactions == []
+    assert {e.name: e.estimate for e in model.main}["f0[1]"] == pytest.approx(5.0, abs=0.1)
+    full = design.Model([f"f{i}" for i in range(13)], [2] * 13).fit(*_full(13, 8))
+    assert full.with_interactions and len(full.interactions) == 78
+
+
+def _full(k, m):
+    cols, _ = design.fraction(k, m)
+    return cols, cols[:, 0] * 3.0 + cols[:, 1] * cols[:, 2] + np.random.default_rng(0).normal(
+        0, 0.1, len(cols))
+
+
+@pytest.mark.parametrize("setup", screen.SETUPS, ids=lambda s: s.preset)
+def test_every_effect_of_the_full_screen_is_estimated_apart_from_the_others(setup):
+    """No two terms of the model (main effects, two-factor interactions, three-level factors
+    included) that concern different factors share information: their estimates are
+    uncorrelated, so each is aliased only with interactions of three or more factors."""
+    levels = np.repeat(screen.cell_levels(setup, FULL), screen.SEEDS_PER_CELL, axis=0)
+    model = design.Model([f.name for f in setup.factors], [len(f.levels) for f in setup.factors])
+    model.fit(levels, np.random.default_rng(0).normal(size=len(levels)))
+    assert model.with_interactions
+    x, terms, _ = model._matrix(model._indicators(levels))
+    cov = np.linalg.inv(x.T @ x)
+    corr = cov / np.sqrt(np.outer(np.diag(cov), np.diag(cov)))
+
+    def factors(term):
+        return frozenset(t.split("[")[0] for t in term.split(" x "))
+
+    for i, j in itertools.combinations(range(1, len(terms)), 2):
+        if factors(terms[i]) != factors(terms[j]):
+            assert abs(corr[i, j]) < 1e-9, (terms[i], terms[j])
