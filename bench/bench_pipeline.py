@@ -6,7 +6,10 @@ A -> B -> C -> A, reliable QoS, each process spinning the same executor as the n
 pipeline's critical path per step is also three hops (observation -> spikes -> action), so the
 ratio pipeline / ring says how much the nodes add to the transport.
 
-    python bench/bench_pipeline.py [--seconds 8] [--executor single_threaded|events]
+    python bench/bench_pipeline.py [--seconds 8]
+
+The nodes run rclpy's SingleThreadedExecutor (the EventsExecutor passes no MessageInfo, which
+the nodes need to know their peers; they refuse it).
 """
 
 from __future__ import annotations
@@ -177,7 +180,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--rounds", type=int, default=2)
-    ap.add_argument("--executor", choices=("single_threaded", "events", "both"), default="both")
+    ap.add_argument("--executor", choices=("single_threaded",), default="single_threaded",
+                    help=argparse.SUPPRESS)
     ap.add_argument("--ring-member", choices=("A", "B", "C"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.ring_member:
@@ -190,7 +194,7 @@ def main() -> int:
     log_dir = tempfile.mkdtemp(prefix="bench_ros_log_")
     base = 1 + os.getpid() % 200
     inproc = bench_inprocess()
-    kinds = ("single_threaded", "events") if args.executor == "both" else (args.executor,)
+    kinds = (args.executor,)
     load = os.getloadavg()[0]
     print(f"in-process (feast-rl train, 1 seed): {inproc:,.0f} steps/s   (load average {load:.1f},"
           f" {os.cpu_count()} cores; ring and pipeline alternate {args.rounds}x, medians)")

@@ -1,8 +1,8 @@
 """The agent on a robot, measured in one run: sensor-to-command latency at 50, 200 and 500 Hz, and
 learning on the robot's own episodes.
 
-The robot is the test robot of ``test/system/pole_robot.py`` (a pole on a cart stepping on
-wall-clock time at the rate given), wired by ``config/robot_example.yaml`` (free-running, one
+The robot is the test robot ``python -m feast_rl_ros.robots.pole_robot`` (a pole on a cart stepping
+on wall-clock time at the rate given), wired by ``config/robot_example.yaml`` (free-running, one
 step per ``joint_states`` message, the agent in the namespace ``agent``).
 
 * **latency** (``--seconds`` s at each rate, after a warm-up): ``env_bridge`` measures, for every
@@ -11,13 +11,18 @@ step per ``joint_states`` message, the agent in the namespace ``agent``).
   control period (the sensor's interval) after its step began; both from its ``/diagnostics``.
   Also the sensor messages the bridge never got (``lost``) and the control periods without a new
   observation (``no_fresh``);
-* **learning** (``--runs`` runs of ``--episodes`` at 50 Hz, ``--skip-learning`` to leave it
-  out): the mean episode length of the first and the last 50 episodes, as the robot ends them
-  (its reward at 0 and its ``episode_done``, its time limit 500 steps), per run and over the
-  runs; the claim checked, on the mean over the runs, is last 50 >= 1.5 x first 50.  Also the
+* **learning on a self-resetting robot** (``--runs`` runs of ``--episodes`` at 50 Hz,
+  ``--skip-learning`` to leave it out): the robot never publishes the state it falls in (it
+  sends its reward 0 and ``episode_done``, then its next start state: ``--final-state no``), the
+  bridge has ``final_state: not_published``.  Per run: the package's episode lengths against the
+  robot's own count (printed by the robot at exit), aligned episode for episode: equal, off by
+  one, merged (one of ours is several of the robot's) or split; and the mean episode length of
+  the first and the last 50 episodes.  The claims: every episode equal (``--hogs 2``: two CPU
+  hogs run meanwhile, at most 1 % not equal), and last 50 >= 2 x first 50 in each run.  Also the
   CPU time of each process over the latency window (share of one core).
 
     python bench/bench_robot.py [--rates 50 200 500] [--seconds 20] [--episodes 300] [--runs 3]
+                                [--hogs 0] [--skip-latency] [--skip-learning]
                                 [--out results/bench_robot.json]
 """
 
@@ -27,6 +32,7 @@ import argparse
 import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -49,13 +55,56 @@ def env_for(domain: int, log_dir: Path) -> dict[str, str]:
 
 
 def robot(rate: float, env: dict[str, str], log: Path, seed: int = 0,
-          limit: int = 10**6) -> subprocess.Popen:
+          limit: int = 10**6, *args: str) -> subprocess.Popen:
     from feast_rl_ros.pipeline import die_with_parent
 
-    return subprocess.Popen([sys.executable, str(ROOT / "test" / "system" / "pole_robot.py"),
-                             "--rate", str(rate), "--limit", str(limit), "--seed", str(seed)], env=env,
-                            stdout=open(log, "w"), stderr=subprocess.STDOUT,
-                            start_new_session=True, preexec_fn=die_with_parent)
+    return subprocess.Popen([sys.executable, "-m", "feast_rl_ros.robots.pole_robot",
+                             "--rate", str(rate), "--limit", str(limit), "--seed", str(seed), *args],
+                            env=env, stdout=open(log, "w"), stderr=subprocess.STDOUT,
+                            start_new_session=True, preexec_fn=die_with_parent, cwd=ROOT)
+
+
+def hogs(n: int) -> list[subprocess.Popen]:
+    """``n`` processes that each keep a core busy (a loaded robot computer)."""
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+
+
+def align(ours: list[int], theirs: list[int]) -> dict[str, int]:
+    """Our episode lengths against the robot's own, episode for episode from the best start
+    (ours begins and ends somewhere inside the robot's list): counts of equal, off by one,
+    merged (one of ours covers k >= 2 of the robot's: its length is their sum, give or take k)
+    and split (k >= 2 of ours cover one of the robot's) episodes, and other mismatches."""
+    def walk(start: int) -> dict[str, int]:
+        c = {"equal": 0, "off_by_one": 0, "merged": 0, "split": 0, "other": 0}
+        i, j = 0, start
+        while i < len(ours) and j < len(theirs):
+            a, b = ours[i], theirs[j]
+            if a == b:
+                c["equal"] += 1
+                i, j = i + 1, j + 1
+                continue
+            if abs(a - b) == 1:
+                c["off_by_one"] += 1
+                i, j = i + 1, j + 1
+                continue
+            for k in (2, 3, 4):
+                if abs(a - sum(theirs[j:j + k])) <= k and j + k <= len(theirs):
+                    c["merged"] += 1
+                    i, j = i + 1, j + k
+                    break
+                if abs(b - sum(ours[i:i + k])) <= k and i + k <= len(ours):
+                    c["split"] += 1
+                    i, j = i + k, j + 1
+                    break
+            else:
+                c["other"] += 1
+                i, j = i + 1, j + 1
+        c["compared"] = i
+        return c
+
+    best = max((walk(s) for s in range(len(theirs))),
+               key=lambda c: c["equal"], default={"equal": 0, "compared": 0})
+    return best
 
 
 def cpu_seconds(pid: int) -> float:
@@ -67,8 +116,7 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def latency_at(rate: float, seconds: float, warmup: float, tmp: Path,
-               executor: str = "events") -> dict[str, Any]:
+def latency_at(rate: float, seconds: float, warmup: float, tmp: Path) -> dict[str, Any]:
     """One rate: the robot, the three nodes, the bridge's diagnostics over ``seconds``."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -81,8 +129,7 @@ def latency_at(rate: float, seconds: float, warmup: float, tmp: Path,
     for n in NODES:
         procs[n] = subprocess.Popen(
             [sys.executable, "-m", f"feast_rl_ros.nodes.{n}", "--ros-args", "-r", f"__ns:=/{NS}",
-             "--params-file", str(PRESET), "-p", "diagnostics_period:=0.5", "-p",
-             f"executor:={executor if n != 'env_bridge' else 'single_threaded'}"], env=env, cwd=ROOT,
+             "--params-file", str(PRESET), "-p", "diagnostics_period:=0.5"], env=env, cwd=ROOT,
             stdout=open(tmp / f"{n}{rate:g}.log", "w"), stderr=subprocess.STDOUT,  # noqa: SIM115
             start_new_session=True, preexec_fn=die_with_parent)
     os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
@@ -128,7 +175,7 @@ def latency_at(rate: float, seconds: float, warmup: float, tmp: Path,
         return float(d.get(k, 0))
 
     steps = num(end, "steps") - num(start, "steps")
-    return {"rate_hz": rate, "executor": executor, "seconds": seconds, "steps": steps,
+    return {"rate_hz": rate, "seconds": seconds, "steps": steps,
             "steps_per_s": steps / seconds,
             "latency_p50_ms": num(end, "latency_p50_ms"), "latency_p99_ms": num(end, "latency_p99_ms"),
             "in_p50_ms": num(end, "latency_in_p50_ms"), "in_p99_ms": num(end, "latency_in_p99_ms"),
@@ -142,25 +189,31 @@ def latency_at(rate: float, seconds: float, warmup: float, tmp: Path,
 
 
 def learning(episodes: int, seed: int, tmp: Path) -> dict[str, Any]:
-    """``episodes`` robot episodes at 50 Hz through feast-rl pipeline's Pipeline: the learner's
-    seed and the robot's (its initial states) are both ``seed``."""
+    """``episodes`` episodes of a self-resetting robot at 50 Hz through feast-rl pipeline's
+    Pipeline (the bridge: ``final_state: not_published``): the learner's seed and the robot's
+    (its initial states) are both ``seed``; the robot's own lengths from what it prints at exit."""
     from feast_rl_ros.pipeline import Pipeline
 
     domain = random.randint(1, 232)
     env = env_for(domain, tmp / f"learn_log{seed}")
     os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
-    bot = robot(50.0, env, tmp / f"robot_learn{seed}.log", seed, limit=500)
+    log = tmp / f"robot_learn{seed}.log"
+    bot = robot(50.0, env, log, seed, 500, "--final-state", "no")
     t0 = time.monotonic()
     try:
         run = Pipeline(PRESET, episodes, seed, domain, log_dir=tmp / f"learn_log{seed}",
+                       node_params={"env_bridge": {"final_state": "not_published"}},
                        log=lambda _: None, namespace=NS, stall_timeout=120).run()
     finally:
         bot.send_signal(signal.SIGINT)
         bot.wait(20)
+    m = re.search(r"LENGTHS \[([^\]]*)\]", log.read_text())
+    theirs = [int(x) for x in m.group(1).split(",") if x.strip()] if m else []
+    ours = run.lengths[1:]  # the first episode began wherever the robot was
     first, last = run.lengths[:50], run.lengths[-50:]
     return {"seed": seed, "episodes": len(run.lengths), "seconds": round(time.monotonic() - t0, 1),
             "first_50": sum(first) / len(first), "last_50": sum(last) / len(last),
-            "lengths": run.lengths}
+            "alignment": align(ours, theirs), "lengths": run.lengths, "robot_lengths": theirs}
 
 
 def main() -> int:
@@ -170,50 +223,61 @@ def main() -> int:
     ap.add_argument("--warmup", type=float, default=5.0)
     ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--runs", type=int, default=3,
-                    help="learning runs (seeds 0..runs-1 of learner and robot); the claim is on"
-                         " their mean (one run's ratio varies: 0.9x-5x in-process)")
+                    help="learning runs (seeds 0..runs-1 of learner and robot), each checked")
+    ap.add_argument("--hogs", type=int, default=0,
+                    help="CPU hogs (busy processes) running during the learning runs")
+    ap.add_argument("--skip-latency", action="store_true")
     ap.add_argument("--skip-learning", action="store_true")
-    ap.add_argument("--executor", choices=("events", "single_threaded"), default="events",
-                    help="the learners' rclpy executor (the preset's; env_bridge with robot topics"
-                         " needs single_threaded)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     import tempfile
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_robot_"))
     load = os.getloadavg()[0]
-    rows = [latency_at(r, args.seconds, args.warmup, tmp, args.executor) for r in args.rates]
-    print(f"sensor -> command latency, free-running, one step per sensor message (load average"
-          f" {load:.1f} at the start, {len(os.sched_getaffinity(0))} cores):")
-    print(f"{'rate':>7} {'period':>7} {'steps/s':>8} {'p50 ms':>7} {'p99 ms':>7} {'late':>6}"
-          f" {'lost':>6}   sensor->bridge p50/p99   learners' loop p50/p99")
-    for r in rows:
-        print(f"{r['rate_hz']:>5.0f}Hz {r['control_period_ms']:>6.2f} {r['steps_per_s']:>8.1f}"
-              f" {r['latency_p50_ms']:>7.2f} {r['latency_p99_ms']:>7.2f} {r['late_share']:>6.1%}"
-              f" {r['lost']:>6.0f}   {r['in_p50_ms']:>9.2f} / {r['in_p99_ms']:<9.2f}"
-              f" {r['loop_p50_ms']:>9.2f} / {r['loop_p99_ms']:.2f}")
-    print("CPU per process (share of one core): " + "; ".join(
-        f"{r['rate_hz']:.0f} Hz " + ", ".join(f"{k} {v:.0%}" for k, v in r["cpu_share"].items())
-        for r in rows))
-    result: dict[str, Any] = {"latency": rows, "load_average": load}
+    result: dict[str, Any] = {"load_average": load}
+    ok = True
+    if not args.skip_latency:
+        rows = [latency_at(r, args.seconds, args.warmup, tmp) for r in args.rates]
+        result["latency"] = rows
+        print(f"sensor -> command latency, free-running, one step per sensor message (load"
+              f" average {load:.1f} at the start, {len(os.sched_getaffinity(0))} cores):")
+        print(f"{'rate':>7} {'period':>7} {'steps/s':>8} {'p50 ms':>7} {'p99 ms':>7} {'late':>6}"
+              f" {'lost':>6}   sensor->bridge p50/p99   learners' loop p50/p99")
+        for r in rows:
+            print(f"{r['rate_hz']:>5.0f}Hz {r['control_period_ms']:>6.2f} {r['steps_per_s']:>8.1f}"
+                  f" {r['latency_p50_ms']:>7.2f} {r['latency_p99_ms']:>7.2f} {r['late_share']:>6.1%}"
+                  f" {r['lost']:>6.0f}   {r['in_p50_ms']:>9.2f} / {r['in_p99_ms']:<9.2f}"
+                  f" {r['loop_p50_ms']:>9.2f} / {r['loop_p99_ms']:.2f}")
+        print("CPU per process (share of one core): " + "; ".join(
+            f"{r['rate_hz']:.0f} Hz " + ", ".join(f"{k} {v:.0%}" for k, v in r["cpu_share"].items())
+            for r in rows))
     if not args.skip_learning:
-        runs = [learning(args.episodes, seed, tmp) for seed in range(args.runs)]
-        first = sum(r["first_50"] for r in runs) / len(runs)
-        last = sum(r["last_50"] for r in runs) / len(runs)
-        result["learning"] = {"runs": runs, "first_50": first, "last_50": last,
-                              "ratio": last / first, "claim_last_ge_1.5_first": last >= 1.5 * first}
-        print(f"learning on the robot's own episodes, 50 Hz, {args.episodes} episodes a run"
-              f" (robot's limit 500 steps):")
+        busy = hogs(args.hogs)
+        try:
+            runs = [learning(args.episodes, seed, tmp) for seed in range(args.runs)]
+        finally:
+            for h in busy:
+                h.kill()
+        allowed = 0.01 if args.hogs else 0.0
+        print(f"learning on a self-resetting robot (no final state published), 50 Hz,"
+              f" {args.episodes} episodes a run, robot's limit 500 steps, {args.hogs} CPU hogs:")
         for r in runs:
-            print(f"  seed {r['seed']}: {r['episodes']} episodes in {r['seconds']:.0f} s; mean length"
-                  f" first 50: {r['first_50']:.1f}, last 50: {r['last_50']:.1f}"
-                  f" ({r['last_50'] / r['first_50']:.2f}x)")
-        print(f"  mean of {len(runs)} runs: first 50 {first:.1f}, last 50 {last:.1f} ({last / first:.2f}x;"
-              f" claim last 50 >= 1.5 x first 50:"
-              f" {'holds' if last >= 1.5 * first else 'FAILS'})")
+            a = r["alignment"]
+            wrong = a["compared"] - a["equal"]
+            r["lengths_ok"] = a["compared"] > 0 and wrong <= allowed * a["compared"]
+            r["learned_ok"] = r["last_50"] >= 2 * r["first_50"]
+            ok = ok and r["lengths_ok"] and r["learned_ok"]
+            print(f"  seed {r['seed']}: {r['episodes']} episodes in {r['seconds']:.0f} s; against"
+                  f" the robot's own count: {a['equal']} of {a['compared']} equal, off by one"
+                  f" {a['off_by_one']}, merged {a['merged']}, split {a['split']}, other"
+                  f" {a['other']} ({'holds' if r['lengths_ok'] else 'FAILS'}); mean length first"
+                  f" 50: {r['first_50']:.1f}, last 50: {r['last_50']:.1f}"
+                  f" ({r['last_50'] / r['first_50']:.2f}x; >= 2x:"
+                  f" {'holds' if r['learned_ok'] else 'FAILS'})")
+        result["learning"] = {"hogs": args.hogs, "runs": runs}
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
-    return 0 if args.skip_learning or result["learning"]["claim_last_ge_1.5_first"] else 1
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

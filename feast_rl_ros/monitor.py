@@ -17,6 +17,10 @@ from typing import Any
 
 from .nodes.peers import label_of, printable, show
 
+MAX_HELD_REPORTS = 1000
+"""Episode reports kept per unknown process (the ``episode`` topic's depth)."""
+MAX_HELD_PROCESSES = 8
+
 
 class OwnNodes:
     """The pipeline's own node processes: pids given at start, instances learned from their
@@ -28,7 +32,30 @@ class OwnNodes:
         self.instances: dict[bytes, str] = {}   # instance -> role
         self.others: set[bytes] = set()         # other processes announcing one of the roles
         self.errors: dict[str, str] = {}        # role -> its last ERROR status message
+        self.held: dict[bytes, list[Any]] = {}  # episode reports of processes not known yet
         self.host = socket.gethostname()
+
+    def hold(self, instance: bytes, report: Any) -> bool:
+        """An episode report from a process not (yet) known: kept until its set-up message says
+        whose it is (the monitor may get a bridge's first reports before its ``env_info``).
+        False if it is a known other process's, or there is no room (it is then foreign)."""
+        if instance in self.others or not instance:
+            return False
+        if instance not in self.held and len(self.held) >= MAX_HELD_PROCESSES:
+            return False
+        kept = self.held.setdefault(instance, [])
+        if len(kept) >= MAX_HELD_REPORTS:
+            return False
+        kept.append(report)
+        return True
+
+    def release(self, instance: bytes) -> list[Any]:
+        """The reports held for ``instance`` (now known): ours to take if it is our bridge."""
+        return self.held.pop(instance, [])
+
+    def unclaimed(self) -> int:
+        """Reports held of processes that never said they were ours: foreign."""
+        return sum(map(len, self.held.values()))
 
     def offer(self, role: str, text: str, instance: bytes, run_id: int) -> str | None:
         """A set-up message of ``role`` from ``instance``: ours if it names our child's pid on
@@ -45,6 +72,7 @@ class OwnNodes:
         if doc.get("run") == run_id and instance not in self.others and \
                 instance not in self.instances:
             self.others.add(instance)
+            self.held.pop(instance, None)
             return (f"[ERROR] feast-rl pipeline: another {role} of run {run_id} on this domain:"
                     f" {label_of(doc, role)} (instance {show(instance)}); its messages are"
                     " refused by this run's nodes and not counted here")

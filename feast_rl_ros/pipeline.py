@@ -220,11 +220,15 @@ class Pipeline:
         own = self.own
 
         def on_ep(msg: Any, info: Any) -> None:
-            if not own.is_bridge(instance_of(info)):
+            instance = instance_of(info)
+            if own.is_bridge(instance):
+                take(msg.data)
+            elif not own.hold(instance, msg.data):
                 self.foreign_episodes += 1  # another process on this domain: not our bridge
-                return
+
+        def take(data: Any) -> None:
             try:
-                e, n, ret, _, _ = P.decode_episode(msg.data, self.run_id)
+                e, n, ret, _, _ = P.decode_episode(data, self.run_id)
             except P.ProtocolError:
                 return
             if e in seen:
@@ -250,9 +254,13 @@ class Pipeline:
 
         def on_info(role: str) -> Callable[[Any, Any], None]:
             def cb(msg: Any, info: Any) -> None:
-                text = own.offer(role, msg.data, instance_of(info), self.run_id)
+                instance = instance_of(info)
+                text = own.offer(role, msg.data, instance, self.run_id)
                 if text is not None:
                     self.log(text)
+                if own.is_bridge(instance):
+                    for data in own.release(instance):  # its reports that came first
+                        take(data)
             return cb
 
         node.create_subscription(Float64MultiArray, f"{self.namespace}/episode", on_ep, EPISODE_QOS)
@@ -278,6 +286,7 @@ class Pipeline:
                     raise PipelineError(f"no episode ended for {self.episode_timeout:.0f} s")
         finally:
             result.seconds = time.monotonic() - t0
+            self.foreign_episodes += own.unclaimed()
             result.exit_codes = self.stop()
             ex.shutdown()
             node.destroy_node()
