@@ -13,11 +13,9 @@ Wired by parameters alone (see ``docs/robots.md``):
   step limit ``max_episode_steps`` (truncated).  ``final_state`` says which kind of robot it is:
   one that publishes the state its episode ends in (the end belongs to that state), or one that
   signals the end and then publishes its next start state (the end closes the episode at once,
-  the next state opens the next one).  After an end: a neutral command, then a ``reset_topic``
-  message, a ``reset_service`` call (``std_srvs/srv/Empty`` or ``Trigger``) or nothing (the robot
-  resets itself); a reset that is not answered (or has no subscriber) within ``reset_timeout``
-  is tried again, said in a WARN and on ``/diagnostics``; the next episode starts at the first
-  fresh observation after the reset (and ``reset_settle`` seconds);
+  the next state opens the next one).  After an end: a neutral command, then a reset
+  (:mod:`feast_rl_ros.nodes.robot_reset`); the next episode starts at the first fresh
+  observation after it;
 * **commands**: ``action_topic`` through ``action_adapter`` (its actions checked against
   ``n_actions``); ``neutral_action`` is sent on shutdown (and confirmed delivered), when the last
   command is older than ``action_timeout`` (a watchdog), and at each episode end;
@@ -39,6 +37,7 @@ import numpy as np
 from . import protocol as P
 from .common import LOOP_QOS
 from .robot_graph import SENSOR_DEPTH, SIGNAL_DEPTH, Wiring
+from .robot_reset import Resets
 from .settings import BridgeSettings, yaml_value
 
 LATENCY_WINDOW = 5000
@@ -96,11 +95,6 @@ class RobotSource:
         self.fresh = False
         self.last_x: np.ndarray | None = None  # the state of the step last sent
         self.closing: float | None = None  # not_published: when an end signal came (monotonic)
-        self.resetting_until = 0.0     # monotonic: no episode starts before this
-        self.reset_pending = False     # a reset is out and not done (answered or delivered)
-        self.reset_call: tuple[Any, float] | None = None  # (future, deadline) of a service call
-        self.reset_due = 0.0           # a reset topic without subscriber: published again then
-        self.first_reset = bool(s.reset_topic or s.reset_service)  # reset before the first episode
         self.last_obs_time = 0.0
         self.last_command = (self._now(), True)  # (when, neutral): the robot starts stopped
         self.unanswered_since: float | None = None  # a step went out and no action came since
@@ -120,13 +114,7 @@ class RobotSource:
         self.signal_subs: list[Any] = []  # reward, terminal and end: drained before each step
         self.obs_subscribed = False
         self.cmd_pub = node.create_publisher(self.action_adapter.msg_type(), s.action_topic, LOOP_QOS)
-        self.reset_pub = None
-        if s.reset_topic:
-            from std_msgs.msg import Empty
-
-            self.reset_pub = node.create_publisher(Empty, s.reset_topic, LOOP_QOS)
-            self._empty = Empty
-        self.reset_client: Any = None
+        self.resets = Resets(node, s, self.graph)
         # the graph: every 0.5 s until every configured topic is resolved, then every 10 s (a
         # graph query costs the executor milliseconds: at 200 Hz it would show in the latency)
         self._graph_timer = node.create_timer(0.5, self._check_graph, clock=node.steady)
@@ -226,37 +214,14 @@ class RobotSource:
         for topic in g.subscribed:
             g.check_qos(topic, "robot topic")
         g.check(s.action_topic, self.action_adapter.type_name, "action topic", subscribers=True)
-        if s.reset_service and self.reset_client is None:
-            self._find_reset_service()
-        settled = self.wired() is None and not g.problems and (
-            not s.reset_service or self.reset_client is not None)
+        if not self.resets.service_known:
+            self.resets.find_service()
+        settled = self.wired() is None and not g.problems and self.resets.service_known
         if settled != self._graph_slow:  # slow down once all is well, speed up on a problem
             self._graph_slow = settled
             self.node.destroy_timer(self._graph_timer)
             self._graph_timer = self.node.create_timer(10.0 if settled else 0.5, self._check_graph,
                                                        clock=self.node.steady)
-
-    def _find_reset_service(self) -> None:
-        s, n = self.s, self.node
-        name = n.resolve_service_name(s.reset_service)
-        types = {t for svc, ts in n.get_service_names_and_types() if svc == name for t in ts}
-        known = {"std_srvs/srv/Empty", "std_srvs/srv/Trigger"}
-        key = f"reset service {s.reset_service}"
-        if not types:
-            if self.graph.late:
-                self.graph.report(key, f"reset service '{s.reset_service}': nobody offers it after"
-                                       f" {s.topic_timeout:g} s")
-            return
-        usable = sorted(types & known)
-        if not usable:
-            self.graph.report(key, f"reset service '{s.reset_service}' is {', '.join(sorted(types))};"
-                                   " a reset service must be std_srvs/srv/Empty or Trigger")
-            return
-        from msg_adapters import import_message
-
-        self.graph.clear(key)
-        self.reset_client = n.create_client(import_message(usable[0]), s.reset_service)
-        self._reset_request = self.reset_client.srv_type.Request
 
     # -- inputs -------------------------------------------------------------------------------
     @staticmethod
@@ -378,9 +343,9 @@ class RobotSource:
         if not n._ready():
             n._check_startup()
             return
-        if self.first_reset:  # as an env is reset before its first episode (the robot may be
-            self.first_reset = False  # waiting for a reset already)
-            self._reset()
+        if self.resets.first:  # as an env is reset before its first episode (the robot may be
+            self.resets.first = False  # waiting for a reset already)
+            self.resets.reset()
             return
         if not self.fresh:
             n.counters.add("no_fresh")  # a control period without a new observation: no step
@@ -388,8 +353,7 @@ class RobotSource:
         self.fresh = False
         x = self.assembler.vector()
         if not n.started or n.prev_ended:
-            if time.monotonic() < self.resetting_until or self.reset_pending or \
-                    self.last_obs_time < self.resetting_until:
+            if self.resets.blocking(self.last_obs_time):
                 return  # the reset is not done: wait for a fresh observation after it
             if self.end_obs is not None and self.end_obs(x) is not None:
                 return  # still outside the bounds that ended the last episode: not a start
@@ -432,7 +396,7 @@ class RobotSource:
             n._end_episode(term, trunc)
             self.closing = None
             self.neutral("episode end")
-            self._reset()
+            self.resets.reset()
 
     def _close(self, until_ns: int | None) -> None:
         """A robot that does not publish its final state signalled the end: the episode's final
@@ -462,72 +426,6 @@ class RobotSource:
         if not (term or trunc) and self.unanswered_since is None:
             self.unanswered_since = time.monotonic()
         n._publish_step(x.tolist(), r, term, trunc)
-
-    def _reset(self) -> None:
-        self.resetting_until = time.monotonic() + self.s.reset_settle
-        if self.reset_pub is not None:
-            self.reset_pending = True
-            self._publish_reset()
-        elif self.reset_client is not None or self.s.reset_service:
-            self.reset_pending = True
-            self._call_reset()
-
-    def _publish_reset(self) -> None:
-        """The reset topic: published; delivered once a subscriber exists (until then it is
-        published again every ``reset_timeout`` s, said in a WARN and on /diagnostics)."""
-        s = self.s
-        self.reset_pub.publish(self._empty())
-        key = f"reset topic {s.reset_topic}"
-        if self.reset_pub.get_subscription_count() > 0:
-            self.reset_pending = False
-            self.resetting_until = time.monotonic() + s.reset_settle
-            self.graph.clear(key)
-            return
-        self.reset_due = time.monotonic() + s.reset_timeout
-        self.node.counters.add("reset_retries")
-        self.graph.report(key, f"reset topic '{s.reset_topic}': nobody subscribes to it; no episode"
-                               f" starts until the robot is reset (published again every"
-                               f" {s.reset_timeout:g} s)")
-
-    def _call_reset(self) -> None:
-        s = self.s
-        key = f"reset call {s.reset_service}"
-        if self.reset_client is None or not self.reset_client.service_is_ready():
-            self.reset_call = (None, time.monotonic() + s.reset_timeout)
-            self.graph.report(key, f"reset service '{s.reset_service}' is not ready; no episode starts"
-                                   f" until the robot is reset (called again every"
-                                   f" {s.reset_timeout:g} s)")
-            return
-        future = self.reset_client.call_async(self._reset_request())
-        future.add_done_callback(self._reset_done)
-        self.reset_call = (future, time.monotonic() + s.reset_timeout)
-
-    def _reset_done(self, future: Any) -> None:
-        if self.reset_call is None or self.reset_call[0] is not future:
-            return  # a call given up on (timed out) that answered late
-        self.reset_call = None
-        self.reset_pending = False
-        self.resetting_until = time.monotonic() + self.s.reset_settle
-        self.graph.clear(f"reset call {self.s.reset_service}")
-        result = future.result()
-        if result is not None and hasattr(result, "success") and not result.success:
-            self.node.warn(f"reset service '{self.s.reset_service}' says: {result.message}",
-                           kind="reset refused")
-
-    def _retry_reset(self) -> None:
-        """A reset not done within ``reset_timeout``: try again (said once per kind, counted)."""
-        now = time.monotonic()
-        if self.reset_pub is not None and self.reset_pending and now > self.reset_due:
-            self._publish_reset()
-        elif self.reset_call is not None and now > self.reset_call[1]:
-            future = self.reset_call[0]
-            if future is not None:
-                self.reset_client.remove_pending_request(future)
-                self.graph.report(f"reset call {self.s.reset_service}", f"reset service"
-                                  f" '{self.s.reset_service}' did not answer within"
-                                  f" {self.s.reset_timeout:g} s; calling it again")
-            self.node.counters.add("reset_retries")
-            self._call_reset()
 
     def act(self, key: P.Key, acts: list[int]) -> None:
         n = self.node
@@ -580,7 +478,7 @@ class RobotSource:
             return
         if self.closing is not None and time.monotonic() - self.closing > END_WAIT:
             self._close(None)
-        self._retry_reset()
+        self.resets.retry()
         when, neutral = self.last_command
         if not neutral and self._now() - when > self.s.action_timeout:
             self.watchdog_fired = True

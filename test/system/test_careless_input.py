@@ -163,3 +163,12 @@ def measure_code(code: str):
     finally:
         shutil.rmtree(d, ignore_errors=True)
 
+
+
+@pytest.mark.parametrize("value", ["abc", "300", "-1"])
+def test_an_invalid_ros_domain_id_is_one_line(tmp_path, value):
+    """`feast-rl pipeline` runs on ROS_DOMAIN_ID when it is set (beside a running robot); one
+    that is no domain is said before anything starts."""
+    refused(["pipeline", "--preset", "cart_pole", "--episodes", "1", "--out", str(tmp_path / "o")],
+            f"ROS_DOMAIN_ID='{value}': a domain is an integer in 0..232",
+            env={**os.environ, "ROS_DOMAIN_ID": value})

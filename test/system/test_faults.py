@@ -5,6 +5,7 @@ order wait for their peers and then learn without manual steps."""
 
 from __future__ import annotations
 
+import json
 import re
 import signal
 import subprocess
@@ -93,6 +94,7 @@ class Nodes:
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
         self.remaps: dict[str, dict[str, str]] = {}
+        self.gated: dict[str, Path] = {}  # node -> its gate's folder (run through gated_node.py)
         self.params = {n: {"seed": SEED, "diagnostics_period": 0.2,
                            "checkpoint_path": str(tmp / f"{n}.npz"), **extra.get(n, {})}
                        for n in NODES}
@@ -106,10 +108,14 @@ class Nodes:
             k = sum(1 for p in self.tmp.glob(f"{n}*.log"))
             self.logs[n] = self.tmp / f"{n}{k or ''}.log"
             cmd = node_command(n, PRESET, self.params[n])
+            env = self.env
+            if n in self.gated:  # the same node, its loop input through a gate of its own
+                cmd[1:3] = [str(GATED_NODE), n]
+                env = {**self.env, "FEAST_GATE_DIR": str(self.gated[n])}
             for a, b in self.remaps.get(n, {}).items():
                 cmd += ["-r", f"{a}:={b}"]
             with open(self.logs[n], "w") as log:
-                self.procs[n] = subprocess.Popen(cmd, env=self.env, stdout=log,
+                self.procs[n] = subprocess.Popen(cmd, env=env, stdout=log,
                                                  stderr=subprocess.STDOUT, cwd=ROOT,
                                                  start_new_session=True, preexec_fn=die_with_parent)
 
@@ -134,55 +140,49 @@ def _saved_episodes(name: str, path: Path) -> int:
 
 # -- 1. SIGKILL in the middle of an episode ------------------------------------------------------
 
-GATED = {"clustering": ("observation", 3), "actor_critic": ("reward", 4)}  # input, flags at
+GATED = ("clustering", "actor_critic")
+GATED_NODE = Path(__file__).with_name("gated_node.py")
 
 
 class Gate:
-    """Relays a learner's loop input (``observation`` for clustering, ``reward`` for
-    actor_critic; the learner reads ``<topic>_gated`` through a remap) and, once armed, holds it
-    from the first step the rule picks: the learner can then be killed at a known step, having
+    """The fault gate inside a learner's own process (``gated_node.py``): once armed, the
+    learner's loop input (``observation`` for clustering, ``reward`` for actor_critic) is held
+    from the first step the rule picks, so the learner can be killed at a known step, having
     learned everything before it and nothing of it.  Steps sent while held are lost, as they
-    would be with the dead process; the bridge sends its current step again.  A learner takes
-    loop messages only from the process that sent the env_info it follows, so the gate relays
-    env_info too (``env_info_gated``): to the learner behind it, the gate is its bridge."""
+    would be with the dead process; the bridge sends its current step again.  (A relay in a
+    process of its own cannot do this: the learner takes loop messages only from its peers.)"""
 
-    def __init__(self, ros, learner: str) -> None:
-        from std_msgs.msg import String
+    def __init__(self, tmp: Path, learner: str) -> None:
+        self.dir = tmp / f"gate_{learner}"
+        self.dir.mkdir(exist_ok=True)
 
-        from feast_rl_ros.nodes.common import LATCHED_QOS, LOOP_QOS
+    def arm(self, from_episode: int, ended: bool, min_step: int = 0) -> None:
+        """Hold from the first step of episode >= ``from_episode`` (and step >= ``min_step``)
+        that ends its episode (``ended``) or does not."""
+        self.disarm()
+        tmp = self.dir / "rule.tmp"
+        tmp.write_text(json.dumps({"from_episode": from_episode, "ended": ended,
+                                   "min_step": min_step}))
+        tmp.replace(self.dir / "rule.json")
 
-        topic, self.flags = GATED[learner]
-        node = ros.node(f"fault_gate_{learner}")
-        self.pub = node.create_publisher(Float64MultiArray, f"{topic}_gated", LOOP_QOS)
-        node.create_subscription(Float64MultiArray, topic, self._on, LOOP_QOS, raw=True)
-        info = node.create_publisher(String, f"env_info_gated_{learner}", LATCHED_QOS)
-        node.create_subscription(String, "env_info", info.publish, LATCHED_QOS)
-        self.rule = None
-        self.held: tuple[int, int] | None = None
-        self.open = True
+    def disarm(self) -> None:
+        """No rule (a node started now passes everything)."""
+        for f in ("rule.json", "held.json"):
+            (self.dir / f).unlink(missing_ok=True)
 
-    def arm(self, rule) -> None:
-        """Hold from the first step ``(key, ended)`` for which ``rule`` is true."""
-        self.rule, self.held, self.open = rule, None, True
-
-    def _on(self, raw: bytes) -> None:
-        from rclpy.serialization import deserialize_message
-
-        d = deserialize_message(raw, Float64MultiArray).data
-        key, ended = (int(d[1]), int(d[2])), bool(d[self.flags] or d[self.flags + 1])
-        if self.open and self.rule is not None and self.rule(key, ended):
-            self.held, self.open, self.rule = key, False, None
-        if self.open:
-            self.pub.publish(raw)
+    @property
+    def held(self) -> tuple[int, int] | None:
+        f = self.dir / "held.json"
+        return tuple(json.loads(f.read_text())) if f.exists() else None
 
 
 def _gated_nodes(ros, tmp_path, every: int) -> tuple[Watch, Nodes, dict[str, Gate]]:
     w = Watch(ros)
-    gates = {n: Gate(ros, n) for n in GATED}
+    gates = {n: Gate(tmp_path, n) for n in GATED}
     nodes = Nodes(tmp_path, ros.ctx.get_domain_id(),
                   **{n: {"checkpoint_every": every} for n in NODES})
-    for n, (topic, _) in GATED.items():
-        nodes.remaps[n] = {topic: f"{topic}_gated", "env_info": f"env_info_gated_{n}"}
+    for n in GATED:
+        nodes.gated[n] = gates[n].dir
     nodes.start(*NODES)
     return w, nodes, gates
 
@@ -194,14 +194,15 @@ def _kill_and_restart(w: Watch, nodes: Nodes, gate: Gate, victim: str, at_end: b
     lost, restart it.  Returns (episodes the bridge had completed, episodes in the checkpoint)."""
     first = max(3, w.top() + 2)
     if at_end:
-        gate.arm(lambda key, ended: key[0] >= first and ended)
+        gate.arm(first, ended=True)
     else:
-        gate.arm(lambda key, ended: key[0] >= first and key[1] >= 3 and not ended)
+        gate.arm(first, ended=False, min_step=3)
     w.wait(lambda: gate.held is not None, 60, f"{victim}'s input to reach episode {first}")
+    held = gate.held
     p = nodes.procs[victim]
     p.kill()
     assert p.wait(timeout=10) == -signal.SIGKILL
-    gate.open = True
+    gate.disarm()
     # the loop stalls at the step the dead node did not answer: the bridge sends it again
     n = len(w.reports.get("env_bridge", []))
     w.wait(lambda: w.stalled("env_bridge", n), 30, "the bridge to stall after the kill")
@@ -209,7 +210,7 @@ def _kill_and_restart(w: Watch, nodes: Nodes, gate: Gate, victim: str, at_end: b
     done = int(bridge["episodes"])  # episodes the env had completed when the node died
     arrays, _, used = load_with_fallback(nodes.ckpt(victim))
     saved = int(arrays[EPISODE_KEY[victim]][0])
-    print(f"\nSIGKILL {victim} at step {gate.held}{' (final step)' if at_end else ''}: bridge"
+    print(f"\nSIGKILL {victim} at step {held}{' (final step)' if at_end else ''}: bridge"
           f" {stalled_at!r}, {done} episode(s) completed; checkpoint {used.name}: {saved};"
           f" learning lost: {done - saved} episode(s) (checkpoint_every {every})")
     assert saved >= 3

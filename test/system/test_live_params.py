@@ -1,5 +1,5 @@
-"""`ros2 param set` on running nodes (three processes): accepted values act at the next step,
-bad ones are refused with a reason; every node reports on /diagnostics."""
+"""`ros2 param set` on running nodes (three processes): accepted values are in effect when
+accepted, bad ones are refused with a reason; every node reports on /diagnostics."""
 
 from __future__ import annotations
 
@@ -59,6 +59,37 @@ def test_live_parameter_change_and_diagnostics(ros, tmp_path):
         assert not r.successful and "must be one of" in r.reason
         assert status["/clustering"]["eta"] == "0.002"
         assert float(status["/clustering"]["rejected"]) == 0
+
+        # reward_limit governs the next reward at once: CartPole's rewards of 1 are beyond 0.5,
+        # so every step is skipped (answered, nothing learned) and the loop goes on; set back
+        # (an integer for the decimal, as a file may give it), the skips end at once (they used
+        # to go on for ever: settings were applied at a next step that never came)
+        def num(node: str, key: str) -> float:
+            return float(status[f"/{node}"].get(key, 0))
+
+        def reports(n: int = 2) -> None:  # n fresh reports of the bridge's steps
+            for _ in range(n):
+                steps = num("env_bridge", "steps")
+                ros.wait(lambda steps=steps: num("env_bridge", "steps") > steps, 20,
+                         what="the bridge stepping")
+
+        r = set_("actor_critic", reward_limit="high")[0]
+        assert not r.successful and "a decimal number (double)" in r.reason and \
+            "a string" in r.reason, r.reason
+        skipped = num("actor_critic", "skipped")
+        assert all(x.successful for x in set_("actor_critic", reward_limit=0.5))
+        ros.wait(lambda: num("actor_critic", "skipped") > skipped + 20, 20,
+                 what="steps beyond reward_limit 0.5 skipped")
+        steps = num("env_bridge", "steps")
+        ros.wait(lambda: num("env_bridge", "steps") > steps + 50, 20,
+                 what="the loop going on while every step is skipped")
+        assert all(x.successful for x in set_("actor_critic", reward_limit=1000000))
+        reports()
+        skipped = num("actor_critic", "skipped")
+        steps = num("env_bridge", "steps")
+        ros.wait(lambda: num("env_bridge", "steps") > steps + 100, 20, what="steps after the set back")
+        assert num("actor_critic", "skipped") == skipped, "still skipping after the set back"
+        assert num("actor_critic", "rejected") == 0
     finally:
         codes = stop(procs)
     assert codes == [0, 0, 0], [p.read_text()[-2000:] for p in sorted(tmp_path.glob("*.log"))]

@@ -229,6 +229,15 @@ def test_a_paused_learner_heals_and_the_robot_never_moves_on_a_stale_command(ros
     text = ""
     try:
         ros.wait(lambda: watch.learned() > 30, 60, what="the learner driving the robot")
+        # QoS from the publisher: the robot's reward and episode_done are reliable, its
+        # joint_states best-effort; the bridge subscribes each as its publisher offers
+        probe = ros.node("qos_probe")
+        for topic, want in (("/reward", ReliabilityPolicy.RELIABLE),
+                            ("/episode_done", ReliabilityPolicy.RELIABLE),
+                            ("/joint_states", ReliabilityPolicy.BEST_EFFORT)):
+            subs = [i for i in probe.get_subscriptions_info_by_topic(topic)
+                    if i.node_name == "env_bridge" and i.node_namespace == f"/{NS}"]
+            assert [i.qos_profile.reliability for i in subs] == [want], (topic, subs)
         for learner, pause in (("actor_critic", 10.0), ("clustering", 5.0)):
             episodes = diag.get(f"/{NS}/env_bridge", "episodes")
             procs[learner].send_signal(signal.SIGSTOP)  # a paused learner

@@ -95,3 +95,20 @@ def test_training_in_stretches_gives_the_episodes_of_one_run(tmp_path):
                                              periodic.save_run(tmp_path, p, res)))
     assert len(saves) > 3 and saves[0] == [100, 100] and saves[-1] == [130, 130]
     assert r.lengths == train(p, 130, 2).lengths
+
+
+def test_the_pipeline_runs_on_ros_domain_id_when_it_is_set(monkeypatch):
+    from feast_rl_ros.pipeline import choose_domain
+
+    monkeypatch.setenv("ROS_DOMAIN_ID", "7")
+    assert choose_domain(None) == (7, "from ROS_DOMAIN_ID")
+    assert choose_domain(12) == (12, "--domain-id")  # the option wins
+    monkeypatch.setenv("ROS_DOMAIN_ID", " ")
+    domain, why = choose_domain(None)
+    assert 1 <= domain <= 232 and why.startswith("a free one")
+    monkeypatch.delenv("ROS_DOMAIN_ID")
+    assert choose_domain(None)[1].startswith("a free one")
+    for bad in ("x", "233", "1.5"):
+        monkeypatch.setenv("ROS_DOMAIN_ID", bad)
+        with pytest.raises(ValueError, match=r"a domain is an integer in 0\.\.232"):
+            choose_domain(None)

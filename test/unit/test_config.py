@@ -1,10 +1,14 @@
 import dataclasses
+import re
+from pathlib import Path
 
 import pytest
 
 from feast_rl_ros.config import PresetError, load_preset, preset_names, to_yaml
 from feast_rl_ros.core.clustering import ClusteringConfig
 from feast_rl_ros.experiments.paper import TABLE_3
+
+ROOT = Path(__file__).resolve().parents[2]
 
 TABLE_3_PRESETS = {"mountain_car": "mountain_car", "cart_pole": "cart_pole",
                    "acrobot_table3": "acrobot", "acrobot_single_layer": "acrobot_single_layer"}
@@ -151,3 +155,46 @@ def test_train_refuses_a_robot_preset(capsys):
 
     assert main(["train", "--preset", "robot_example", "--out", "/tmp/never"]) == 2
     assert "wires a robot (source: topics)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("table, n_actions, fragment", [
+    ([[1.0], [-1.0], [0.0]], [2], "action_adapter gives actions [3] (the table's rows), but"
+                                  " n_actions is [2]"),
+    ([[1.0]], [], "action_adapter gives actions [1] (the table's rows): a group of one action"
+                  " leaves the learner no choice"),
+    ([[1.0]], [1], "'n_actions' must be >= 2, got 1"),
+])
+def test_an_action_table_is_checked_against_the_action_count(tmp_path, capsys, table, n_actions,
+                                                             fragment):
+    """A table whose rows differ from n_actions (3 rows gave 3 actions, 1 row 1 action, silently)
+    is refused by the settings (the node at start-up) and by `feast-rl show`, naming both."""
+    import yaml
+
+    from feast_rl_ros.cli import main
+
+    doc = yaml.safe_load((ROOT / "config" / "robot_example.yaml").read_text())
+    bridge = doc["/**/env_bridge"]["ros__parameters"]
+    bridge["action_adapter"] = yaml.safe_dump({"adapter": "twist_table", "fields": ["linear.x"],
+                                               "table": table}, default_flow_style=True).strip()
+    bridge["n_actions"] = n_actions
+    f = tmp_path / "robot.yaml"
+    f.write_text(yaml.safe_dump(doc))
+    with pytest.raises(PresetError, match=re.escape(fragment)):
+        load_preset(str(f))
+    assert main(["show", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_show_prints_the_action_table():
+    import contextlib
+    import io
+
+    from feast_rl_ros.cli import main
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["show", "robot_example"]) == 0
+    text = buf.getvalue()
+    assert "# actions per group: [2] (geometry_msgs/msg/Twist on /cmd_vel)" in text
+    assert "#   action 0: linear.x = 1" in text and "#   action 1: linear.x = -1" in text

@@ -1,0 +1,143 @@
+"""Resetting a robot after an episode (``env_bridge`` with ``source: topics``): a reset topic, a
+reset service or nothing (the robot resets itself), and resets that can fail.
+
+* ``reset_topic``: a ``std_msgs/Empty`` is published; it is delivered once the topic has a
+  subscriber.  Without one it is published again every ``reset_timeout`` seconds, said in a
+  WARN and on ``/diagnostics``.
+* ``reset_service``: a ``std_srvs/srv/Empty`` or ``Trigger`` service (its type read from the ROS
+  graph) is called; a call not answered within ``reset_timeout`` is given up (a late answer is
+  ignored) and made again, said the same way.  A ``Trigger`` answering ``success: false`` is a
+  WARN.
+* either way, no episode starts before the reset is done and ``reset_settle`` seconds have
+  passed (:meth:`Resets.blocking`); the robot is also reset once before the first episode, as
+  an env is.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from .qos import LOOP_QOS
+from .robot_graph import Wiring
+from .settings import BridgeSettings
+
+
+class Resets:
+    """The reset side of a :class:`~feast_rl_ros.nodes.robot.RobotSource`."""
+
+    def __init__(self, node: Any, s: BridgeSettings, graph: Wiring) -> None:
+        self.node = node
+        self.s = s
+        self.graph = graph
+        self.resetting_until = 0.0     # monotonic: no episode starts before this
+        self.pending = False           # a reset is out and not done (answered or delivered)
+        self.call: tuple[Any, float] | None = None  # (future, deadline) of a service call
+        self.due = 0.0                 # a reset topic without subscriber: published again then
+        self.first = bool(s.reset_topic or s.reset_service)  # reset before the first episode
+        self.pub = None
+        if s.reset_topic:
+            from std_msgs.msg import Empty
+
+            self.pub = node.create_publisher(Empty, s.reset_topic, LOOP_QOS)
+            self._empty = Empty
+        self.client: Any = None
+
+    @property
+    def service_known(self) -> bool:
+        """No reset service is configured, or its client exists (its type is known)."""
+        return not self.s.reset_service or self.client is not None
+
+    def blocking(self, last_obs_time: float) -> bool:
+        """An episode may not start yet: the reset is not done, or no observation has come since
+        it was (and ``reset_settle`` passed)."""
+        return time.monotonic() < self.resetting_until or self.pending or \
+            last_obs_time < self.resetting_until
+
+    def find_service(self) -> None:
+        """The reset service's type from the ROS graph (Empty or Trigger), then its client."""
+        s, n = self.s, self.node
+        name = n.resolve_service_name(s.reset_service)
+        types = {t for svc, ts in n.get_service_names_and_types() if svc == name for t in ts}
+        known = {"std_srvs/srv/Empty", "std_srvs/srv/Trigger"}
+        key = f"reset service {s.reset_service}"
+        if not types:
+            if self.graph.late:
+                self.graph.report(key, f"reset service '{s.reset_service}': nobody offers it after"
+                                       f" {s.topic_timeout:g} s")
+            return
+        usable = sorted(types & known)
+        if not usable:
+            self.graph.report(key, f"reset service '{s.reset_service}' is {', '.join(sorted(types))};"
+                                   " a reset service must be std_srvs/srv/Empty or Trigger")
+            return
+        from msg_adapters import import_message
+
+        self.graph.clear(key)
+        self.client = n.create_client(import_message(usable[0]), s.reset_service)
+        self._request = self.client.srv_type.Request
+
+    def reset(self) -> None:
+        """Reset the robot (the episode ended, or the first one is about to start)."""
+        self.resetting_until = time.monotonic() + self.s.reset_settle
+        if self.pub is not None:
+            self.pending = True
+            self._publish()
+        elif self.client is not None or self.s.reset_service:
+            self.pending = True
+            self._call()
+
+    def _publish(self) -> None:
+        s = self.s
+        self.pub.publish(self._empty())
+        key = f"reset topic {s.reset_topic}"
+        if self.pub.get_subscription_count() > 0:
+            self.pending = False
+            self.resetting_until = time.monotonic() + s.reset_settle
+            self.graph.clear(key)
+            return
+        self.due = time.monotonic() + s.reset_timeout
+        self.node.counters.add("reset_retries")
+        self.graph.report(key, f"reset topic '{s.reset_topic}': nobody subscribes to it; no episode"
+                               f" starts until the robot is reset (published again every"
+                               f" {s.reset_timeout:g} s)")
+
+    def _call(self) -> None:
+        s = self.s
+        key = f"reset call {s.reset_service}"
+        if self.client is None or not self.client.service_is_ready():
+            self.call = (None, time.monotonic() + s.reset_timeout)
+            self.graph.report(key, f"reset service '{s.reset_service}' is not ready; no episode starts"
+                                   f" until the robot is reset (called again every"
+                                   f" {s.reset_timeout:g} s)")
+            return
+        future = self.client.call_async(self._request())
+        future.add_done_callback(self._done)
+        self.call = (future, time.monotonic() + s.reset_timeout)
+
+    def _done(self, future: Any) -> None:
+        if self.call is None or self.call[0] is not future:
+            return  # a call given up on (timed out) that answered late
+        self.call = None
+        self.pending = False
+        self.resetting_until = time.monotonic() + self.s.reset_settle
+        self.graph.clear(f"reset call {self.s.reset_service}")
+        result = future.result()
+        if result is not None and hasattr(result, "success") and not result.success:
+            self.node.warn(f"reset service '{self.s.reset_service}' says: {result.message}",
+                           kind="reset refused")
+
+    def retry(self) -> None:
+        """A reset not done within ``reset_timeout``: try again (said once per kind, counted)."""
+        now = time.monotonic()
+        if self.pub is not None and self.pending and now > self.due:
+            self._publish()
+        elif self.call is not None and now > self.call[1]:
+            future = self.call[0]
+            if future is not None:
+                self.client.remove_pending_request(future)
+                self.graph.report(f"reset call {self.s.reset_service}", f"reset service"
+                                  f" '{self.s.reset_service}' did not answer within"
+                                  f" {self.s.reset_timeout:g} s; calling it again")
+            self.node.counters.add("reset_retries")
+            self._call()
