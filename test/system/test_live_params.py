@@ -85,11 +85,12 @@ def test_live_parameter_change_and_diagnostics(ros, tmp_path):
                  what="the loop going on while every step is skipped")
         assert all(x.successful for x in set_("actor_critic", reward_limit=1000000))
         reports()
-        skipped = num("actor_critic", "skipped")
+        skipped, rejected = num("actor_critic", "skipped"), num("actor_critic", "rejected")
+        assert rejected > 0  # each reward beyond the limit was counted a refusal too
         steps = num("env_bridge", "steps")
         ros.wait(lambda: num("env_bridge", "steps") > steps + 100, 20, what="steps after the set back")
         assert num("actor_critic", "skipped") == skipped, "still skipping after the set back"
-        assert num("actor_critic", "rejected") == 0
+        assert num("actor_critic", "rejected") == rejected
     finally:
         codes = stop(procs)
     assert codes == [0, 0, 0], [p.read_text()[-2000:] for p in sorted(tmp_path.glob("*.log"))]

@@ -52,7 +52,9 @@ class Stranger:
 
     def _obs(self, msg) -> None:
         d = list(msg.data)
-        if self.run is not None and d[0] == self.run:
+        if self.run is None and d:
+            self.run = int(d[0])  # the run id is in every loop message too
+        if d and d[0] == self.run:
             self.key = (int(d[1]), int(d[2]))
 
     def attack(self) -> None:
@@ -82,7 +84,10 @@ def run_with(ros, tmp_path, episodes: int, seed: int, during, run_id: int | None
     spinning thread; returns (run, log lines, pipeline)."""
     lines: list[str] = []
     pipe = Pipeline(PRESET, episodes, seed, ros.ctx.get_domain_id(), log_dir=tmp_path / "log",
-                    log=lines.append, stall_timeout=60, run_id=run_id)
+                    log=lines.append, stall_timeout=60, run_id=run_id,
+                    # reports during the run: a node's last one, sent as it exits, may be lost
+                    node_params={n: {"diagnostics_period": 0.2}
+                                 for n in ("env_bridge", "clustering", "actor_critic")})
     done = threading.Event()
 
     def spin() -> None:
@@ -108,14 +113,15 @@ def test_a_stranger_with_the_run_id_changes_nothing(ros, tmp_path):
     appears, and episodes.csv holds only the bridge's own episodes."""
     diag = Diag(ros)
     evil = Stranger(ros)
-    run, lines, pipe = run_with(ros, tmp_path, 15, 4, evil.attack)
+    run, lines, pipe = run_with(ros, tmp_path, 40, 4, evil.attack)
     assert evil.sent > 100, evil.sent
-    ref = train(load_preset("cart_pole").with_seed(4), 15, 1).lengths[0]
+    ref = train(load_preset("cart_pole").with_seed(4), 40, 1).lengths[0]
     assert run.lengths == ref
     for node in ("/env_bridge", "/clustering", "/actor_critic"):
-        assert diag.get(node, "foreign") > 0, (node, diag.last.get(node))
+        assert diag.get(node, "foreign") > 0, (node, diag.last.get(node), diag.count, run.seconds)
         assert diag.get(node, "rejected") == 0 and diag.get(node, "conflicts") == 0
     assert diag.get("/clustering", "restarts") == 0 and diag.get("/actor_critic", "restarts") == 0
+    print("reports", diag.count, "seconds", round(run.seconds, 1), "sent", evil.sent)
     assert pipe.foreign_episodes > 0
     assert not [x for x in lines if "[FATAL]" in x.split("]", 1)[-1][:12] or "forged line" in x]
 
