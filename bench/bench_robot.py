@@ -103,7 +103,8 @@ def align(ours: list[int], theirs: list[int]) -> dict[str, int]:
         return c
 
     best = max((walk(s) for s in range(len(theirs))),
-               key=lambda c: c["equal"], default={"equal": 0, "compared": 0})
+               key=lambda c: (c["equal"] + c["off_by_one"], c["equal"]),
+               default={"equal": 0, "compared": 0})
     return best
 
 

@@ -78,7 +78,11 @@ class Resets:
         self._request = self.client.srv_type.Request
 
     def reset(self) -> None:
-        """Reset the robot (the episode ended, or the first one is about to start)."""
+        """Reset the robot (the episode ended, or the first one is about to start).  A robot
+        that resets itself is not waited for: its next state may open the next episode (for one
+        that does not publish its final state, the very state that follows the end signal)."""
+        if self.pub is None and not self.s.reset_service:
+            return
         self.resetting_until = time.monotonic() + self.s.reset_settle
         if self.pub is not None:
             self.pending = True

@@ -134,15 +134,30 @@ def contiguous(sub: list[int], seq: list[int], slack: tuple[int, int]) -> bool:
 def test_episode_ends_from_what_the_robot_publishes(ros, tmp_path, case, bridge, robot_args, slack):
     params = variant(tmp_path, **bridge)
     diag = Diag(ros)
+    before = {"lost": 0}  # the bridge's lost count while episode 0 ran (start-up: not compared)
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            v = {kv.key: kv.value for kv in st.values}
+            if st.hardware_id == f"/{NS}/env_bridge" and v.get("episodes") == "0":
+                before["lost"] = int(float(v.get("lost", 0)))
+
+    ros.node("lost_watch").create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
     run, (robot_lengths, commands, neutral), _ = run_pipeline(
         tmp_path, params, 6, ros.ctx.get_domain_id(), *robot_args, ros=ros)
     ours = run.lengths[1:]  # the first episode started wherever the robot was
-    # the robot's states the bridge says it never got (a busy machine's queue), from its last
-    # report (sent on shutdown): each is a step fewer in its episode
-    lost = max(0, int(diag.get(f"/{NS}/env_bridge", "lost")))
+    # the robot's states the bridge says it never got (a busy machine's best-effort queue) in
+    # the episodes compared: each makes one episode a step shorter, and no more than that
+    lost = max(0, int(diag.get(f"/{NS}/env_bridge", "lost")) - before["lost"])
     assert int(diag.get(f"/{NS}/env_bridge", "lost_signals")) == 0  # reliable: none lost
-    slack = (slack[0] - lost, slack[1])
-    assert contiguous(ours, robot_lengths, slack), (case, run.lengths, str(robot_lengths), lost)
+    fits = [sum(b - a for a, b in zip(ours, robot_lengths[i:], strict=False))
+            for i in range(len(robot_lengths) - len(ours) + 1)
+            if contiguous(ours, robot_lengths[i:i + len(ours)], (slack[0] - lost, slack[1]))]
+    print(f"{case}: lost {lost} (before {before['lost']}); ours {run.lengths}; robot {robot_lengths}")
+    assert fits, (case, run.lengths, str(robot_lengths), lost)
+    short = min(fits)  # steps fewer than the robot's, over the episodes compared
+    assert short <= lost - slack[0] * len(ours), (case, "steps missing beyond the states lost",
+                                                  short, lost)
     assert all(r > 0 for r in run.returns[1:]), run.returns  # the rewards arrive, not zeros
     assert commands > len(run.lengths) and neutral >= len(run.lengths) - 1  # a stop at each end
 
