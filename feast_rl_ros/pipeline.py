@@ -311,7 +311,8 @@ def describe_source(preset: Any) -> str:
                         preset.env.max_episode_steps and f"{preset.env.max_episode_steps} steps")
             if e]
     return (f"robot topics: observations {', '.join(topics)}, reward {bridge.reward_topic},"
-            f" commands {bridge.action_topic}, episode ends: {'; '.join(ends) or 'none'}")
+            f" commands {bridge.action_topic}, episode ends: {'; '.join(ends) or 'none'}"
+            f" (final state {bridge.final_state.replace('_', ' ')})")
 
 
 def run_pipeline_cli(args: Any) -> int:
