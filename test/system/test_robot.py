@@ -180,7 +180,11 @@ def test_episode_ends_from_observation_bounds_and_a_step_limit(ros, tmp_path):
     assert len(run.lengths) == 10
     for _, _, _, term, trunc, *x in seen:  # run, episode, step, flags, x[4]
         assert (abs(x[2]) > 0.05) == bool(term) and not trunc, (term, x)
-    assert sum(1 for o in seen if o[3]) >= 4  # (the first ones may go before discovery)
+    # the watcher may discover the bridge only after its first episodes (a loaded machine:
+    # short episodes go fast); every episode it saw begin, it sees end, at the bounds
+    begun = {int(o[1]) for o in seen if o[2] == 0}
+    ended = {int(o[1]) for o in seen if o[3]}
+    assert begun and begun <= ended, (sorted(begun), sorted(ended))
     limit = {"max_episode_steps": 5, "end_reward": None, "end_topic": None}
     run, _, _ = run_pipeline(tmp_path, variant(tmp_path, **limit), 6, ros.ctx.get_domain_id())
     assert run.lengths == [5] * 6
