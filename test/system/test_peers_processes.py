@@ -58,8 +58,10 @@ class Stranger:
             self.key = (int(d[1]), int(d[2]))
 
     def attack(self) -> None:
-        if self.run is None:
-            return
+        now = time.monotonic()
+        if self.run is None or now - getattr(self, "_last", 0.0) < 0.005:
+            return  # at most 200 bursts a second: an attack, not a load test
+        self._last = now
         e, t = self.key
         run = self.run
         for k in ((e, t), (e, t + 1), (e + 1, 0), (0, 0)):

@@ -39,7 +39,9 @@ def test_restarted_clustering_node_resumes(ros, tmp_path):
         status.pop("/clustering", None)  # from here on, only the restarted node's reports
 
         def resumed() -> bool:
-            clus_status = status.get("/clustering", {})
+            clus_status = status.get("/clustering", {})  # the new process's, not the old one's
+            if clus_status.get("pid") != str(clus.pid):  # last report, sent as it exited
+                return False
             return (steps() > before + 300
                     and float(clus_status.get("schedule_episode", 0)) > 0)
 
@@ -48,7 +50,8 @@ def test_restarted_clustering_node_resumes(ros, tmp_path):
                      what="300 more steps and the restarted clustering's diagnostics")
         except AssertionError as exc:
             raise AssertionError(f"{exc}; status {status}") from None
-        assert "restored" in (tmp_path / "clustering2.log").read_text()
+        ros.wait(lambda: "restored" in (tmp_path / "clustering2.log").read_text(), 10,
+                 what="the restarted clustering's 'restored' line")
     finally:
         codes = stop(procs)
     assert codes == [0, 0, 0], [p.read_text()[-1500:] for p in sorted(tmp_path.glob("*.log"))]
