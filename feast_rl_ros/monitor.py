@@ -39,7 +39,7 @@ class OwnNodes:
         """An episode report from a process not (yet) known: kept until its set-up message says
         whose it is (the monitor may get a bridge's first reports before its ``env_info``).
         False if it is a known other process's, or there is no room (it is then foreign)."""
-        if instance in self.others or not instance:
+        if instance in self.others:
             return False
         if instance not in self.held and len(self.held) >= MAX_HELD_PROCESSES:
             return False
@@ -64,7 +64,7 @@ class OwnNodes:
             doc = json.loads(text)
         except (ValueError, RecursionError):
             return None
-        if not isinstance(doc, dict) or not instance:
+        if not isinstance(doc, dict):
             return None
         if doc.get("pid") == self.pids.get(role) and doc.get("host") == self.host:
             self.instances[instance] = role

@@ -104,6 +104,10 @@ class Peering:
         message are kept (64) until it binds."""
         def on_msg(raw: Any, info: Any) -> None:
             instance = instance_of(info)
+            if not instance:
+                self.warn("this rclpy gives no publisher GID with a message (Jazzy): peers are"
+                          " known by their run id only, and a stranger copying it is not told"
+                          " apart (use Kilted)", period=3600.0, kind="no publisher gid")
             verdict = self.peers.check(role, instance, time.monotonic(), self._on_graph(role))
             if verdict == "peer":
                 callback(raw)

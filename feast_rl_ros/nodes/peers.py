@@ -99,7 +99,9 @@ class Peers:
         return peer.instance if peer is not None else None
 
     def _gone(self, peer: Peer, now: float, on_graph: OnGraph) -> bool:
-        return now - peer.last_seen > self.timeout or not on_graph(peer.instance)
+        # an unknown instance (rclpy 7.1, Jazzy, gives no publisher GID) cannot be looked up
+        return now - peer.last_seen > self.timeout or (bool(peer.instance)
+                                                        and not on_graph(peer.instance))
 
     def offer(self, role: str, instance: bytes, label: str, now: float, on_graph: OnGraph) -> Offer:
         """A set-up message of ``role`` from ``instance``."""
@@ -130,7 +132,7 @@ class Peers:
         peer = self.bound.get(role)
         if peer is None:
             return "unbound"
-        if instance == peer.instance and instance:
+        if instance == peer.instance:  # b"" only where the middleware names no sender (Jazzy)
             peer.last_seen = now
             return "peer"
         cand = self.candidates.get(role)
