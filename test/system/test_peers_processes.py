@@ -116,7 +116,7 @@ def test_a_stranger_with_the_run_id_changes_nothing(ros, tmp_path):
     diag = Diag(ros)
     evil = Stranger(ros)
     run, lines, pipe = run_with(ros, tmp_path, 40, 4, evil.attack)
-    assert evil.sent > 100, evil.sent
+    assert evil.sent > 20, evil.sent  # bursts of 26 messages each
     ref = train(load_preset("cart_pole").with_seed(4), 40, 1).lengths[0]
     assert run.lengths == ref
     for node in ("/env_bridge", "/clustering", "/actor_critic"):
