@@ -143,6 +143,8 @@ def test_show_names_every_observation_dimension_beside_its_bounds():
         assert main(["show", "robot_example"]) == 0
     text = buf.getvalue()
     assert "x[2] /joint_states:pole_hinge.position in [-0.2095, 0.2095]" in text
+    assert "# actions per group: [2] (geometry_msgs/msg/Twist on /cmd_vel)" in text  # the table
+    assert "#   action 0: linear.x = 1" in text and "#   action 1: linear.x = -1" in text
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         assert main(["show", "cart_pole"]) == 0
@@ -184,17 +186,3 @@ def test_an_action_table_is_checked_against_the_action_count(tmp_path, capsys, t
     assert main(["show", str(f)]) == 2
     err = capsys.readouterr().err
     assert fragment in err and len(err.strip().splitlines()) == 1, err
-
-
-def test_show_prints_the_action_table():
-    import contextlib
-    import io
-
-    from feast_rl_ros.cli import main
-
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        assert main(["show", "robot_example"]) == 0
-    text = buf.getvalue()
-    assert "# actions per group: [2] (geometry_msgs/msg/Twist on /cmd_vel)" in text
-    assert "#   action 0: linear.x = 1" in text and "#   action 1: linear.x = -1" in text
