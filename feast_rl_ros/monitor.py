@@ -29,7 +29,8 @@ class OwnNodes:
     def __init__(self, namespace: str) -> None:
         self.namespace = namespace
         self.pids: dict[str, int] = {}          # role -> pid of the child process
-        self.instances: dict[bytes, str] = {}   # instance -> role
+        # instance -> roles (one, except b"": where the middleware names no sender, Jazzy)
+        self.instances: dict[bytes, set[str]] = {}
         self.others: set[bytes] = set()         # other processes announcing one of the roles
         self.errors: dict[str, str] = {}        # role -> its last ERROR status message
         self.held: dict[bytes, list[Any]] = {}  # episode reports of processes not known yet
@@ -67,7 +68,7 @@ class OwnNodes:
         if not isinstance(doc, dict):
             return None
         if doc.get("pid") == self.pids.get(role) and doc.get("host") == self.host:
-            self.instances[instance] = role
+            self.instances.setdefault(instance, set()).add(role)
             return None
         if doc.get("run") == run_id and instance not in self.others and \
                 instance not in self.instances:
@@ -79,15 +80,14 @@ class OwnNodes:
         return None
 
     def is_bridge(self, instance: bytes) -> bool:
-        return self.instances.get(instance) == "env_bridge"
+        return "env_bridge" in self.instances.get(instance, ())
 
     def node_of(self, instance: bytes, status: Any) -> str | None:
         """The role of a /diagnostics status if it is one of ours (its sender and its node)."""
-        role = self.instances.get(instance)
-        if role is None:
-            return None
-        want = f"{self.namespace}/{role}" if self.namespace else f"/{role}"
-        return role if status.hardware_id == want else None
+        for role in self.instances.get(instance, ()):
+            if status.hardware_id == (f"{self.namespace}/{role}" if self.namespace else f"/{role}"):
+                return role
+        return None
 
     def status(self, role: str, level: Any, message: str) -> str | None:
         """A line to print when one of our nodes newly reports an ERROR (level 2)."""

@@ -18,6 +18,29 @@ _used: set[int] = set()
 _counter = itertools.count()
 
 
+def _senders_named() -> bool:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return int(version("rclpy").split(".")[0]) >= 9
+    except (PackageNotFoundError, ValueError):
+        return True
+
+
+SENDERS_NAMED = _senders_named()
+"""Whether rclpy names the sender of each message (``publisher_gid`` in MessageInfo: rclpy 9,
+Kilted; rclpy 7.1, Jazzy, does not, so there a stranger that copies the run id is not told
+apart from a peer: docs/ros.md, "Jazzy and Kilted")."""
+
+
+def needs_named_senders(test):
+    """Skip ``test`` where rclpy names no sender (Jazzy): what it checks cannot hold there."""
+    import pytest
+
+    return pytest.mark.skipif(not SENDERS_NAMED, reason="this rclpy names no sender of a message"
+                              " (Jazzy): a stranger is not told from a peer")(test)
+
+
 def domain_id() -> int:
     """A ROS domain id in 1..232 not used before by this test process (Fast DDS exits above 232)."""
     while True:

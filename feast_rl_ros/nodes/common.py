@@ -78,7 +78,7 @@ class LearnerNode(NodeParameters, Peering, Node):
         self.peers = Peers(timeout=5.0)  # the timeout is the peer_timeout setting (start_common)
         self._unbound: dict[str, deque] = {}  # role -> loop messages that came before its set-up
         self._reported: set[tuple[str, bytes]] = set()  # conflicts already said (role, instance)
-        self._graph_cache: dict[str, tuple[float, set[bytes]]] = {}
+        self._graph_cache: dict[str, tuple[float, set[bytes], int]] = {}
         self._others: dict[bytes, str] = {}  # other processes in this node's own role -> label
         self._t0 = time.monotonic()
         self._diag_steps = 0

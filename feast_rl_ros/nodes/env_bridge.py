@@ -48,7 +48,7 @@ from .common import (
     layout,
     run,
 )
-from .peers import label_of, printable, show
+from .peers import label_of, named, printable, show
 from .settings import BridgeSettings
 
 STALL_RESENDS = 3
@@ -76,6 +76,7 @@ class EnvBridge(LearnerNode):
         self.info_pub = self.create_publisher(String, "env_info", LATCHED_QOS)
         self.subscribe_loop(Int64MultiArray, "action", "actor_critic", self._on_action)
         self._early_infos: dict[str, tuple[str, bytes]] = {}
+        self._reannounced = 0.0  # when env_info was last re-sent to learners that follow another
         self.elsewhere: dict[str, str] = {}  # learners of this run that follow another bridge
         for peer in ("clustering", "actor_critic"):
             self.subscribe_info(peer, self._peer_callback(peer))
@@ -170,6 +171,12 @@ class EnvBridge(LearnerNode):
                                     f" {printable(str(doc.get('bridge')), 40)})")
             if self.peers.instance(peer) == instance:
                 self.peers.unbind(peer)
+            if not named(self.instance) and time.monotonic() - self._reannounced > \
+                    self.peers.timeout:
+                # Jazzy: learners follow the newest env_info they got (no sender is named); if
+                # the bridge they follow has stopped, this one's env_info again brings them back
+                self._reannounced = time.monotonic()
+                self.info_pub.publish(self.info_doc(self.info))
             return
         self.elsewhere.pop(peer, None)
         self.offer_peer(peer, instance, doc)

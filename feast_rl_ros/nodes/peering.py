@@ -9,6 +9,7 @@ set-up topic for a second process in its role (an ERROR naming both).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -18,7 +19,8 @@ from typing import Any
 
 from std_msgs.msg import String
 
-from .peers import INFO_TOPIC, Offer, Peer, instance_of, instance_of_gid, label_of, show
+from . import peers
+from .peers import INFO_TOPIC, Offer, Peer, instance_of, instance_of_gid, label_of, named, show
 from .qos import INFO_SUB_QOS, LOOP_QOS
 
 
@@ -28,17 +30,19 @@ class Peering:
 
     def _on_graph(self, role: str) -> Callable[[bytes], bool]:
         """Whether an instance still publishes ``role``'s set-up topic on the ROS graph (graph
-        queries cost the executor a millisecond: the answer is kept for half a second)."""
+        queries cost the executor a millisecond: the answer is kept for half a second).  An
+        unnamed instance (Jazzy) cannot be looked up: it is taken as there while the topic has
+        two publishers or more (it and another)."""
         topic = self.resolve_topic_name(INFO_TOPIC[role])
 
         def on_graph(instance: bytes) -> bool:
             now = time.monotonic()
             seen = self._graph_cache.get(topic)
             if seen is None or now - seen[0] > 0.5:
-                seen = (now, {instance_of_gid(i.endpoint_gid)
-                              for i in self.get_publishers_info_by_topic(topic)})
+                infos = self.get_publishers_info_by_topic(topic)
+                seen = (now, {instance_of_gid(i.endpoint_gid) for i in infos}, len(infos))
                 self._graph_cache[topic] = seen
-            return instance in seen[1]
+            return instance in seen[1] if named(instance) else seen[2] >= 2
         return on_graph
 
     def info_doc(self, doc: dict[str, Any]) -> String:
@@ -56,9 +60,14 @@ class Peering:
             self.announce(*self._announced)
 
     def subscribe_info(self, role: str, callback: Callable[[str, bytes], None]) -> Any:
-        """The latched set-up topic of ``role``; ``callback(text, instance)`` per message."""
+        """The latched set-up topic of ``role``; ``callback(text, instance)`` per message (the
+        instance by the message's nonce where the middleware names no sender: Jazzy)."""
         def on_info(msg: Any, info: Any) -> None:
-            callback(msg.data, instance_of(info))
+            instance = instance_of(info)
+            if not instance:
+                with contextlib.suppress(ValueError, RecursionError):
+                    instance = peers.instance_of_doc(json.loads(msg.data))
+            callback(msg.data, instance)
         return self.create_subscription(String, INFO_TOPIC[role], on_info, INFO_SUB_QOS)
 
     def offer_peer(self, role: str, instance: bytes, doc: dict[str, Any]) -> Offer:
@@ -173,6 +182,10 @@ class Peering:
         self._report_conflicts()
         problems = [f"two {role} processes: {b.describe()} (followed) and {o.describe()}"
                     for role, b, o in self.peers.conflicts()]
+        problems += [f"two or more {role} processes publish {INFO_TOPIC[role]}; this rclpy names"
+                     f" no sender (Jazzy), so this node follows the newest, {p.describe()}"
+                     for role, p in self.peers.bound.items()
+                     if not named(p.instance) and self._on_graph(role)(p.instance)]
         if self._others:
             on_graph = self._on_graph(self.ROLE)
             for inst in [i for i in self._others if not on_graph(i)]:

@@ -16,6 +16,12 @@ sends, the newcomer is a **conflict**: a second process in the role, reported as
 names both, and never followed.  A conflict ends when either of the two goes (leaves the graph
 or falls silent), or when the bound one is replaced.
 
+Where the middleware names no sender (rclpy 7.1, Jazzy, has no ``publisher_gid``), a set-up
+message's process is known by the ``nonce`` it carries (:func:`instance_of_doc`, an *unnamed*
+instance), and loop messages cannot be told apart: they are taken as the bound peer's, the
+newest set-up message of a role is followed (a restart), and two processes in a role are seen
+only on the ROS graph (two publishers of its set-up topic).
+
 Pure Python, no rclpy: the nodes pass the time and a graph query (``on_graph(instance)``).
 """
 
@@ -44,6 +50,23 @@ def instance_of(info: Any) -> bytes:
     except (KeyError, TypeError, ValueError):
         return b""
     return gid[:GUID_PREFIX] if len(gid) >= GUID_PREFIX else b""
+
+
+NONCE_MARK = b"nonce:"
+
+
+def instance_of_doc(doc: Any) -> bytes:
+    """The process of a set-up message by the ``nonce`` it carries, where the middleware names
+    no sender (Jazzy); ``b""`` if it has none.  Anyone can copy it: a label, not a credential."""
+    nonce = doc.get("nonce") if isinstance(doc, dict) else None
+    if not isinstance(nonce, int) or isinstance(nonce, bool):
+        return b""
+    return NONCE_MARK + (nonce % 2**64).to_bytes(8, "big")
+
+
+def named(instance: bytes) -> bool:
+    """Whether ``instance`` is a sender the middleware named (a participant's GUID prefix)."""
+    return len(instance) == GUID_PREFIX
 
 
 def instance_of_gid(gid: Any) -> bytes:
@@ -99,9 +122,10 @@ class Peers:
         return peer.instance if peer is not None else None
 
     def _gone(self, peer: Peer, now: float, on_graph: OnGraph) -> bool:
-        # an unknown instance (rclpy 7.1, Jazzy, gives no publisher GID) cannot be looked up
-        return now - peer.last_seen > self.timeout or (bool(peer.instance)
-                                                        and not on_graph(peer.instance))
+        # an unnamed instance (rclpy 7.1, Jazzy, gives no publisher GID) cannot be looked up on
+        # the graph, nor its loop messages told from a newcomer's: a newer set-up message wins
+        return not named(peer.instance) or now - peer.last_seen > self.timeout or \
+            not on_graph(peer.instance)
 
     def offer(self, role: str, instance: bytes, label: str, now: float, on_graph: OnGraph) -> Offer:
         """A set-up message of ``role`` from ``instance``."""
@@ -132,8 +156,8 @@ class Peers:
         peer = self.bound.get(role)
         if peer is None:
             return "unbound"
-        if instance == peer.instance:  # b"" only where the middleware names no sender (Jazzy)
-            peer.last_seen = now
+        if instance == peer.instance or (not instance and not named(peer.instance)):
+            peer.last_seen = now  # unnamed: the middleware names no sender (Jazzy)
             return "peer"
         cand = self.candidates.get(role)
         if cand is None or cand.instance != instance or not instance:

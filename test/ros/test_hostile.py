@@ -31,6 +31,7 @@ from test.ros.test_nodes import (
     reward_msg,
     stage_info,
 )
+from test.rosutil import needs_named_senders
 
 pytestmark = pytest.mark.ros
 OTHER = RUN + 1  # another run's id
@@ -87,6 +88,7 @@ def stranger(ros, topics):
     return Peer(ros.other(), {t: types[t] for t in topics}, {})
 
 
+@needs_named_senders
 def test_far_future_steps_never_push_out_the_step_waited_for(ros):
     """A stranger's far-future steps (with the run's id) are refused without being looked at;
     the run's own bridge sending a step far ahead means this node lost track: it follows."""
@@ -115,6 +117,7 @@ def test_far_future_steps_never_push_out_the_step_waited_for(ros):
     assert node.counters.resyncs == 1 and node.counters.rejected == 0
 
 
+@needs_named_senders
 def test_huge_keys_are_refused_and_the_bridge_s_jumps_are_followed(ros):
     node, peer, _ = _clustering_peer(ros, "free_running")
     spikes = peer.got["spikes"]

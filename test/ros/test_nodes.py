@@ -80,9 +80,14 @@ def obs_msg(key, x, term=False, trunc=False, run=RUN):
                   P.encode_observation(run, key, term, trunc, x))
 
 
-def env_info(obs_dim=4, n_actions=(2,), low=None, high=None, run=RUN):
-    return String(data=json.dumps({"run": run, "env_id": "CartPole-v1", "obs_dim": obs_dim,
-                                   "n_actions": list(n_actions), "obs_low": low, "obs_high": high}))
+def env_info(obs_dim=4, n_actions=(2,), low=None, high=None, run=RUN, nonce=None):
+    """A bridge's set-up message; ``nonce``: drawn per process start, as a real bridge's (where
+    rclpy names no sender, Jazzy, it is what tells a restarted bridge from the old one)."""
+    doc = {"run": run, "env_id": "CartPole-v1", "obs_dim": obs_dim, "n_actions": list(n_actions),
+           "obs_low": low, "obs_high": high}
+    if nonce is not None:
+        doc["nonce"] = nonce
+    return String(data=json.dumps(doc))
 
 
 def stage_info(n_hidden=10, run=RUN, bridge=None):
@@ -316,7 +321,7 @@ def test_learners_follow_a_restarted_env_bridge(ros):
     got: list = []
     ros.node("actions").create_subscription(Int64MultiArray, "action",
                                             lambda m: got.append(list(m.data)[1:]), LOOP_QOS)
-    peer.pub("env_info", env_info())
+    peer.pub("env_info", env_info(nonce=1))
     ros.wait(lambda: cl.stage is not None and ac.stage is not None, what="stages")
     peer.ready()
 
@@ -338,7 +343,7 @@ def test_learners_follow_a_restarted_env_bridge(ros):
     assert cl.counters.stale == 1 and cl.counters.extra["restarts"] == 0
     old.remove(peer.node)  # the old bridge leaves the graph; a new process starts
     new = Peer(ros.other(), inputs, {})
-    new.pub("env_info", env_info())
+    new.pub("env_info", env_info(nonce=2))
     ros.wait(lambda: cl.counters.extra["restarts"] == 1 and ac.counters.extra["restarts"] == 1,
              what="the learners to follow the new bridge")
     new.ready()

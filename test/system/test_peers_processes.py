@@ -91,11 +91,15 @@ def run_with(ros, tmp_path, episodes: int, seed: int, during, run_id: int | None
                     node_params={n: {"diagnostics_period": 0.2}
                                  for n in ("env_bridge", "clustering", "actor_critic")})
     done = threading.Event()
+    failed: list[BaseException] = []
 
     def spin() -> None:
-        while not done.is_set():
-            ros.spin()
-            during()
+        try:
+            while not done.is_set():
+                ros.spin()
+                during()
+        except BaseException as e:  # said by the test, not lost with the thread
+            failed.append(e)
 
     spinner = threading.Thread(target=spin)
     spinner.start()
@@ -104,6 +108,8 @@ def run_with(ros, tmp_path, episodes: int, seed: int, during, run_id: int | None
     finally:
         done.set()
         spinner.join()
+    if failed:
+        raise AssertionError("the test's spinning thread failed") from failed[0]
     return run, lines, pipe
 
 
@@ -116,7 +122,8 @@ def test_a_stranger_with_the_run_id_changes_nothing(ros, tmp_path):
     diag = Diag(ros)
     evil = Stranger(ros)
     run, lines, pipe = run_with(ros, tmp_path, 40, 4, evil.attack)
-    assert evil.sent > 20, evil.sent  # bursts of 26 messages each
+    # bursts of 26 messages each
+    assert evil.sent > 20, (evil.sent, evil.run, diag.count, round(run.seconds, 1))
     ref = train(load_preset("cart_pole").with_seed(4), 40, 1).lengths[0]
     assert run.lengths == ref
     for node in ("/env_bridge", "/clustering", "/actor_critic"):
