@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
-from feast_rl_ros.nodes.peers import GUID_PREFIX, Peers, instance_of, label_of, printable
+from feast_rl_ros.nodes.peers import (
+    GUID_PREFIX,
+    Peers,
+    instance_of,
+    instance_of_doc,
+    label_of,
+    named,
+    printable,
+)
 
 A, B, C = b"a" * GUID_PREFIX, b"b" * GUID_PREFIX, b"c" * GUID_PREFIX
 
@@ -67,6 +75,23 @@ def test_a_killed_process_still_on_the_graph_is_replaced_once_silent_for_the_tim
     assert q.review(4.0, lambda role: graph(A, B)) == []
     assert [(r, o.instance, n.instance) for r, o, n in q.review(6.0, lambda role: graph(A, B))] \
         == [("actor_critic", A, B)]
+
+
+def test_where_no_sender_is_named_the_nonce_tells_processes_and_the_newest_is_followed():
+    """Jazzy: a set-up message's process is its nonce; loop messages (no sender) are the bound
+    peer's; a newer set-up message of the role replaces the bound one at once."""
+    old, new = instance_of_doc({"nonce": 1}), instance_of_doc({"nonce": 2})
+    assert old and old != new and not named(old) and named(A)
+    assert instance_of_doc({"nonce": "1"}) == b"" and instance_of_doc({"nonce": True}) == b""
+    assert instance_of_doc([1]) == b"" and instance_of_doc({}) == b""
+    p = Peers(timeout=5.0)
+    assert p.offer("env_bridge", old, "old", 0.0, graph()).verdict == "bound"
+    assert p.check("env_bridge", b"", 1.0, graph()) == "peer"
+    assert p.offer("env_bridge", old, "old again", 1.5, graph()).verdict == "same"
+    offer = p.offer("env_bridge", new, "new", 2.0, graph())
+    assert offer.verdict == "switched" and offer.old.instance == old
+    assert p.check("env_bridge", b"", 2.1, graph()) == "peer" and p.instance("env_bridge") == new
+    assert p.check("env_bridge", B, 2.2, graph(B)) == "foreign"  # a named sender is no peer of it
 
 
 def test_labels_are_inert_text():
