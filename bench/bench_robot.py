@@ -224,7 +224,10 @@ def main() -> int:
     ap.add_argument("--warmup", type=float, default=5.0)
     ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--runs", type=int, default=3,
-                    help="learning runs (seeds 0..runs-1 of learner and robot), each checked")
+                    help="learning runs (seeds FIRST-SEED.. of learner and robot), each checked")
+    ap.add_argument("--first-seed", type=int, default=2000,
+                    help="the first seed of the learning runs (default: the reporting block;"
+                         " the robot example's settings were chosen on seeds 400-419)")
     ap.add_argument("--hogs", type=int, default=0,
                     help="CPU hogs (busy processes) running during the learning runs")
     ap.add_argument("--skip-latency", action="store_true")
@@ -255,7 +258,8 @@ def main() -> int:
     if not args.skip_learning:
         busy = hogs(args.hogs)
         try:
-            runs = [learning(args.episodes, seed, tmp) for seed in range(args.runs)]
+            runs = [learning(args.episodes, seed, tmp)
+                    for seed in range(args.first_seed, args.first_seed + args.runs)]
         finally:
             for h in busy:
                 h.kill()

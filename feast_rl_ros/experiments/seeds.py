@@ -31,6 +31,9 @@ BLOCKS: dict[str, tuple[int, int, str]] = {
                " to confirm"),
     "confirmation": (300, 30, "the readings screen's confirmation: its best cells against the"
                      " preset; a reading is adopted only if significantly better here"),
+    "robot_settings": (400, 20, "the robot example's learner settings, on an in-process proxy"
+                       " (`bench/tools/robot_settings.py`); bench_robot reports on its own"
+                       " seeds"),
     "held_out": (1000, 30, "reporting, but it took part in one adoption: td_timing before with"
                  " td_trace_floor 0.5 for cart_pole and acrobot_single_layer was adopted because"
                  " it won here (`experiment td_readings`, issue 11)"),

@@ -163,19 +163,27 @@ def test_a_malformed_env_info_is_refused_and_a_good_one_still_works(ros, doc, fr
     ros.wait(lambda: cl.stage is not None and ac.stage is not None, what="both built at last")
 
 
-def test_undecodable_bytes_on_every_loop_topic(ros):
-    garbage = b"\x00\x01\x00\x00\xde\xad\xbe\xef"
-    node, peer, watch = _clustering_peer(ros, "lock_step")
-    check_case(ros, node, watch, lambda: peer.pubs["td_error"].publish(garbage), "rejected",
-               "undecodable message", _layers(node))
-    ros.remove(node)  # its clustering_info (100 neurons) is not the actor-critic peer's below
-    ac, apeer, awatch = _ac_peer(ros, "lock_step")
-    for topic in ("spikes", "reward"):
-        check_case(ros, ac, awatch, lambda topic=topic: apeer.pubs[topic].publish(garbage),
-                   "rejected", "undecodable message", lambda: [ac.stage.state.w_v.copy()])
-        # (one line per topic and kind of problem)
+GARBAGE = b"\x00\x01\x00\x00\xde\xad\xbe\xef"
+
+
+@pytest.mark.parametrize("who", ["clustering", "actor_critic", "env_bridge"])
+def test_undecodable_bytes_on_every_loop_topic(ros, who):
+    """Bytes that are no message, on each loop topic of each node (one node per test: where rclpy
+    names no sender, Jazzy, another node's set-up message would pass for the peer's)."""
+    if who == "clustering":
+        node, peer, watch = _clustering_peer(ros, "lock_step")
+        check_case(ros, node, watch, lambda: peer.pubs["td_error"].publish(GARBAGE), "rejected",
+                   "undecodable message", _layers(node))
+        return
+    if who == "actor_critic":
+        ac, apeer, awatch = _ac_peer(ros, "lock_step")
+        for topic in ("spikes", "reward"):
+            check_case(ros, ac, awatch, lambda topic=topic: apeer.pubs[topic].publish(GARBAGE),
+                       "rejected", "undecodable message", lambda: [ac.stage.state.w_v.copy()])
+            # (one line per topic and kind of problem)
+        return
     bridge, bpeer, bwatch = _bridge(ros, "lock_step")
-    check_case(ros, bridge, bwatch, lambda: bpeer.pubs["action"].publish(garbage), "rejected",
+    check_case(ros, bridge, bwatch, lambda: bpeer.pubs["action"].publish(GARBAGE), "rejected",
                "undecodable message", lambda: [np.array(bridge.env.unwrapped.state)])
     bpeer.pub("action", act((0, 0), 1))
     ros.wait(lambda: bridge.step_t == 1, what="the bridge steps on a good action after it")

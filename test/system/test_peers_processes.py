@@ -34,10 +34,10 @@ class Stranger:
     """Another process on the domain: it reads the run id from env_info, as anyone can, and
     floods every loop topic with messages of the run's current and next steps."""
 
-    def __init__(self, ros) -> None:
+    def __init__(self, ros, run: int | None = None) -> None:
         self.ros = ros.other()
         node = self.ros.node("stranger")
-        self.run: int | None = None
+        self.run = run  # read earlier (env_info is latched): it attacks from the first step
         self.key = (0, 0)
         self.sent = 0
         node.create_subscription(String, "env_info", self._info, LATCHED_QOS)
@@ -120,8 +120,8 @@ def test_a_stranger_with_the_run_id_changes_nothing(ros, tmp_path):
     ``feast-rl train``'s, every node counts the stranger's messages ``foreign``, no forged line
     appears, and episodes.csv holds only the bridge's own episodes."""
     diag = Diag(ros)
-    evil = Stranger(ros)
-    run, lines, pipe = run_with(ros, tmp_path, 40, 4, evil.attack)
+    evil = Stranger(ros, run=424242)
+    run, lines, pipe = run_with(ros, tmp_path, 40, 4, evil.attack, run_id=424242)
     # bursts of 26 messages each
     assert evil.sent > 20, (evil.sent, evil.run, diag.count, round(run.seconds, 1))
     ref = train(load_preset("cart_pole").with_seed(4), 40, 1).lengths[0]

@@ -191,17 +191,21 @@ def test_episode_ends_from_observation_bounds_and_a_step_limit(ros, tmp_path):
 
 
 class CommandWatch:
-    """The commands on the robot's /cmd_vel, as the robot sees them, with their arrival times."""
+    """The commands on the robot's /cmd_vel, as the robot sees them, with their arrival times
+    (``at``, this process's monotonic clock) and the times the bridge sent them (``sent``, from
+    the message info: a loaded test process takes them late, the bridge's timing is in ``sent``)."""
 
     def __init__(self, ros) -> None:
         self.got: list[Twist] = []
         self.at: list[float] = []
+        self.sent: list[float] = []
         self.node = ros.node("cmd_watch")
         self.node.create_subscription(Twist, "/cmd_vel", self._on, 50)
 
-    def _on(self, m: Twist) -> None:
+    def _on(self, m: Twist, info) -> None:
         self.got.append(m)
         self.at.append(time.monotonic())
+        self.sent.append(info["source_timestamp"] * 1e-9)
 
     @staticmethod
     def zero(m: Twist) -> bool:
@@ -266,7 +270,8 @@ def test_a_paused_learner_heals_and_the_robot_never_moves_on_a_stale_command(ros
                      what="the watchdog's neutral command")
             last = max((i for i, m in enumerate(watch.got) if not CommandWatch.zero(m)), default=0)
             stopped = next(i for i in range(last, len(watch.got)) if CommandWatch.zero(watch.got[i]))
-            assert watch.at[stopped] - watch.at[last] < timeout + 0.5, "stopped late"
+            late = watch.sent[stopped] - watch.sent[last]  # the bridge's clock: when it sent them
+            assert late < timeout + 0.5, f"stopped {late:.2f} s after the last command"
             ros.wait(lambda paused=paused, pause=pause: time.monotonic() - paused > pause, pause + 2)
             assert watch.learned(stopped) <= 2, "moved on while the learner was paused"
             assert diag.get(f"/{NS}/env_bridge", "episodes") > episodes  # the robot went on
