@@ -45,6 +45,12 @@
     eta_td: 0.1
     eta_td_decay_factor: 0.01
     eta_td_decay_episodes: 500.0
+    # cart_pole's adopted readings (README, "Readings"), and epsilon over the run's 300 episodes:
+    # chosen in process on seeds 400-419 (bench/tools/robot_settings.py, results/robot_settings.json:
+    # last 50 >= 2 x first 50 in 20 of 20 seeds, against 8 of 20 as before and 20 of 20 with the
+    # cart_pole preset's 500-episode epsilon, whose last 50 are 95 against 220)
+    td_timing: before
+    td_trace_floor: 0.5
 /**/actor_critic:
   ros__parameters:
     gamma: 0.95
@@ -53,4 +59,4 @@
     tau_a: 50.0
     tau_c: 10.0
     epsilon_min: 0.01
-    epsilon_decay_episodes: 150.0
+    epsilon_decay_episodes: 300.0  # the run's length (above); cart_pole: 500 of 1000

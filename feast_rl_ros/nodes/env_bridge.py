@@ -201,6 +201,8 @@ class EnvBridge(LearnerNode):
         return "waiting for subscribers of observation and reward"
 
     def _check_startup(self) -> None:
+        if self.draining or self.finished:
+            return  # shutting down: the learners leaving is no start-up problem
         if not self._startup_warned and time.monotonic() - self._t_start > \
                 self.settings.startup_timeout:
             self._startup_warned = True

@@ -133,6 +133,10 @@ class BridgeSettings(NodeSettings):
             if self.timing != "free_running":
                 raise ParamError("source 'topics' needs timing 'free_running' (a robot does not wait"
                                  " for the learner)")
+            if self.checkpoint_path:
+                raise ParamError("'checkpoint_path' with source 'topics': a robot's bridge has"
+                                 " nothing to save (the robot keeps its own state; what was"
+                                 " learned is in the learners' checkpoint_path): remove it")
             self.observation_specs()
             self.actions()
             self.reward_spec()

@@ -534,6 +534,9 @@ def test_actor_critic_wrong_step_spikes_and_rewards(ros, timing):
      "{f}, section '/**': 'gamma' must be a number, got 'fast'"),
     ("env_bridge", "/**/env_bridge:\n  ros__parameters:\n    action_timeout: -1.0\n",
      "{f}, section '/**/env_bridge': 'action_timeout' must be >= 0.01, got -1.0"),
+    # a setting that would do nothing is refused, not ignored
+    ("env_bridge", "/**/env_bridge:\n  ros__parameters:\n    source: topics\n    timing: free_running\n"
+     "    checkpoint_path: /tmp/bridge.npz\n", "'checkpoint_path' with source 'topics'"),
     # the checks see every file and -p together (a file's setting may need another's)
     ("clustering", "clustering:\n  ros__parameters:\n    out_of_range: reject\n",
      "'out_of_range: reject' needs timing 'free_running'"),
