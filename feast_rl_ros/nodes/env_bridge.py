@@ -405,13 +405,26 @@ class EnvBridge(LearnerNode):
             level, msg = 2, self._stall_text()
         if not self.started:
             level, msg = 1, self._waiting_for() if not self._ready() else \
-                "waiting for the first sensor message"
+                "waiting for the first sensor message" if self.robot is not None else \
+                "starting the first episode"
+        if self._waiting_for_clock():
+            level, msg = 1, "waiting for /clock (use_sim_time is true): no step until it comes"
+            if time.monotonic() - self._t_start > 2.0:
+                self.warn("use_sim_time is true and no /clock has come: the node's clock stands"
+                          " still, so nothing steps (is the simulator publishing /clock?)",
+                          period=30.0, kind="no clock")
         extra: dict[str, Any] = {"run": self.run_id, "episode": self.episode,
                                  "mean_length_last_100": round(float(np.mean(self.lengths[-100:])), 2)
                                  if self.lengths else 0.0}
         if self.robot is not None:
             level, msg = self.robot.status(level, msg, extra)
         return level, msg, extra
+
+    def _waiting_for_clock(self) -> bool:
+        """Free-running with ``use_sim_time`` and no ``/clock`` yet: the node's clock stands at
+        zero and its timers never fire (lock-step steps on the steady clock)."""
+        return not self.lock_step and bool(self.get_parameter("use_sim_time").value) and \
+            self.get_clock().now().nanoseconds == 0
 
     def begin_drain(self) -> None:
         super().begin_drain()

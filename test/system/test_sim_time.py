@@ -30,12 +30,14 @@ def test_free_running_steps_on_simulated_time(ros, tmp_path):
     clock = me.create_publisher(Clock, "/clock", 10)
     sim = {"ns": 0}
     steps: dict[str, tuple[float, int]] = {}  # node -> (steps, diagnostics stamp in ns)
+    messages: dict[str, str] = {}  # node -> its last status message
 
     def on_diag(msg: DiagnosticArray) -> None:
         for st in msg.status:
             v = {kv.key: kv.value for kv in st.values}
             stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
             steps[st.hardware_id] = (float(v.get("steps", 0)), stamp)
+            messages[st.hardware_id] = st.message
 
     me.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
 
@@ -60,6 +62,12 @@ def test_free_running_steps_on_simulated_time(ros, tmp_path):
         get = me.create_client(GetParameters, "/clustering/get_parameters")
         assert ros.call(get, GetParameters.Request(names=["use_sim_time"]), 30).values[0].bool_value
         ros.wait(lambda: all(f"/{n}" in steps for n in NODES), 60, what="every node reporting")
+        # no /clock yet: nothing steps, and the bridge says why (on /diagnostics, then its log)
+        ros.wait(lambda: "waiting for /clock" in messages.get("/env_bridge", ""), 30,
+                 what="the bridge's 'waiting for /clock'")
+        ros.wait(lambda: "no /clock has come" in (tmp_path / "env_bridge.log").read_text(), 30,
+                 what="the bridge's WARN line")
+        assert steps["/env_bridge"][0] == 0
         advance(3.0, speed=5.0)  # the learners get going
         s0, t0 = steps["/env_bridge"]
         advance(4.0, speed=5.0)  # about 20 s of simulated time
