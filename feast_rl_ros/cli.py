@@ -94,18 +94,31 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from .experiments import evaluate as ev
 
     preset = load_preset(args.preset, namespace=args.namespace)
-    paths = ev.checkpoints(Path(args.checkpoints))
-    training = ev.trained_with(preset, Path(args.checkpoints), paths)
-    if args.through_nodes:
-        results = ev.evaluate_through_nodes(preset.path, paths, args.episodes, args.seed)
+    folder = Path(args.checkpoints)
+    robot = preset.extra["env_bridge"][0].source == "topics"
+    nodes = ev.node_checkpoints(folder)
+    if nodes is not None:  # a feast-rl pipeline run: its learners, through the nodes
+        training: dict = {"algo": "proposed", "trained_with": "feast-rl pipeline"}
+        args.through_nodes = True
+        ns = "" if args.namespace in ("", "/") else args.namespace
+        results = ev.evaluate_pipeline_run(preset, folder, nodes, args.episodes, args.seed, ns)
+    elif robot:
+        raise PresetError(f"--preset {preset.path} wires a robot: --checkpoints must be a feast-rl"
+                          f" pipeline --out folder (checkpoints/clustering.npz, actor_critic.npz);"
+                          f" {folder} has none")
     else:
-        results = ev.evaluate_in_process(preset, paths, args.episodes, args.seed)
-    out = Path(args.out) if args.out else Path(args.checkpoints)
+        paths = ev.checkpoints(folder)
+        training = ev.trained_with(preset, folder, paths)
+        if args.through_nodes:
+            results = ev.evaluate_through_nodes(preset.path, paths, args.episodes, args.seed)
+        else:
+            results = ev.evaluate_in_process(preset, paths, args.episodes, args.seed)
+    out = Path(args.out) if args.out else folder
     out.mkdir(parents=True, exist_ok=True)
     text = ev.write(out, results, {"preset": str(preset.path), "checkpoints": str(args.checkpoints),
                                    "through_nodes": args.through_nodes, "seed": args.seed,
                                    **training})
-    print(f"{preset.env.env_id}: greedy episodes, nothing learned"
+    print(f"{'the robot' if robot else preset.env.env_id}: greedy episodes, nothing learned"
           f"{' (through the three ROS nodes)' if args.through_nodes else ''}\n{text}"
           f"wrote {out}/evaluation.json, evaluation.md")
     return 0
@@ -265,7 +278,9 @@ def build_parser() -> argparse.ArgumentParser:
                         " and std of the return per seed, as Stable-Baselines3's evaluate_policy)")
     ev.add_argument("--preset", default="cart_pole", help="the preset the agents were trained with")
     ev.add_argument("--checkpoints", required=True, help="a feast-rl train --out folder (its"
-                    " checkpoints/seed_<s>.npz)")
+                    " checkpoints/seed_<s>.npz), or a feast-rl pipeline --out folder (the"
+                    " learners' checkpoints/clustering.npz and actor_critic.npz: played through"
+                    " the nodes, on the robot for a robot preset)")
     ev.add_argument("--episodes", type=bounded_int(1, MAX_EPISODES), default=10)
     ev.add_argument("--seed", type=bounded_int(0, 2**31 - MAX_SEEDS - 1), default=None,
                     help="first seed of the evaluation envs (default: each agent's seed + 100000)")

@@ -117,6 +117,7 @@ def free_domain_id() -> int:
 class PipelineRun:
     lengths: list[int] = field(default_factory=list)
     returns: list[float] = field(default_factory=list)
+    ends: list[str] = field(default_factory=list)  # per episode: terminated, truncated or none
     steps: int = 0
     seconds: float = 0.0
     exit_codes: dict[str, int | None] = field(default_factory=dict)
@@ -228,12 +229,12 @@ class Pipeline:
 
         def take(data: Any) -> None:
             try:
-                e, n, ret, _, _ = P.decode_episode(data, self.run_id)
+                e, n, ret, term, trunc = P.decode_episode(data, self.run_id)
             except P.ProtocolError:
                 return
             if e in seen:
                 return
-            seen[e] = (n, ret)
+            seen[e] = (n, ret, "terminated" if term else "truncated" if trunc else "none")
             progress["t"] = progress["episode_t"] = time.monotonic()
             if on_episode is not None:
                 on_episode(len(seen) - 1, n, ret)
@@ -294,6 +295,7 @@ class Pipeline:
             for e in sorted(seen):
                 result.lengths.append(seen[e][0])
                 result.returns.append(seen[e][1])
+                result.ends.append(seen[e][2])
             result.steps = sum(result.lengths)
         return result
 
@@ -315,6 +317,37 @@ def describe_source(preset: Any) -> str:
             f" (final state {bridge.final_state.replace('_', ' ')})")
 
 
+LEARNERS = ("clustering", "actor_critic")
+
+
+def learner_checkpoints(out: Path, node_params: dict[str, dict[str, Any]], replace: bool
+                        ) -> dict[str, Path]:
+    """Where the learners save what they learned: ``OUT/checkpoints/<node>.npz`` (written as they
+    exit), unless ``--set`` gave a ``checkpoint_path``; with ``--force`` an earlier run's files
+    go first (a node restores a file it finds: the new run would continue the old one).
+    Returns the paths set here."""
+    saved: dict[str, Path] = {}
+    folder = out / "checkpoints"
+    for node in LEARNERS:
+        params = node_params.setdefault(node, {})
+        if params.get("checkpoint_path"):
+            continue
+        path = (folder / f"{node}.npz").resolve()
+        stale = [path, path.with_name(f"{node}.prev.npz")]
+        if any(p.exists() for p in stale):
+            if not replace:
+                from .config import PresetError
+
+                raise PresetError(f"--out {out}: {path.name} of an earlier run is there; --force"
+                                  " replaces it")
+            for p in stale:
+                p.unlink(missing_ok=True)
+        folder.mkdir(parents=True, exist_ok=True)
+        params["checkpoint_path"] = str(path)
+        saved[node] = path
+    return saved
+
+
 def run_pipeline_cli(args: Any) -> int:
     """The ``feast-rl pipeline`` command (arguments from :mod:`feast_rl_ros.cli`)."""
     import json
@@ -334,6 +367,7 @@ def run_pipeline_cli(args: Any) -> int:
     domain, where = choose_domain(args.domain_id)  # before anything is written
     out = Path(args.out)
     prepare_out(out, force=args.force)
+    saved = learner_checkpoints(out, node_params, replace=args.force)
     bar = tqdm(total=args.episodes, desc="episodes", unit="ep", dynamic_ncols=True, file=sys.stderr,
                mininterval=0.5, disable=args.quiet)
     recent: list[int] = []
@@ -399,12 +433,13 @@ def run_pipeline_cli(args: Any) -> int:
                "episodes": len(run.lengths), "steps": run.steps, "seconds": round(run.seconds, 3),
                "exit_code": code, "foreign_episode_reports": pipe.foreign_episodes,
                "mean_length_last_100": (sum(run.lengths[-100:]) / len(run.lengths[-100:]))
-               if run.lengths else None, "node_params": node_params}
+               if run.lengths else None, "node_params": node_params,
+               "checkpoints": {n: str(p) for n, p in saved.items()}}
     (out / "run.json").write_text(json.dumps(summary, indent=2) + "\n")
     n = len(run.lengths)
     last = run.lengths[-100:]
     print(f"{label}: {n} episodes through 3 ROS nodes in {run.seconds:.1f} s"
           f" ({run.steps / max(run.seconds, 1e-9):,.0f} steps/s incl. start-up); mean length last"
           f" 100: {sum(last) / max(len(last), 1):.1f}; wrote {out}/episodes.csv, run.json,"
-          " learning_curve.png")
+          " learning_curve.png" + (", checkpoints/ (feast-rl evaluate takes them)" if saved else ""))
     return code

@@ -9,10 +9,19 @@ schedule changes), in one batch, on envs seeded ``seed + EVAL_SEED_OFFSET`` (epi
 trained on) unless ``--seed`` says otherwise.  ``--through-nodes`` plays the same episodes
 through the three ROS nodes (``learning: false``, each node restoring a copy of the checkpoint):
 in lock-step they are the same episodes, step for step.
+
+A ``feast-rl pipeline --out`` run (a gymnasium preset's or a robot's) keeps its learners'
+checkpoints as ``OUT/checkpoints/clustering.npz`` and ``actor_critic.npz``: given such a folder,
+``feast-rl evaluate`` plays the greedy episodes through the three nodes (each restoring a copy,
+``learning: false``; the run's files are never written), on the preset's env or on the robot
+of a robot preset, and records the episodes the bridge reported: length, return and end kind.
+On a robot the first episode began wherever the robot was when the bridge started, so one more
+is played and the first is left out.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -139,6 +148,56 @@ def evaluate_through_nodes(preset_path: Path, paths: dict[int, Path], episodes: 
     return out
 
 
+LEARNERS = ("clustering", "actor_critic")
+
+
+def node_checkpoints(folder: Path) -> dict[str, Path] | None:
+    """The learners' checkpoints of a ``feast-rl pipeline --out`` folder, or None if it has none
+    (then it may be a ``feast-rl train`` run: :func:`checkpoints`)."""
+    from ..core.checkpoint import CheckpointError
+
+    paths = {n: folder / "checkpoints" / f"{n}.npz" for n in LEARNERS}
+    have = [n for n, p in paths.items() if p.is_file()]
+    if not have:
+        return None
+    if len(have) < len(paths):
+        missing = sorted(set(paths) - set(have))
+        raise CheckpointError(f"{folder}: checkpoints/{missing[0]}.npz is missing (a feast-rl"
+                              " pipeline run keeps both learners')")
+    return paths
+
+
+def evaluate_pipeline_run(preset: Any, folder: Path, paths: dict[str, Path], episodes: int,
+                          seed: int | None = None, namespace: str = "", log: Any = None
+                          ) -> dict[int, dict[str, list[Any]]]:
+    """Greedy episodes of a pipeline run's learners through the three nodes (``learning:
+    false``, each node on a copy of its checkpoint), on the preset's env or on its robot;
+    ``{training seed: {"lengths", "returns", "ends"}}``."""
+    from ..files import read_text
+    from ..pipeline import Pipeline, choose_domain
+
+    run: dict[str, Any] = {}
+    if (folder / "run.json").is_file():
+        with contextlib.suppress(ValueError, RecursionError, OSError):
+            run = json.loads(read_text(folder / "run.json", RUN_FILE_BYTES, ValueError, "run.json"))
+    trained = int(run["seed"]) if isinstance(run, dict) and isinstance(run.get("seed"), int) else 0
+    robot = preset.extra["env_bridge"][0].source == "topics"
+    env_seed = trained + EVAL_SEED_OFFSET if seed is None else seed
+    with tempfile.TemporaryDirectory(prefix="feast_eval_") as tmp:
+        params: dict[str, dict[str, Any]] = {"env_bridge": {"seed": env_seed}}
+        for node, path in paths.items():
+            copy = Path(tmp) / f"{node}.npz"  # a copy: nodes save on exit, never over the run
+            shutil.copy(path, copy)
+            params[node] = {"checkpoint_path": str(copy), "learning": False}
+        domain, _ = choose_domain(None)  # ROS_DOMAIN_ID: the robot's domain
+        pipe = Pipeline(preset.path, episodes + robot, env_seed, domain, node_params=params,
+                        log=log or (lambda _: None), namespace=namespace)
+        r = pipe.run()
+    first = 1 if robot else 0  # a robot's first episode began where the robot was
+    return {trained: {"lengths": list(map(float, r.lengths[first:])),
+                      "returns": list(r.returns[first:]), "ends": list(r.ends[first:])}}
+
+
 def summary(results: dict[int, dict[str, list[float]]]) -> dict[str, Any]:
     """Per seed and over all seeds: mean and standard deviation of returns and lengths."""
     def stats(x: list[float]) -> tuple[float, float]:
@@ -150,6 +209,8 @@ def summary(results: dict[int, dict[str, list[float]]]) -> dict[str, Any]:
         (mr, sr), (ml, sl) = stats(r["returns"]), stats(r["lengths"])
         per_seed[s] = {"mean_return": mr, "std_return": sr, "mean_length": ml, "std_length": sl,
                        "episodes": len(r["lengths"])}
+        if "ends" in r:  # how the episodes ended, as the bridge reported them
+            per_seed[s]["ends"] = {k: r["ends"].count(k) for k in sorted(set(r["ends"]))}
     allr = [x for r in results.values() for x in r["returns"]]
     alll = [x for r in results.values() for x in r["lengths"]]
     (mr, sr), (ml, sl) = stats(allr), stats(alll)
