@@ -21,26 +21,31 @@ from launch import LaunchDescription
 NODES = ("env_bridge", "clustering", "actor_critic")
 
 
-def preset_launch_description(preset: str) -> LaunchDescription:
-    """``env_bridge``, ``clustering`` and ``actor_critic`` with the parameter file of ``preset``."""
+def preset_launch_description(preset: str, namespace: str = "") -> LaunchDescription:
+    """``env_bridge``, ``clustering`` and ``actor_critic`` with the parameter file of ``preset``
+    (``namespace``: the default of the ``namespace`` argument; ``use_sim_time`` for all three)."""
     default_params = PathJoinSubstitution([FindPackageShare("feast_rl_ros"), "config", preset + ".yaml"])
     params_file = LaunchConfiguration("params_file")
     import random
 
     seed = ParameterValue(LaunchConfiguration("seed"), value_type=int)
     run_id = ParameterValue(LaunchConfiguration("run_id"), value_type=int)
+    sim_time = ParameterValue(LaunchConfiguration("use_sim_time"), value_type=bool)
     nodes = [
         Node(package="feast_rl_ros", executable=name, name=name,
              namespace=LaunchConfiguration("namespace"),
-             parameters=[params_file, {"seed": seed, "run_id": run_id}], output="screen",
-             emulate_tty=True)
+             parameters=[params_file, {"seed": seed, "run_id": run_id, "use_sim_time": sim_time}],
+             output="screen", emulate_tty=True)
         for name in NODES
     ]
     return LaunchDescription([
         DeclareLaunchArgument("params_file", default_value=default_params,
                               description="ROS parameter file with env_bridge/clustering/actor_critic"),
         DeclareLaunchArgument("seed", default_value="0", description="seed of every node"),
-        DeclareLaunchArgument("namespace", default_value="", description="namespace of the three nodes"),
+        DeclareLaunchArgument("namespace", default_value=namespace,
+                              description="namespace of the three nodes"),
+        DeclareLaunchArgument("use_sim_time", default_value="false",
+                              description="follow /clock (a simulator's time) in all three nodes"),
         DeclareLaunchArgument("run_id", default_value=str(random.SystemRandom().randrange(1, 10**9)),
                               description="the run id of all three nodes (default: drawn now)"),
         *nodes,

@@ -41,9 +41,10 @@ def fake_launch(monkeypatch):
     monkeypatch.delitem(sys.modules, "feast_rl_ros.launch_description", raising=False)
 
 
-@pytest.mark.parametrize("preset", PRESETS)
-def test_launch_file(preset, fake_launch):
-    path = ROOT / "launch" / f"{preset}.launch.py"
+@pytest.mark.parametrize("launch_file, preset", [(p, p) for p in PRESETS]
+                         + [("robot", "robot_example")])
+def test_launch_file(launch_file, preset, fake_launch):
+    path = ROOT / "launch" / f"{launch_file}.launch.py"
     ast.parse(path.read_text())
     assert preset in preset_names()
     spec = importlib.util.spec_from_file_location(f"launch_{preset}", path)
@@ -62,6 +63,10 @@ def test_launch_file(preset, fake_launch):
     assert len(run_ids) == 1
     arg = next(e for e in entities if e.args and e.args[0] == "run_id")
     assert 1 <= int(arg.kwargs["default_value"]) < 10**9
+    args = {e.args[0]: e.kwargs for e in entities if e.args and isinstance(e.args[0], str)}
+    assert {"params_file", "seed", "namespace", "run_id", "use_sim_time"} <= set(args)
+    assert args["namespace"]["default_value"] == ("agent" if launch_file == "robot" else "")
+    assert all("use_sim_time" in n.kwargs["parameters"][1] for n in nodes)
 
 
 def test_every_executable_is_installed():
