@@ -15,8 +15,17 @@ module                 paper
 =====================  ==================================================================
 """
 
-from .actor_critic import ActorCriticConfig
-from .agent import ActorCriticStage, Agent, ClusteringStage
-from .clustering import ClusteringConfig
+from importlib import import_module
+from typing import Any
 
-__all__ = ["ActorCriticConfig", "ActorCriticStage", "Agent", "ClusteringConfig", "ClusteringStage"]
+_WHERE = {"ActorCriticConfig": "actor_critic", "ActorCriticStage": "agent", "Agent": "agent",
+          "ClusteringConfig": "clustering", "ClusteringStage": "agent"}
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str) -> Any:
+    """The learner's classes, imported when first asked for (PEP 562): a module that needs only
+    the file format (``checkpoint``) or the settings does not load the compiler (numba)."""
+    if name in _WHERE:
+        return getattr(import_module(f".{_WHERE[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -25,14 +25,15 @@ import os
 import tempfile
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..files import open_regular
-from .actor_critic import ActorCriticConfig
-from .agent import ActorCriticStage, Agent, ClusteringStage
-from .clustering import ClusteringConfig
+
+if TYPE_CHECKING:  # the file format needs no learner (env_bridge reads and writes files too,
+    # and starts without compiling anything)
+    from .agent import ActorCriticStage, Agent, ClusteringStage
 
 FORMAT = "feast_rl_ros.checkpoint"
 VERSION = 2
@@ -334,6 +335,9 @@ def restore_actor_critic(stage: ActorCriticStage, arrays: dict[str, np.ndarray],
 def _agent_from_meta(meta: dict[str, Any], batch: int, where: Any) -> Agent:
     """A fresh :class:`Agent` of the shape a checkpoint's metadata describes; forged or broken
     metadata is a :class:`CheckpointError`, never a traceback."""
+    from .actor_critic import ActorCriticConfig
+    from .agent import Agent
+    from .clustering import ClusteringConfig
     from .params import ParamError, build
 
     try:
