@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import gc
 import itertools
 import os
 import random
@@ -213,6 +214,8 @@ class Ros:
         self.ex.remove_node(node)
         self.nodes.remove(node)
         node.destroy_node()
+        gc.collect()  # rclpy's LifecycleNode is a reference cycle: its rcl node (and /rosout
+        # publisher, which a later node of the same name would share) goes only when collected
 
     def node(self, name: str):
         return self.add(self.rclpy.create_node(name, context=self.ctx))
@@ -250,6 +253,8 @@ class Ros:
         self.ex.shutdown()
         for n in self.nodes:
             n.destroy_node()
+        self.nodes.clear()
+        gc.collect()  # see remove()
         self.rclpy.try_shutdown(context=self.ctx)
 
 

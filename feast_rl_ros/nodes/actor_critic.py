@@ -51,12 +51,17 @@ class ActorCriticNode(LearnerNode):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(self.NODE, **kwargs)
-        from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
 
         self.cfg: ActorCriticConfig = self.declare_config("cfg", ActorCriticConfig)
         self.settings: ActorCriticNodeSettings = self.declare_config("settings",
                                                                      ActorCriticNodeSettings)
         self.start_params()
+        self.start_lifecycle()
+
+    def configure(self) -> None:
+        """The *configure* transition: publishers, subscriptions, timers, the checkpoint."""
+        from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
+
         self.lock_step = self.settings.timing == "lock_step"
         self.run_id: int | None = self.settings.run_id or None
         self.stage: Any = None

@@ -57,11 +57,16 @@ class ClusteringNode(LearnerNode):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(self.NODE, **kwargs)
-        from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
 
         self.cfg: ClusteringConfig = self.declare_config("cfg", ClusteringConfig)
         self.settings: ClusteringNodeSettings = self.declare_config("settings", ClusteringNodeSettings)
         self.start_params()
+        self.start_lifecycle()
+
+    def configure(self) -> None:
+        """The *configure* transition: publishers, subscriptions, timers, the checkpoint."""
+        from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
+
         self.lock_step = self.settings.timing == "lock_step"
         self.run_id: int | None = self.settings.run_id or None
         self.stage: Any = None
@@ -445,7 +450,7 @@ class ClusteringNode(LearnerNode):
         self._process()
 
     def busy(self) -> bool:
-        return self.lock_step and bool(self.awaiting_td)
+        return self.configured and self.lock_step and bool(self.awaiting_td)
 
     def status(self) -> tuple[int, str, dict[str, Any]]:
         if self.stage is None:

@@ -29,7 +29,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import (
     String,
@@ -53,12 +53,20 @@ SHUTDOWN_LIMIT_S = 10.0
 thread's stack (what it is stuck in) and exits with code 1, rather than hanging on."""
 
 
-class LearnerNode(NodeParameters, Peering, Node):
-    """A node whose parameters are the fields of dataclasses (``self.<attr>`` for each).
+class LearnerNode(NodeParameters, Peering, LifecycleNode):
+    """A managed (lifecycle) node whose parameters are the fields of dataclasses (``self.<attr>``
+    for each).
 
     Subclasses set ``ROLE`` (its name among the peers), call :meth:`declare_config` for each
-    dataclass, then :meth:`start_params`; an accepted live change replaces ``self.<attr>`` at once
-    and calls :meth:`settings_changed`.
+    dataclass, then :meth:`start_params` and :meth:`start_lifecycle`; an accepted live change
+    replaces ``self.<attr>`` at once and calls :meth:`settings_changed`.  Their publishers,
+    subscriptions and timers are made in :meth:`configure` (the *configure* transition, which
+    also restores the checkpoint); *activate* starts the node's work (:attr:`active`),
+    *deactivate* stops it (loop messages are dropped, counted ``inactive``; the bridge steps no
+    more and sends the robot the neutral command) and keeps the state, so *activate* goes on
+    with the same run; *cleanup* saves and releases everything *configure* made; *shutdown*
+    saves and ends the process.  With ``autostart`` (the default) the node configures and
+    activates itself at start.
     """
 
     ROLE = ""
@@ -94,6 +102,100 @@ class LearnerNode(NodeParameters, Peering, Node):
 
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         """Wall-clock timers (diagnostics, lock-step time-outs) that sim time must not stop."""
+        self.configured = False  # the lifecycle: configure done (publishers, subscriptions, state)
+        self.active = False      # activate done: the node works on loop messages
+        self.configure_error: str | None = None
+        self._lifecycle_own: set[int] = set()  # what exists before configure (kept on cleanup)
+        self.counters.declare("inactive")
+
+    # -- lifecycle (managed node) ----------------------------------------------------------------
+    def configure(self) -> None:
+        """Subclasses: create the publishers, subscriptions and timers, restore the checkpoint
+        (raise ParamError or ValueError to refuse, with the reason)."""
+
+    def activated(self) -> None:
+        """Subclasses: the node has just become active."""
+
+    def deactivated(self) -> None:
+        """Subclasses: the node has just become inactive (stop what moves)."""
+
+    def start_lifecycle(self) -> None:
+        """The end of a node's ``__init__``: with ``autostart`` configure and activate now (a
+        refusal raises, as any start-up error: one line, exit 2); without it wait, unconfigured,
+        for ``ros2 lifecycle set <node> configure`` (or a lifecycle manager)."""
+        if not self.settings.autostart:
+            self.get_logger().info("autostart is false: unconfigured until the lifecycle"
+                                   " transitions configure and activate")
+            return
+        self.trigger_configure()
+        if self.configure_error is not None:
+            raise ValueError(self.configure_error)
+        self.trigger_activate()
+
+    def _entities(self) -> set[int]:
+        return {id(e) for group in (self.publishers, self.subscriptions, self.timers,
+                                    self.services, self.clients) for e in group}
+
+    def _release(self) -> None:
+        """Destroy what :meth:`configure` made (the lifecycle and parameter services stay)."""
+        for group, destroy in ((self.timers, self.destroy_timer),
+                               (self.subscriptions, self.destroy_subscription),
+                               (self.clients, self.destroy_client),
+                               (self.services, self.destroy_service),
+                               (self.publishers, self.destroy_publisher)):
+            for e in [e for e in group if id(e) not in self._lifecycle_own]:
+                destroy(e)
+        self._outbox.clear()
+        self._matched.clear()
+        self.__dict__.pop("_outbox_timer", None)
+        self.peers = Peers(timeout=self.peers.timeout)
+        self._unbound.clear()
+        self._reported.clear()
+        self._others.clear()
+        self._graph_cache.clear()
+        self.instance = b""
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._lifecycle_own = self._entities()
+        self.configure_error = None
+        try:
+            self.configure()
+        except (ParamError, ValueError) as exc:
+            self.configure_error = str(exc)
+            self._release()
+            if self.settings.autostart:
+                return TransitionCallbackReturn.ERROR  # said once, by main (FATAL, exit 2)
+            self.get_logger().error(f"configure failed: {printable(str(exc), 400)}")
+            return TransitionCallbackReturn.ERROR
+        self.configured = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = True
+        self.activated()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self.deactivated()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.finish()
+        self._release()
+        self.configured = self.active = False
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.finish()
+        self.configured = self.active = False
+        self.finished = True  # main's loop ends: the process exits
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        self.configured = self.active = False
+        return TransitionCallbackReturn.SUCCESS  # back to unconfigured: configure may be tried again
 
     def busy(self) -> bool:
         """True while a message this node needs to finish its last step is due (shutdown waits)."""
@@ -282,8 +384,10 @@ class LearnerNode(NodeParameters, Peering, Node):
         if n > 0 and episodes_done > 0 and episodes_done % n == 0:
             self.save_checkpoint()
 
-    def on_shutdown(self) -> None:
-        """Called once when the node stops (saves the checkpoint)."""
+    def finish(self) -> None:
+        """When the node stops or is cleaned up: saves the checkpoint (once configured)."""
+        if not self.configured:
+            return
         try:
             self.save_checkpoint()
         except Exception as exc:
@@ -374,7 +478,7 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
             if not rclpy.ok() or (not node.busy() and i > 20) or time.monotonic() > deadline:
                 break
             executor.spin_once(timeout_sec=0.01 if node.busy() else 0.0)
-        if rclpy.ok():  # the final counters on /diagnostics (the timer's may be a period old)
+        if rclpy.ok() and node.configured:  # the final counters (the timer's may be a period old)
             try:
                 node._publish_diagnostics()
             except Exception as exc:  # a report must not stop the save below
@@ -390,7 +494,7 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
         raise
     finally:
         if node is not None:
-            node.on_shutdown()
+            node.finish()
         if executor is not None:
             executor.shutdown()
         if node is not None:

@@ -62,11 +62,16 @@ class EnvBridge(LearnerNode):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(self.NODE, **kwargs)
-        from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
 
         self.env_cfg: EnvConfig = self.declare_config("env_cfg", EnvConfig)
         self.settings: BridgeSettings = self.declare_config("settings", BridgeSettings)
         self.start_params()
+        self.start_lifecycle()
+
+    def configure(self) -> None:
+        """The *configure* transition: publishers, subscriptions, timers, the checkpoint."""
+        from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
+
         s = self.settings
         self.lock_step = s.timing == "lock_step"
         self.counters.declare("lost", "restarts")
@@ -286,6 +291,8 @@ class EnvBridge(LearnerNode):
             self.get_logger().info(f"{self.episodes_done} episodes done (max_episodes); idle")
 
     def _tick(self) -> None:
+        if not self.active:
+            return  # deactivated: no step until activate
         if self._limit_reached():
             if self.unlearned and self.lock_step:
                 if self.td_sub is not None and not self._td_matched and \
@@ -428,13 +435,23 @@ class EnvBridge(LearnerNode):
 
     def begin_drain(self) -> None:
         super().begin_drain()
-        if self.robot is not None:  # the robot stops first: no command goes out after this one
+        if self.configured and self.robot is not None:  # the robot stops first: no command after
             self.robot.neutral("shutdown", confirm=True)
 
-    def on_shutdown(self) -> None:
-        if self.robot is not None and not self.draining:
+    def finish(self) -> None:
+        if self.configured and self.robot is not None and not self.draining:
             self.robot.neutral("shutdown", confirm=True)
-        super().on_shutdown()
+        super().finish()
+
+    def activated(self) -> None:
+        """Active again: the step waited for gets its full time-out (lock-step re-sends it)."""
+        self.deadline = time.monotonic() + self.settings.action_timeout
+        self.awaiting_since, self.resends = time.monotonic(), 0
+
+    def deactivated(self) -> None:
+        """Inactive: no step, and a robot gets the neutral command, acknowledged."""
+        if self.robot is not None:
+            self.robot.neutral("deactivate", confirm=True)
 
     # -- checkpoint: the env's RNG at the last episode boundary ---------------------------------
     def _save(self, path: Path) -> Path | None:

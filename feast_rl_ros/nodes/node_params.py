@@ -217,7 +217,7 @@ class NodeParameters:
             new[attr] = obj
         for attr, obj in new.items():  # in effect at once: the next message is handled with it
             setattr(self, attr, obj)
-        if new:
+        if new and getattr(self, "configured", True):  # unconfigured: configure takes them
             self.settings_changed(set(new))
         for ch in changes.values():
             self.get_logger().info(f"parameters {clip(str(ch), 200)} accepted and in effect")

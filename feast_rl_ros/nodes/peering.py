@@ -112,6 +112,9 @@ class Peering:
         role too (it is a conflict, on /diagnostics), and any that come before the role's set-up
         message are kept (64) until it binds."""
         def on_msg(raw: Any, info: Any) -> None:
+            if not self.active:  # deactivated (lifecycle): nothing is learned or stepped
+                self.counters.add("inactive")
+                return
             instance = instance_of(info)
             if not instance:
                 self.warn("this rclpy gives no publisher GID with a message (Jazzy): peers are"

@@ -338,7 +338,7 @@ class RobotSource:
 
     def _step(self) -> None:
         n = self.node
-        if n.draining or self.wired() is not None or n._limit_reached():
+        if n.draining or not n.active or self.wired() is not None or n._limit_reached():
             return
         if not n._ready():
             n._check_startup()

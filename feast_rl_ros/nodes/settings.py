@@ -29,6 +29,9 @@ class NodeSettings:
                                  " ('' = none)", live=False)
     checkpoint_every: int = param(0, "also save every this many episodes (0: only on shutdown and on"
                                   " request)", low=0, high=10**9)
+    autostart: bool = param(True, "configure and activate the (lifecycle) node at start; false:"
+                            " it waits unconfigured for the transitions (ros2 lifecycle set"
+                            " <node> configure, then activate)", live=False)
     diagnostics_period: float = param(1.0, "seconds between status messages on /diagnostics",
                                       low=0.05, high=3600.0, live=False)
     executor: str = param("single_threaded", "rclpy executor: single_threaded (events, rclpy's"
