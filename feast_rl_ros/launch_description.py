@@ -1,7 +1,8 @@
 """The launch description shared by ``launch/<preset>.launch.py`` (needs ``launch`` and
 ``launch_ros`` from a ROS 2 install; nothing else in the package imports this module).
 
-The three nodes (node names = executable names) read the preset
+The three nodes (node names = executable names; declared as lifecycle nodes, which configure and
+activate themselves unless ``autostart:=false`` is given to them) read the preset
 ``share/feast_rl_ros/config/<preset>.yaml`` or ``params_file``; ``seed`` overrides every node's
 seed, a ``namespace`` runs several agents side by side (all topics are relative, and the presets'
 ``/**/node`` sections apply in any namespace), and all three get one ``run_id`` (drawn when the
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
-from launch_ros.actions import Node
+from launch_ros.actions import LifecycleNode
 from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
 
@@ -32,10 +33,11 @@ def preset_launch_description(preset: str, namespace: str = "") -> LaunchDescrip
     run_id = ParameterValue(LaunchConfiguration("run_id"), value_type=int)
     sim_time = ParameterValue(LaunchConfiguration("use_sim_time"), value_type=bool)
     nodes = [
-        Node(package="feast_rl_ros", executable=name, name=name,
-             namespace=LaunchConfiguration("namespace"),
-             parameters=[params_file, {"seed": seed, "run_id": run_id, "use_sim_time": sim_time}],
-             output="screen", emulate_tty=True)
+        LifecycleNode(package="feast_rl_ros", executable=name, name=name,
+                      namespace=LaunchConfiguration("namespace"),
+                      parameters=[params_file, {"seed": seed, "run_id": run_id,
+                                                "use_sim_time": sim_time}],
+                      output="screen", emulate_tty=True)
         for name in NODES
     ]
     return LaunchDescription([

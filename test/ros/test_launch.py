@@ -29,7 +29,7 @@ def fake_launch(monkeypatch):
         "launch.actions": {"DeclareLaunchArgument": _Rec},
         "launch.substitutions": {"LaunchConfiguration": _Rec, "PathJoinSubstitution": _Rec},
         "launch_ros": {},
-        "launch_ros.actions": {"Node": _Rec},
+        "launch_ros.actions": {"LifecycleNode": _Rec},
         "launch_ros.parameter_descriptions": {"ParameterValue": _Rec},
         "launch_ros.substitutions": {"FindPackageShare": _Rec},
     }
