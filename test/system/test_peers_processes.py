@@ -81,10 +81,11 @@ class Stranger:
         self.sent += 1
 
 
-def run_with(ros, tmp_path, episodes: int, seed: int, during, run_id: int | None = None):
+def run_with(ros, tmp_path, episodes: int, seed: int, during, run_id: int | None = None,
+             lines: list[str] | None = None):
     """A lock-step pipeline run (namespace-less) while ``during()`` is called from the test's
-    spinning thread; returns (run, log lines, pipeline)."""
-    lines: list[str] = []
+    spinning thread; returns (run, log lines, pipeline); ``lines``: the list to log into."""
+    lines = [] if lines is None else lines
     pipe = Pipeline(PRESET, episodes, seed, ros.ctx.get_domain_id(), log_dir=tmp_path / "log",
                     log=lines.append, stall_timeout=60, run_id=run_id,
                     # reports during the run: a node's last one, sent as it exits, may be lost
@@ -169,12 +170,16 @@ def test_a_second_bridge_of_the_run_is_an_error_and_never_followed(ros, tmp_path
             state["second"] = _bridge_proc(tmp_path, ros.ctx.get_domain_id(), {"run_id": run_id},
                                            "second.log")
         elif second is not None and not state["stopped"] and second.pid in diag and \
-                diag[second.pid]["level"] == b"\x02":
-            second.send_signal(signal.SIGINT)  # it said its ERROR: now it stops
+                diag[second.pid]["level"] == b"\x02" and \
+                any("another env_bridge of run" in x for x in lines) and \
+                any("two env_bridge processes" in x for x in lines):
+            # the second bridge, the pipeline and the learners have said so: it stops
+            second.send_signal(signal.SIGINT)
             state["stopped"] = True
 
+    lines: list[str] = []
     try:
-        run, lines, _ = run_with(ros, tmp_path, 150, 6, during, run_id=run_id)
+        run, lines, _ = run_with(ros, tmp_path, 150, 6, during, run_id=run_id, lines=lines)
     finally:
         if state["second"] is not None:
             state["second"].send_signal(signal.SIGINT)
