@@ -160,12 +160,10 @@ class LearnerNode(NodeParameters, Peering, LifecycleNode):
         self.configure_error = None
         try:
             self.configure()
-        except (ParamError, ValueError) as exc:
+        except (ParamError, ValueError) as exc:  # on_error releases what was made
             self.configure_error = str(exc)
-            self._release()
-            if self.settings.autostart:
-                return TransitionCallbackReturn.ERROR  # said once, by main (FATAL, exit 2)
-            self.get_logger().error(f"configure failed: {printable(str(exc), 400)}")
+            if not self.settings.autostart:  # with autostart main says it once (FATAL, exit 2)
+                self.get_logger().error(f"configure failed: {printable(str(exc), 400)}")
             return TransitionCallbackReturn.ERROR
         self.configured = True
         return TransitionCallbackReturn.SUCCESS
