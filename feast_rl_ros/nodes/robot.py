@@ -99,6 +99,9 @@ class RobotSource:
         self.last_command = (self._now(), True)  # (when, neutral): the robot starts stopped
         self.unanswered_since: float | None = None  # a step went out and no action came since
         self.watchdog_fired = False
+        self.watchdog_late_s = 0.0  # the most the neutral went out after action_timeout
+        self.executor_gap_s = 0.0   # the longest wait between two watchdog runs (a busy node)
+        self._watchdog_ran = time.monotonic()
         self.obs_stamp_ns = 0          # source time of the newest sensor message
         self.step_stamps: dict[P.Key, tuple[int, int]] = {}  # step -> (sensor ns, tick ns)
         self.latency_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)    # sensor -> command
@@ -480,7 +483,12 @@ class RobotSource:
             self._close(None)
         self.resets.retry()
         when, neutral = self.last_command
+        ran, self._watchdog_ran = self._watchdog_ran, time.monotonic()
+        if not neutral:  # the robot moves: how long the node left it unwatched
+            self.executor_gap_s = max(self.executor_gap_s, self._watchdog_ran - ran)
         if not neutral and self._now() - when > self.s.action_timeout:
+            self.watchdog_late_s = max(self.watchdog_late_s,
+                                       self._now() - when - self.s.action_timeout)
             self.watchdog_fired = True
             self.neutral("watchdog")
             self.node.warn(f"no action for {self.s.action_timeout:g} s: sent the neutral command"
@@ -499,6 +507,8 @@ class RobotSource:
         waiting = self.unanswered()
         extra.update(late_share=float(np.mean(self.late_flags)) if self.late_flags else 0.0,
                      control_period_ms=self.period * 1e3, watchdog=self.watchdog_fired,
+                     watchdog_late_s=round(self.watchdog_late_s, 3),
+                     executor_gap_s=round(self.executor_gap_s, 3),
                      unanswered_s=round(waiting, 2), final_state=self.s.final_state)
         for key, (text, _) in self.graph.problems.items():
             extra[f"problem: {key}"] = text

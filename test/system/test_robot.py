@@ -271,7 +271,12 @@ def test_a_paused_learner_heals_and_the_robot_never_moves_on_a_stale_command(ros
             last = max((i for i, m in enumerate(watch.got) if not CommandWatch.zero(m)), default=0)
             stopped = next(i for i in range(last, len(watch.got)) if CommandWatch.zero(watch.got[i]))
             late = watch.sent[stopped] - watch.sent[last]  # the bridge's clock: when it sent them
-            assert late < timeout + 0.5, f"stopped {late:.2f} s after the last command"
+            if late >= timeout + 0.5:  # what the bridge saw of it, for the failure's reader
+                said = {k: diag.get(f"/{NS}/env_bridge", k)
+                        for k in ("watchdog_late_s", "executor_gap_s", "unanswered_s")}
+                times = [round(t - watch.sent[last], 3) for t in watch.sent[last - 3:stopped + 2]]
+                raise AssertionError(f"stopped {late:.2f} s after the last command; bridge: {said};"
+                                     f" send times around it: {times}")
             ros.wait(lambda paused=paused, pause=pause: time.monotonic() - paused > pause, pause + 2)
             assert watch.learned(stopped) <= 2, "moved on while the learner was paused"
             assert diag.get(f"/{NS}/env_bridge", "episodes") > episodes  # the robot went on
