@@ -37,7 +37,7 @@
     theta_init: 0.0                 # reading
     w_init: uniform                 # reading
     hidden_w_init: -1.0             # reading: hidden weights uniform in [0, 1/20]
-    learn: true
+    plasticity: true
 /**/actor_critic:
   ros__parameters:
     seed: 0

@@ -36,7 +36,7 @@
     td_clip: true                   # reading
     theta_init: 0.0                 # reading
     w_init: uniform                 # reading
-    learn: true
+    plasticity: true
 /**/actor_critic:
   ros__parameters:
     seed: 0

@@ -31,7 +31,7 @@ import yaml
 
 from .core.actor_critic import ActorCriticConfig
 from .core.clustering import ClusteringConfig
-from .core.params import ParamError, build, check_value, param_fields
+from .core.params import ParamError, build, check_value, param_fields, renamed_hint
 from .envs import EnvConfig
 from .experiments.baselines.ppo import PPOConfig
 from .experiments.baselines.tac import TabularConfig
@@ -142,7 +142,8 @@ def section_values(path: Path, namespace: str = "/") -> dict[str, dict[str, Valu
             stray = [k for k in params if not is_ros_builtin(k) and not any(
                 k in param_fields(c) for s in SECTIONS.values() for c in s)]
             if stray:
-                raise PresetError(f"{path}: unknown key(s) {stray} in section '{key}'")
+                raise PresetError(f"{path}: unknown key(s) {stray}{renamed_hint(stray)} in section"
+                                  f" '{key}'")
     return out
 
 
@@ -161,8 +162,8 @@ def build_section(name: str, values: dict[str, Value | Any], where: str) -> list
     unknown = sorted(set(vals) - known)
     if unknown:
         sources = sorted({vals[k].source for k in unknown})
-        raise PresetError(f"{'; '.join(sources)}: unknown key(s) {unknown} for '{name}'; known"
-                          f" keys: {sorted(known)}")
+        raise PresetError(f"{'; '.join(sources)}: unknown key(s) {unknown}{renamed_hint(unknown)}"
+                          f" for '{name}'; known keys: {sorted(known)}")
     out = []
     for cls in classes:
         fields = param_fields(cls)

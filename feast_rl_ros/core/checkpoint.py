@@ -338,7 +338,7 @@ def _agent_from_meta(meta: dict[str, Any], batch: int, where: Any) -> Agent:
     from .actor_critic import ActorCriticConfig
     from .agent import Agent
     from .clustering import ClusteringConfig
-    from .params import ParamError, build
+    from .params import ParamError, build, upgrade_names
 
     try:
         obs_dim, n_actions = meta["obs_dim"], meta["n_actions"]
@@ -346,7 +346,7 @@ def _agent_from_meta(meta: dict[str, Any], batch: int, where: Any) -> Agent:
                 n_actions, list) or not n_actions or not all(
                 isinstance(n, int) and 0 < n <= 100_000 for n in n_actions) or len(n_actions) > 64:
             raise CheckpointError(f"{where}: its observation size or action groups are not valid")
-        cc = build(ClusteringConfig, dict(meta["clustering"]))
+        cc = build(ClusteringConfig, upgrade_names(dict(meta["clustering"])))  # older files
         ac = build(ActorCriticConfig, dict(meta["actor_critic"]))
         return Agent(cc, ac, obs_dim, n_actions, batch)
     except CheckpointError:

@@ -112,7 +112,8 @@ class ClusteringConfig:
     hidden_w_init: float = param(-1.0, "hidden-layer initial weights are uniform in [0, hidden_w_init];"
                                  " negative: 1 / neurons-per-group of the previous layer", low=-1.0,
                                  high=1.0, live=False)
-    learn: bool = param(True, "false freezes weights and thresholds (the 'static clusters' ablation)")
+    plasticity: bool = param(True, "the unsupervised plasticity of eqs. (3)-(6); false freezes weights"
+                             " and thresholds (the 'static clusters' ablation; was 'learn')")
     seed: int = param(0, "seed of the initial weights and thresholds", low=0, high=2**31 - 1,
                       live=False)
 
@@ -199,7 +200,7 @@ def layer_step(w: np.ndarray, theta: np.ndarray, trace: np.ndarray, x_trace: np.
     """
     h = hp[0]
     update = h["update"]
-    learn = h["learn"] and update
+    plastic = h["plasticity"] and update
     trace_all_eligible = h["trace_on_eligible"]
     nearest_wins = h["nearest_wins"]
     open_layer = h["open_layer"]
@@ -250,14 +251,14 @@ def layer_step(w: np.ndarray, theta: np.ndarray, trace: np.ndarray, x_trace: np.
                     trace[b, g, i] = 1.0
                     for k in range(dim):
                         x_trace[b, g, i, k] = x[b, g, k]
-                if learn:
+                if plastic:
                     theta[b, g, i] += eta_th[b] * (v_el - theta[b, g, i])  # eqs. (3), (5)
                     for k in range(dim):
                         w[b, g, i, k] += eta[b] * (x[b, g, k] - w[b, g, i, k])  # eqs. (4), (6)
             else:  # nobody eligible: nearest spikes unadapted, thresholds open
                 winner[b, g] = best_all
                 eligible[b, g] = False
-                if learn:
+                if plastic:
                     if open_layer:
                         closed = True
                     else:

@@ -31,7 +31,7 @@ HYPER = np.dtype([
     ("inv_tau_i", np.float64),         # 1 / tau_i: neuron-trace decay (eqs. 13-14)
     ("trace_on_eligible", np.bool_),   # every eligible neuron gets its trace set, not just the winner
     ("nearest_wins", np.bool_),        # eq. 2 as a minimum over all neurons
-    ("learn", np.bool_),               # unsupervised plasticity (eqs. 3-6); false: static clusters
+    ("plasticity", np.bool_),          # unsupervised plasticity (eqs. 3-6); false: static clusters
     ("open_layer", np.bool_),          # no neuron eligible: open every threshold of the layer
     # -- their schedules (Table 3): start value, decay factor, decay time
     ("eta", np.float64),
@@ -47,7 +47,7 @@ HYPER = np.dtype([
     ("decay_mode", np.int64),          # schedules.LINEAR, EXPONENTIAL or STEP
     ("decay_per_step", np.bool_),      # the clock counts learned steps, not finished episodes
     # -- TD modulation (eqs. 13-14)
-    ("td_on", np.bool_),               # eta_td > 0 and learn
+    ("td_on", np.bool_),               # eta_td > 0 and plasticity
     ("td_stored", np.bool_),           # x of eqs. 13-14: the input that set the trace (else latest)
     ("td_clip", np.bool_),             # cap eta_td * |delta| * c_i at 1
     ("td_last_only", np.bool_),        # modulate only the last clustering layer
@@ -88,8 +88,8 @@ def fill_clustering(rec: np.ndarray, cfg: Any, n_layers: int, n0: int) -> None:
     r["inv_tau_i"] = 1.0 / cfg.tau_i
     r["trace_on_eligible"] = cfg.trace_on == "eligible"
     r["nearest_wins"] = cfg.winner_rule == "nearest"
-    r["learn"] = cfg.learn
-    r["td_on"] = cfg.eta_td > 0.0 and cfg.learn
+    r["plasticity"] = cfg.plasticity
+    r["td_on"] = cfg.eta_td > 0.0 and cfg.plasticity
     r["td_stored"] = cfg.td_input == "stored"
     r["td_clip"] = cfg.td_clip
     r["td_last_only"] = cfg.td_layers == "last"

@@ -54,6 +54,23 @@ class ParamError(ValueError):
     """A hyperparameter value that is unknown, of the wrong type, or out of range."""
 
 
+RENAMED: dict[str, str] = {"learn": "plasticity"}
+"""Old parameter names and their new ones: a file or override with an old name is refused
+(never silently ignored) with :func:`renamed_hint` naming the new one."""
+
+
+def upgrade_names(values: dict[str, Any]) -> dict[str, Any]:
+    """``values`` with old names given their new ones: for what this package wrote itself (a
+    checkpoint's settings), never for a user's file, whose old names are refused."""
+    return {RENAMED.get(k, k): v for k, v in values.items()}
+
+
+def renamed_hint(names: list[str] | set[str]) -> str:
+    """`` ('learn' is now 'plasticity')`` for the old names among ``names``; '' when none is."""
+    old = [f"'{n}' is now '{RENAMED[n]}'" for n in sorted(names) if n in RENAMED]
+    return f" ({'; '.join(old)})" if old else ""
+
+
 def clip(text: str, limit: int = 80) -> str:
     """``text`` cut to about ``limit`` characters, saying how long it was (a message never
     prints a whole blob)."""
@@ -133,7 +150,8 @@ def build(cls: type, values: dict[str, Any], where: str = "") -> Any:
     prefix = f"{where}: " if where else ""
     unknown = sorted(set(values) - set(fields))
     if unknown:
-        raise ParamError(f"{prefix}unknown key(s) {unknown}; known keys: {sorted(fields)}")
+        raise ParamError(f"{prefix}unknown key(s) {unknown}{renamed_hint(unknown)}; known keys:"
+                         f" {sorted(fields)}")
     kwargs = {}
     for name, value in values.items():
         f, info = fields[name]

@@ -135,7 +135,7 @@ def layer_step(layer: Layer, x: np.ndarray, eta: float, eta_th: float, theta_ope
         return
     layer.c_before, layer.x_c_before = layer.c.copy(), layer.x_c.copy()
     layer.c = layer.c - layer.c / cfg.tau_i
-    adapt = cfg.learn
+    adapt = cfg.plasticity
     closed = False
     for g in range(len(x)):
         v = v_of(layer.w[g], x[g])
@@ -378,7 +378,7 @@ class ReferenceAgent:
         j = int(self.layers[-1].winner[0])
         delta, actions = actor_critic_step(self.ac, j, r, terminated, ended, epsilon, u,
                                            self.n_actions, self.ac_cfg, learning)  # eqs. (7)-(12)
-        if learning and c.learn and c.eta_td > 0:  # eqs. (13)-(14)
+        if learning and c.plasticity and c.eta_td > 0:  # eqs. (13)-(14)
             for layer in self.layers[-1:] if c.td_layers == "last" else self.layers:
                 td_modulate(layer, delta, eta_td, c)
         if learning:

@@ -22,7 +22,7 @@ Overrides = dict[str, dict[str, Any]]
 
 COMMON: dict[str, tuple[str, Overrides]] = {
     "no_td": ("without TD modulation (eta_td = 0)", {"clustering": {"eta_td": 0.0}}),
-    "static": ("static clusters (learn = false)", {"clustering": {"learn": False}}),
+    "static": ("static clusters (plasticity = false)", {"clustering": {"plasticity": False}}),
     "td_input_current": ("td_input: current", {"clustering": {"td_input": "current"}}),
     "trace_on_eligible": ("trace_on: eligible", {"clustering": {"trace_on": "eligible"}}),
     "td_clip_off": ("td_clip: false", {"clustering": {"td_clip": False}}),

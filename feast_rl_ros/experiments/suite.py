@@ -244,11 +244,11 @@ ABLATIONS = {
         "proposed": ("cart_pole", {}),
         "no_td": ("cart_pole", {"clustering": {"eta_td": 0.0}}),
         "no_unsupervised": ("cart_pole", {"clustering": {"eta": 0.0, "eta_th": 0.0}}),
-        "static": ("cart_pole", {"clustering": {"learn": False}}),
+        "static": ("cart_pole", {"clustering": {"plasticity": False}}),
     },
     "acrobot": {
         "proposed": ("acrobot", {}),
-        "static": ("acrobot", {"clustering": {"learn": False}}),
+        "static": ("acrobot", {"clustering": {"plasticity": False}}),
         "single_layer": ("acrobot_single_layer", {}),
         "no_td": ("acrobot", {"clustering": {"eta_td": 0.0}}),
         "no_unsupervised": ("acrobot", {"clustering": {"eta": 0.0, "eta_th": 0.0}}),
@@ -260,7 +260,7 @@ CURVE_STD_DOC = ("Beside each mean: the std over seeds (of each run's average, w
                  " the paper's stds are is discussed under \"Beside the paper\".")
 ABLATION_DOC = """Variants, as the paper describes them: *no_td* sets eta_td = 0 (eqs. 13-14 off);
 *no_unsupervised* sets eta = eta_th = 0 (eqs. 5-6 off; threshold opening and TD modulation stay);
-*static* freezes every weight and threshold at its random initial value (learn = false: the
+*static* freezes every weight and threshold at its random initial value (plasticity = false: the
 nearest neuron always wins); *single_layer* is preset (d) of Table 3."""
 
 

@@ -88,12 +88,20 @@ it existed (shown number-neutral when it was added): at that value a setting is 
 key, so the runs stored without it keep theirs; any other value makes a new key."""
 
 
+HASHED_AS: dict[str, dict[str, str]] = {"clustering": {"plasticity": "learn"}}
+"""Settings renamed after runs were stored (new name: old name, see ``core.params.RENAMED``):
+hashed under the old name, so a run stored with the old name keeps its key."""
+
+
 def settings_hash(settings: dict[str, Any]) -> str:
     """16 hex digits of ``settings`` under the current rules (node-only sections left out, and
-    :data:`ADDED_LATER` settings at their old behaviour, so a run stored with or without them
-    keeps its key)."""
+    :data:`ADDED_LATER` settings at their old behaviour, :data:`HASHED_AS` settings under their
+    old names, so a run stored with or without them keeps its key)."""
     kept = {**settings, "extra": {k: v for k, v in (settings.get("extra") or {}).items()
                                   if k not in NODE_ONLY}}
+    for section, old in HASHED_AS.items():
+        if isinstance(kept.get(section), dict):
+            kept[section] = {old.get(k, k): v for k, v in kept[section].items()}
     for section, neutral in ADDED_LATER.items():
         if isinstance(kept.get(section), dict):
             kept[section] = {k: v for k, v in kept[section].items()

@@ -26,7 +26,7 @@ from rcl_interfaces.msg import (
 )
 from rclpy.parameter import Parameter
 
-from ..core.params import ParamError, check_value, clip, field_default, param_fields
+from ..core.params import ParamError, check_value, clip, field_default, param_fields, renamed_hint
 from ..params_file import Value, node_values, read_file
 from ..params_file import ros_args as ros_args_of
 
@@ -149,7 +149,8 @@ class NodeParameters:
         if unknown:
             where = sorted({self._given[n].source for n in unknown if n in self._given}) or \
                 ["--params-file or -p"]
-            raise ParamError(f"unknown parameter(s) {unknown} for node {self.get_name()} (from"
+            raise ParamError(f"unknown parameter(s) {unknown}{renamed_hint(unknown)} for node"
+                             f" {self.get_name()} (from"
                              f" {'; '.join(where)}); its parameters: {sorted(self._owners)}")
         self.add_on_set_parameters_callback(self._on_set)
 

@@ -50,7 +50,7 @@ clustering:
     theta_init: 0.0
     w_init: uniform
     hidden_w_init: -1.0
-    learn: true
+    plasticity: true
     seed: 0
     timing: lock_step
     checkpoint_path: ''

@@ -530,6 +530,9 @@ def test_actor_critic_wrong_step_spikes_and_rewards(ros, timing):
 @pytest.mark.parametrize("node_name, body, fragment", [
     ("clustering", "clustering:\n  ros__parameters:\n    etaa: 0.1\n",
      "unknown parameter(s) ['etaa'] for node clustering (from {f}, section 'clustering')"),
+    # an old name is refused with its new one (the static-clusters switch beside 'learning')
+    ("clustering", "/**/clustering:\n  ros__parameters:\n    learn: false\n",
+     "unknown parameter(s) ['learn'] ('learn' is now 'plasticity') for node clustering"),
     ("actor_critic", "/**:\n  ros__parameters:\n    gamma: fast\n",
      "{f}, section '/**': 'gamma' must be a number, got 'fast'"),
     ("env_bridge", "/**/env_bridge:\n  ros__parameters:\n    action_timeout: -1.0\n",

@@ -93,7 +93,7 @@ def test_wrong_observation_shape_is_a_clear_error():
 
 def test_static_clusters_keep_their_initial_weights():
     p = load_preset("cart_pole")
-    p = dataclasses.replace(p, clustering=dataclasses.replace(p.clustering, learn=False))
+    p = dataclasses.replace(p, clustering=dataclasses.replace(p.clustering, plasticity=False))
     agent = train(p, episodes=5, seeds=1).agent
     fresh = Agent(p.clustering, p.actor_critic, 4, [2])
     np.testing.assert_array_equal(agent.clustering.layers[0].w, fresh.clustering.layers[0].w)

@@ -103,6 +103,19 @@ def test_version_1_checkpoints_are_still_read(tmp_path):
     assert all(np.array_equal(got[k], arrays[k]) for k in arrays)
 
 
+def test_checkpoints_written_before_a_rename_are_still_read(tmp_path):
+    """A checkpoint from before 'learn' became 'plasticity' loads with the same setting (the
+    package wrote it; a user's file with the old name is refused with a hint instead)."""
+    arrays, meta = _train_state()
+    meta["clustering"] = {("learn" if k == "plasticity" else k): v
+                          for k, v in meta["clustering"].items()}
+    meta["clustering"]["learn"] = False
+    old = tmp_path / "seed_0.npz"
+    _forge(old, arrays, {**meta, "kind": "agent", "batch": 1})
+    agent, _ = ck.load_agent(old)
+    assert agent.clustering.cfg.plasticity is False
+
+
 def test_edited_metadata_breaks_the_checksum(tmp_path):
     import json
     import zipfile

@@ -16,11 +16,11 @@ def make_layer(w, theta):
     return layer
 
 
-def step(layer, x, eta=0.1, eta_th=0.2, theta_open=0.05, tau_i=4.0, all_eligible=False, learn=True,
+def step(layer, x, eta=0.1, eta_th=0.2, theta_open=0.05, tau_i=4.0, all_eligible=False, plastic=True,
          nearest=False, update=True):
     hp = hyper.new_record()
     hp[0]["inv_tau_i"], hp[0]["trace_on_eligible"] = 1.0 / tau_i, all_eligible
-    hp[0]["nearest_wins"], hp[0]["learn"], hp[0]["update"] = nearest, learn, update
+    hp[0]["nearest_wins"], hp[0]["plasticity"], hp[0]["update"] = nearest, plastic, update
     layer_step(layer.w, layer.theta, layer.trace, layer.x_trace, layer.wins, layer.winner,
                layer.eligible, layer.trace_prev, layer.x_trace_prev,
                np.asarray(x, dtype=np.float64)[None, None], np.array([eta]),
@@ -93,7 +93,7 @@ def test_static_layer_never_changes():
     layer = make_layer([[0.0, 0.0], [1.0, 1.0]], [0.1, 2.0])
     before = (layer.w.copy(), layer.theta.copy())
     for x in ([0.3, 0.4], [5.0, 5.0]):
-        step(layer, x, learn=False)
+        step(layer, x, plastic=False)
     np.testing.assert_array_equal(layer.w, before[0])
     np.testing.assert_array_equal(layer.theta, before[1])
 
@@ -123,7 +123,7 @@ def test_probe_winners_follow_the_layer_rule():
         xs = rng.uniform(size=(200, 2))
         got = probe_winners(layer.w[0, 0], layer.theta[0, 0], xs, nearest)
         for x, g in zip(xs, got, strict=True):
-            step(layer, x, learn=False, nearest=nearest, update=False)
+            step(layer, x, plastic=False, nearest=nearest, update=False)
             assert layer.winner[0, 0] == g
 
 

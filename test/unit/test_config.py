@@ -59,6 +59,14 @@ def test_unknown_key_names_key_and_file(tmp_path):
         load_preset(f)
 
 
+def test_an_old_name_is_refused_with_its_new_one(tmp_path):
+    f = write(tmp_path, "/**/clustering:\n  ros__parameters:\n    learn: false\n")
+    with pytest.raises(PresetError, match=r"\['learn'\] \('learn' is now 'plasticity'\)"):
+        load_preset(f)
+    with pytest.raises(PresetError, match="'learn' is now 'plasticity'"):
+        load_preset("cart_pole", overrides={"clustering": {"learn": False}})
+
+
 def test_wrong_type_and_range(tmp_path):
     with pytest.raises(PresetError, match="'eta' must be a number"):
         load_preset(write(tmp_path, "clustering:\n  ros__parameters:\n    eta: fast\n"))

@@ -57,7 +57,7 @@ EVERY_READING: dict[str, dict[str, dict]] = {
     "theta_init_diameter": {"clustering": {"theta_init": 1.0, "theta_init_mode": "diameter"}},
     "hidden_w_init": {"clustering": {"hidden_w_init": 0.5}},
     "theta_open_layer": {"clustering": {"theta_open_scope": "layer"}},
-    "static": {"clustering": {"learn": False}},
+    "static": {"clustering": {"plasticity": False}},
     "no_td": {"clustering": {"eta_td": 0.0}},
     "trace_gamma": {"actor_critic": {"trace_gamma": True}},
     "init_value": {"actor_critic": {"init_value": 0.5}},
