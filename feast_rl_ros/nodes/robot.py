@@ -306,19 +306,20 @@ class RobotSource:
             return
         self._drain_signals()
         self.fresh = True
-        self.last_obs_time = time.monotonic()
+        self.last_obs_time = self._now()  # the node's clock, as the resets'
         self.obs_stamp_ns = self._sent_ns(info)
         if self.closing is not None:
             self._close(self.obs_stamp_ns - 1)  # this state was sent after the end: the next start
         if not self.node.started or self.node.prev_ended:
             self.inbox.start(self.obs_stamp_ns)  # signals sent so far are the last episode's
         if first and self.s.rate_hz <= 0:
+            wall = time.monotonic()  # the period the latency is held to: the wall's
             if self._last_first:  # the control period is the sensor's: its median interval,
-                self._intervals.append(self.last_obs_time - self._last_first)
+                self._intervals.append(wall - self._last_first)
                 self._n_intervals += 1  # taken afresh every 20 messages (not on every step)
                 if self._n_intervals % 20 == 0:
                     self.period = float(np.median(self._intervals))
-            self._last_first = self.last_obs_time
+            self._last_first = wall
             self._step()
 
     # -- steps --------------------------------------------------------------------------------

@@ -11,11 +11,13 @@ reset service or nothing (the robot resets itself), and resets that can fail.
 * either way, no episode starts before the reset is done and ``reset_settle`` seconds have
   passed (:meth:`Resets.blocking`); the robot is also reset once before the first episode, as
   an env is.
+
+``reset_timeout`` and ``reset_settle`` are seconds of the node's clock: simulated seconds with
+``use_sim_time`` (a simulator five times faster than the wall settles five times sooner).
 """
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 from .qos import LOOP_QOS
@@ -30,7 +32,7 @@ class Resets:
         self.node = node
         self.s = s
         self.graph = graph
-        self.resetting_until = 0.0     # monotonic: no episode starts before this
+        self.resetting_until = 0.0     # node clock: no episode starts before this
         self.pending = False           # a reset is out and not done (answered or delivered)
         self.call: tuple[Any, float] | None = None  # (future, deadline) of a service call
         self.due = 0.0                 # a reset topic without subscriber: published again then
@@ -43,6 +45,10 @@ class Resets:
             self._empty = Empty
         self.client: Any = None
 
+    def now(self) -> float:
+        """Seconds on the node's clock (simulated with ``use_sim_time``)."""
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
     @property
     def service_known(self) -> bool:
         """No reset service is configured, or its client exists (its type is known)."""
@@ -50,8 +56,8 @@ class Resets:
 
     def blocking(self, last_obs_time: float) -> bool:
         """An episode may not start yet: the reset is not done, or no observation has come since
-        it was (and ``reset_settle`` passed)."""
-        return time.monotonic() < self.resetting_until or self.pending or \
+        it was (and ``reset_settle`` passed); ``last_obs_time`` on the node's clock."""
+        return self.now() < self.resetting_until or self.pending or \
             last_obs_time < self.resetting_until
 
     def find_service(self) -> None:
@@ -83,7 +89,7 @@ class Resets:
         that does not publish its final state, the very state that follows the end signal)."""
         if self.pub is None and not self.s.reset_service:
             return
-        self.resetting_until = time.monotonic() + self.s.reset_settle
+        self.resetting_until = self.now() + self.s.reset_settle
         if self.pub is not None:
             self.pending = True
             self._publish()
@@ -97,10 +103,10 @@ class Resets:
         key = f"reset topic {s.reset_topic}"
         if self.pub.get_subscription_count() > 0:
             self.pending = False
-            self.resetting_until = time.monotonic() + s.reset_settle
+            self.resetting_until = self.now() + s.reset_settle
             self.graph.clear(key)
             return
-        self.due = time.monotonic() + s.reset_timeout
+        self.due = self.now() + s.reset_timeout
         self.node.counters.add("reset_retries")
         self.graph.report(key, f"reset topic '{s.reset_topic}': nobody subscribes to it; no episode"
                                f" starts until the robot is reset (published again every"
@@ -110,21 +116,21 @@ class Resets:
         s = self.s
         key = f"reset call {s.reset_service}"
         if self.client is None or not self.client.service_is_ready():
-            self.call = (None, time.monotonic() + s.reset_timeout)
+            self.call = (None, self.now() + s.reset_timeout)
             self.graph.report(key, f"reset service '{s.reset_service}' is not ready; no episode starts"
                                    f" until the robot is reset (called again every"
                                    f" {s.reset_timeout:g} s)")
             return
         future = self.client.call_async(self._request())
         future.add_done_callback(self._done)
-        self.call = (future, time.monotonic() + s.reset_timeout)
+        self.call = (future, self.now() + s.reset_timeout)
 
     def _done(self, future: Any) -> None:
         if self.call is None or self.call[0] is not future:
             return  # a call given up on (timed out) that answered late
         self.call = None
         self.pending = False
-        self.resetting_until = time.monotonic() + self.s.reset_settle
+        self.resetting_until = self.now() + self.s.reset_settle
         self.graph.clear(f"reset call {self.s.reset_service}")
         result = future.result()
         if result is not None and hasattr(result, "success") and not result.success:
@@ -133,7 +139,7 @@ class Resets:
 
     def retry(self) -> None:
         """A reset not done within ``reset_timeout``: try again (said once per kind, counted)."""
-        now = time.monotonic()
+        now = self.now()
         if self.pub is not None and self.pending and now > self.due:
             self._publish()
         elif self.call is not None and now > self.call[1]:

@@ -1,4 +1,4 @@
-"""A test robot that knows nothing of feast_rl_ros: a pole on a cart, stepping on wall-clock time.
+"""A test robot that knows nothing of feast_rl_ros: a pole on a cart, on wall-clock time or its own.
 
 The physics are CartPole's (gymnasium's equations, Euler steps of ``1 / rate`` s, force
 ``10 N * clip(linear.x, -1, 1)`` from the latest ``cmd_vel`` Twist, held between commands; a zero
@@ -18,7 +18,11 @@ the ways real drivers do:
 * it resets itself after an end (a new random state), unless told to wait for a reset:
   ``--reset topic`` (std_msgs/Empty on ``reset``) or ``--reset service`` (std_srvs/srv/Empty
   ``reset_robot``; ``--no-answer`` makes the service never answer); ``--bool`` also publishes
-  ``fallen`` (std_msgs/Bool) each step; ``--best-effort`` publishes reward and ends best-effort.
+  ``fallen`` (std_msgs/Bool) each step; ``--best-effort`` publishes reward and ends best-effort;
+* ``--clock SPEED``: a simulator on simulated time.  It publishes ``/clock``
+  (rosgraph_msgs/Clock) and runs SPEED times faster than the wall (``--rate`` steps per
+  simulated second; ``--clock 5 --rate 20``: 100 steps per wall second); its stamps are
+  simulated time.  Nodes with ``use_sim_time: true`` time their rates and timeouts on it.
 
 An episode of length n is n physics steps: with its start state, n + 1 states (n without the
 final one).  It counts the commands it got and the neutral ones, and prints ``COMMANDS n
@@ -26,6 +30,7 @@ NEUTRAL k``, ``LAST_NEUTRAL 0|1`` and the episode lengths when it stops (SIGINT/
 
     python -m feast_rl_ros.robots.pole_robot [--rate 50] [--limit 500] [--seed 0]
         [--reset self|topic|service] [--final-state yes|no] [--bool] [--best-effort]
+        [--clock SPEED]
 """
 
 from __future__ import annotations
@@ -66,14 +71,21 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--bool", action="store_true")
     ap.add_argument("--best-effort", action="store_true",
                     help="reward and episode ends best-effort (default reliable)")
-    return ap.parse_args(argv)
+    ap.add_argument("--clock", type=float, default=0.0, metavar="SPEED",
+                    help="publish /clock and run SPEED x faster than the wall (0: wall time)")
+    args = ap.parse_args(argv)
+    if args.clock < 0 or args.rate <= 0:
+        ap.error("--rate must be > 0 and --clock >= 0")
+    return args
 
 
 def main(argv: list[str] | None = None) -> int:
     import rclpy
+    from builtin_interfaces.msg import Time
     from geometry_msgs.msg import Twist
     from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from rclpy.signals import SignalHandlerOptions
+    from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Bool, Empty, Float32, Int32
     from std_srvs.srv import Empty as EmptySrv
@@ -93,7 +105,15 @@ def main(argv: list[str] | None = None) -> int:
     fallen_pub = node.create_publisher(Bool, "fallen", signals) if args.bool else None
     final_state = args.final_state == "yes"
     st = {"state": rng.uniform(-0.05, 0.05, 4), "steps": 0, "force": 0.0, "waiting": False,
-          "commands": 0, "neutral": 0, "lengths": [], "last_neutral": True}
+          "commands": 0, "neutral": 0, "lengths": [], "last_neutral": True, "ticks": 0}
+    clock_pub = node.create_publisher(Clock, "/clock", 10) if args.clock else None
+
+    def now() -> object:
+        """The time of the robot's stamps: the wall's, or (``--clock``) its simulated time."""
+        if clock_pub is None:
+            return node.get_clock().now().to_msg()
+        ns = round(st["ticks"] * 1e9 / args.rate)
+        return Time(sec=ns // 10**9, nanosec=ns % 10**9)
 
     def on_cmd(msg: Twist) -> None:
         st["commands"] += 1
@@ -106,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     def send_state() -> None:
         x, x_dot, theta, theta_dot = st["state"].tolist()
         m = JointState(name=["cart", "pole_hinge"], position=[x, theta], velocity=[x_dot, theta_dot])
-        m.header.stamp = node.get_clock().now().to_msg()
+        m.header.stamp = now()
         js.publish(m)
 
     def new_episode() -> None:
@@ -115,6 +135,9 @@ def main(argv: list[str] | None = None) -> int:
         send_state()  # the start state: the first observation of the episode
 
     def tick() -> None:
+        if clock_pub is not None:  # simulated time goes on, a step of 1 / rate per tick
+            st["ticks"] += 1
+            clock_pub.publish(Clock(clock=now()))
         if st["waiting"]:
             if final_state:
                 send_state()  # the state stream goes on while it waits for its reset
@@ -159,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
                                 callback_group=ReentrantCallbackGroup())
         else:
             node.create_service(EmptySrv, "reset_robot", lambda req, res: on_reset(req, res))
-    node.create_timer(1.0 / args.rate, tick)
+    node.create_timer(1.0 / (args.rate * (args.clock or 1.0)), tick)
     new_episode()
     try:
         while not stop.is_set():

@@ -77,9 +77,10 @@ class Robot:
 
 
 def run_pipeline(tmp_path: Path, params: Path, episodes: int, domain: int, *robot_args: str,
-                 node_params: dict | None = None, ros=None):
+                 node_params: dict | None = None, ros=None, during=None):
     """A pipeline run (in the namespace NS) against a fresh robot; ``ros``: a test context to
-    spin meanwhile (its subscriptions see the run)."""
+    spin meanwhile (its subscriptions see the run); ``during(robot)``: done in a thread of its
+    own while the run goes on (what it raises fails the test)."""
     import threading
 
     robot = Robot(tmp_path, domain, *robot_args)
@@ -89,15 +90,28 @@ def run_pipeline(tmp_path: Path, params: Path, episodes: int, domain: int, *robo
     done = threading.Event()
     spinner = threading.Thread(target=lambda: [ros.spin() for _ in iter(done.is_set, True)]) \
         if ros is not None else None
-    if spinner is not None:
-        spinner.start()
+    failed: list[BaseException] = []
+
+    def act() -> None:
+        try:
+            during(robot)
+        except BaseException as exc:  # re-raised in the test's thread
+            failed.append(exc)
+    actor = threading.Thread(target=act) if during is not None else None
+    for t in (spinner, actor):
+        if t is not None:
+            t.start()
     try:
         run = pipe.run()
     finally:
+        if actor is not None:
+            actor.join()
         done.set()
         if spinner is not None:
             spinner.join()
         text = robot.stop()
+    if failed:
+        raise failed[0]
     assert run.exit_codes == {"env_bridge": 0, "clustering": 0, "actor_critic": 0}, lines
     return run, Robot.parse(text), lines
 
@@ -222,6 +236,47 @@ def _nodes(tmp_path: Path, domain: int, params: Path) -> dict[str, subprocess.Po
         p = node_proc(n, env, params, {"diagnostics_period": 0.2}, tmp_path / f"{n}.log")
         procs[n] = p
     return procs
+
+
+def test_a_simulator_faster_than_the_wall_runs_the_nodes_on_its_clock(ros, tmp_path):
+    """A robot on its own ``/clock`` at 5 x the wall (20 steps per simulated second, 100 per
+    wall second) and the nodes with ``use_sim_time``: the package's episodes are still the
+    robot's own, step for step, and the watchdog counts simulated seconds: with the simulator
+    paused (SIGSTOP: its clock stands) for three times action_timeout of the wall, no neutral
+    command goes out (a wall-clock watchdog would send one after 0.5 s), and the run goes on."""
+    diag = Diag(ros)
+    watch = CommandWatch(ros)
+    paused: dict[str, object] = {}
+
+    def pause(robot: Robot) -> None:
+        from test.rosutil import wait_for
+
+        wait_for(lambda: watch.learned() > 100, 90, what="the learner driving the robot")
+        robot.p.send_signal(signal.SIGSTOP)
+        t0, n = time.time(), len(watch.got)
+        end = time.monotonic() + 1.5  # a stretch of wall time: what matters is what happens in it
+        wait_for(lambda: time.monotonic() >= end, 5, what="1.5 s")
+        t1 = time.time()
+        robot.p.send_signal(signal.SIGCONT)
+        # an episode end already on its way may still stop the robot at once; later, until the
+        # simulation goes on again, nothing
+        m = len(watch.got)
+        wait_for(lambda: watch.learned(m) > 20, 30, what="commands again after the pause")
+        paused["zeros"] = [round(watch.sent[i] - t0, 2) for i in range(n, len(watch.got))
+                           if CommandWatch.zero(watch.got[i]) and t0 + 0.3 < watch.sent[i] < t1]
+
+    sim = {n: {"use_sim_time": True} for n in ("env_bridge", "clustering", "actor_critic")}
+    run, (robot_lengths, _, _), _ = run_pipeline(
+        tmp_path, variant(tmp_path), 30, ros.ctx.get_domain_id(), "--clock", "5",
+        node_params=sim, ros=ros, during=pause)
+    assert paused["zeros"] == [], f"neutral commands while the simulation stood: {paused}"
+    ours = run.lengths[1:]  # the first episode started wherever the robot was
+    lost = int(diag.get(f"/{NS}/env_bridge", "lost"))
+    fits = [i for i in range(len(robot_lengths) - len(ours) + 1)
+            if contiguous(ours, robot_lengths[i:i + len(ours)], (-lost, 0))]
+    print(f"5 x: lost {lost}; ours {run.lengths}; robot {robot_lengths}")
+    assert fits, f"ours {run.lengths} robot {robot_lengths} lost {lost}"
+    assert all(r > 0 for r in run.returns[1:]), run.returns
 
 
 def _node(n: str, tmp_path: Path, env: dict, params: Path, log: str, *extra: str) -> subprocess.Popen:

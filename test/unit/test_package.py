@@ -29,3 +29,23 @@ def test_every_command_of_the_docs_is_installed_and_resolves():
         assert callable(getattr(importlib.import_module(module), func)), name
     assert "ros2 run feast_rl_ros pole_robot" in (ROOT / "docs" / "robots.md").read_text()
     assert "ros2 run feast_rl_ros feast-rl" in (ROOT / "README.md").read_text()
+
+
+def test_every_ros_package_the_code_imports_is_a_dependency_in_package_xml():
+    """On a colcon build rosdep installs what package.xml names: each ROS interface package
+    imported anywhere in the package (``from X.msg import ...``, ``.srv``, ``rclpy.lifecycle``'s
+    lifecycle_msgs) is an ``exec_depend``."""
+    import re
+
+    deps = set(re.findall(r"<exec_depend>([^<]+)</exec_depend>", (ROOT / "package.xml").read_text()))
+    used: set[str] = set()
+    for path in [*(ROOT / "feast_rl_ros").rglob("*.py"), *(ROOT / "msg_adapters").rglob("*.py")]:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                top, _, rest = node.module.partition(".")
+                if rest in ("msg", "srv", "action") or top == "rclpy":
+                    used.add(top)
+                if node.module == "rclpy.lifecycle":
+                    used.add("lifecycle_msgs")
+    assert used, "no ROS import found: the scan is broken"
+    assert used - deps == set(), f"imported but not in package.xml: {sorted(used - deps)}"
