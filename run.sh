@@ -72,7 +72,8 @@ ensure_jazzy() { make_venv "$JAZZY_VENV" requirements/ros-jazzy.txt; }
 # Kilted venv's library path.
 jazzy_tests() {
   env -u _ROS_WHEELS_BOOTSTRAP_COMPLETE -u LD_LIBRARY_PATH "$JAZZY_VENV/bin/python" -m pytest -q \
-    -p no:cacheprovider test/ros test/system/test_lockstep_equivalence.py test/system/test_live_params.py
+    -p no:cacheprovider -n "${FEAST_TEST_WORKERS:-2}" --dist loadfile \
+    test/ros test/system/test_lockstep_equivalence.py test/system/test_live_params.py
 }
 
 cmd=${1:-help}
@@ -89,7 +90,9 @@ case "$cmd" in
     ensure_baselines
     ensure_postgres
     "$VENV/bin/ruff" check .
-    "$VENV/bin/python" -m pytest -q test "$@"
+    # two workers, each test file whole on one (--dist loadfile); each worker its own ROS domain
+    # ids (test/rosutil.py); FEAST_TEST_WORKERS=0 runs the suite in this one process
+    "$VENV/bin/python" -m pytest -q -n "${FEAST_TEST_WORKERS:-2}" --dist loadfile test "$@"
     if [ "${FEAST_SKIP_JAZZY:-0}" != 1 ]; then
       ensure_jazzy
       echo "run.sh: the ROS tests again on Jazzy (rclpy 7.1.6, $JAZZY_VENV)" >&2

@@ -19,10 +19,14 @@ step per ``joint_states`` message, the agent in the namespace ``agent``).
   one, merged (one of ours is several of the robot's) or split; and the mean episode length of
   the first and the last 50 episodes.  The claims: every episode equal (``--hogs 2``: two CPU
   hogs run meanwhile, at most 1 % not equal), and last 50 >= 2 x first 50 in each run.  Also the
-  CPU time of each process over the latency window (share of one core).
+  CPU time of each process over the latency window (share of one core).  ``--clock SPEED``:
+  the learning runs on simulated time (the robot's ``/clock``, SPEED x the wall; the nodes
+  ``use_sim_time``); ``--evaluate N``: after each run, N greedy episodes of what it learned on
+  the same robot, as ``feast-rl evaluate`` plays them (nothing learned, checkpoints kept).
 
     python bench/bench_robot.py [--rates 50 200 500] [--seconds 20] [--episodes 300] [--runs 3]
-                                [--hogs 0] [--skip-latency] [--skip-learning]
+                                [--hogs 0] [--clock SPEED] [--evaluate N]
+                                [--skip-latency] [--skip-learning]
                                 [--out results/bench_robot.json]
 """
 
@@ -189,22 +193,51 @@ def latency_at(rate: float, seconds: float, warmup: float, tmp: Path) -> dict[st
             "cpu_share": {k: round((cpu1[k] - cpu0[k]) / seconds, 3) for k in cpu0}}
 
 
-def learning(episodes: int, seed: int, tmp: Path) -> dict[str, Any]:
+def bench_preset(tmp: Path, clock: float) -> Path:
+    """config/robot_example.yaml for a robot that does not publish its final state
+    (``final_state: not_published``), with ``clock``: ``use_sim_time: true`` for all three
+    nodes; the same file for the learning run and its evaluation."""
+    import yaml
+
+    doc = yaml.safe_load(PRESET.read_text())
+    doc["/**/env_bridge"]["ros__parameters"]["final_state"] = "not_published"
+    if clock:
+        doc.setdefault("/**", {"ros__parameters": {}})["ros__parameters"]["use_sim_time"] = True
+    f = tmp / f"robot_example_{clock:g}.yaml"
+    f.write_text(yaml.safe_dump(doc))
+    return f
+
+
+def learning(episodes: int, seed: int, tmp: Path, clock: float = 0.0, evaluate: int = 0
+             ) -> dict[str, Any]:
     """``episodes`` episodes of a self-resetting robot at 50 Hz through feast-rl pipeline's
     Pipeline (the bridge: ``final_state: not_published``): the learner's seed and the robot's
-    (its initial states) are both ``seed``; the robot's own lengths from what it prints at exit."""
-    from feast_rl_ros.pipeline import Pipeline
+    (its initial states) are both ``seed``; the robot's own lengths from what it prints at exit.
+    ``clock``: the robot simulates on its own ``/clock`` that many times faster than the wall
+    and the nodes run with ``use_sim_time``; ``evaluate``: then that many greedy episodes of the
+    learners' checkpoints on the same robot (``feast-rl evaluate``'s way, nothing learned)."""
+    from feast_rl_ros.experiments.evaluate import evaluate_pipeline_run
+    from feast_rl_ros.pipeline import Pipeline, learner_checkpoints
 
     domain = random.randint(1, 232)
     env = env_for(domain, tmp / f"learn_log{seed}")
     os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
     log = tmp / f"robot_learn{seed}.log"
-    bot = robot(50.0, env, log, seed, 500, "--final-state", "no")
+    bot = robot(50.0, env, log, seed, 500, "--final-state", "no",
+                *(("--clock", str(clock)) if clock else ()))
+    preset = bench_preset(tmp, clock)
+    params: dict[str, dict[str, Any]] = {}
+    folder = tmp / f"run{seed}"
+    saved = learner_checkpoints(folder, params, replace=True) if evaluate else {}
     t0 = time.monotonic()
+    greedy: dict[int, dict[str, list[Any]]] = {}
     try:
-        run = Pipeline(PRESET, episodes, seed, domain, log_dir=tmp / f"learn_log{seed}",
-                       node_params={"env_bridge": {"final_state": "not_published"}},
-                       log=lambda _: None, namespace=NS, stall_timeout=120).run()
+        run = Pipeline(preset, episodes, seed, domain, log_dir=tmp / f"learn_log{seed}",
+                       node_params=params, log=lambda _: None, namespace=NS,
+                       stall_timeout=120).run()
+        seconds = time.monotonic() - t0
+        if evaluate:
+            greedy = evaluate_pipeline_run(_loaded(preset), folder, saved, evaluate, namespace=NS)
     finally:
         bot.send_signal(signal.SIGINT)
         bot.wait(20)
@@ -212,9 +245,21 @@ def learning(episodes: int, seed: int, tmp: Path) -> dict[str, Any]:
     theirs = [int(x) for x in m.group(1).split(",") if x.strip()] if m else []
     ours = run.lengths[1:]  # the first episode began wherever the robot was
     first, last = run.lengths[:50], run.lengths[-50:]
-    return {"seed": seed, "episodes": len(run.lengths), "seconds": round(time.monotonic() - t0, 1),
-            "first_50": sum(first) / len(first), "last_50": sum(last) / len(last),
-            "alignment": align(ours, theirs), "lengths": run.lengths, "robot_lengths": theirs}
+    out = {"seed": seed, "episodes": len(run.lengths), "seconds": round(seconds, 1),
+           "clock": clock or 1.0, "first_50": sum(first) / len(first),
+           "last_50": sum(last) / len(last), "alignment": align(ours, theirs),
+           "lengths": run.lengths, "robot_lengths": theirs}
+    if greedy:
+        lengths = next(iter(greedy.values()))["lengths"]
+        out["greedy"] = {"episodes": len(lengths), "mean_length": sum(lengths) / len(lengths),
+                         "lengths": lengths}
+    return out
+
+
+def _loaded(path: Path) -> Any:
+    from feast_rl_ros.config import load_preset
+
+    return load_preset(path)
 
 
 def main() -> int:
@@ -230,6 +275,11 @@ def main() -> int:
                          " the robot example's settings were chosen on seeds 400-419)")
     ap.add_argument("--hogs", type=int, default=0,
                     help="CPU hogs (busy processes) running during the learning runs")
+    ap.add_argument("--clock", type=float, default=0.0, metavar="SPEED",
+                    help="learning runs on simulated time: the robot publishes /clock, SPEED x"
+                         " the wall, the nodes use_sim_time (0: the wall's time)")
+    ap.add_argument("--evaluate", type=int, default=0, metavar="N",
+                    help="after each learning run, N greedy episodes on the robot (evaluate)")
     ap.add_argument("--skip-latency", action="store_true")
     ap.add_argument("--skip-learning", action="store_true")
     ap.add_argument("--out", default=None)
@@ -258,14 +308,15 @@ def main() -> int:
     if not args.skip_learning:
         busy = hogs(args.hogs)
         try:
-            runs = [learning(args.episodes, seed, tmp)
+            runs = [learning(args.episodes, seed, tmp, args.clock, args.evaluate)
                     for seed in range(args.first_seed, args.first_seed + args.runs)]
         finally:
             for h in busy:
                 h.kill()
         allowed = 0.01 if args.hogs else 0.0
         print(f"learning on a self-resetting robot (no final state published), 50 Hz,"
-              f" {args.episodes} episodes a run, robot's limit 500 steps, {args.hogs} CPU hogs:")
+              f" {args.episodes} episodes a run, robot's limit 500 steps, {args.hogs} CPU hogs"
+              + (f", simulated time at {args.clock:g} x the wall" if args.clock else "") + ":")
         for r in runs:
             a = r["alignment"]
             wrong = a["compared"] - a["equal"]
@@ -278,7 +329,9 @@ def main() -> int:
                   f" {a['other']} ({'holds' if r['lengths_ok'] else 'FAILS'}); mean length first"
                   f" 50: {r['first_50']:.1f}, last 50: {r['last_50']:.1f}"
                   f" ({r['last_50'] / r['first_50']:.2f}x; >= 2x:"
-                  f" {'holds' if r['learned_ok'] else 'FAILS'})")
+                  f" {'holds' if r['learned_ok'] else 'FAILS'})"
+                  + (f"; greedy on the robot: mean length {r['greedy']['mean_length']:.1f} over"
+                     f" {r['greedy']['episodes']} episodes" if "greedy" in r else ""))
         result["learning"] = {"hogs": args.hogs, "runs": runs}
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=1) + "\n")

@@ -43,12 +43,17 @@ def needs_named_senders(test):
 
 
 def domain_id() -> int:
-    """A ROS domain id in 1..232 not used before by this test process (Fast DDS exits above 232)."""
-    while True:
-        d = _rng.randint(1, 232)
-        if d not in _used:
-            _used.add(d)
-            return d
+    """A ROS domain id in 1..232 not used before by this test process (Fast DDS exits above 232)
+    and never by another worker of the same run (pytest-xdist's ``-n``: worker k of n takes the
+    ids d with d % n == k)."""
+    n = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    k = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or 0)
+    mine = [d for d in range(1, 233) if d % n == k % n and d not in _used]
+    if not mine:
+        raise RuntimeError("every ROS domain id of this test worker is used")
+    d = _rng.choice(mine)
+    _used.add(d)
+    return d
 
 
 def ros_env(tmp: Path, domain: int) -> dict[str, str]:
