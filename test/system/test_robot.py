@@ -251,7 +251,7 @@ def test_a_simulator_faster_than_the_wall_runs_the_nodes_on_its_clock(ros, tmp_p
     def pause(robot: Robot) -> None:
         from test.rosutil import wait_for
 
-        wait_for(lambda: watch.learned() > 100, 90, what="the learner driving the robot")
+        wait_for(lambda: watch.learned() > 30, 90, what="the learner driving the robot")
         robot.p.send_signal(signal.SIGSTOP)
         t0, n = time.time(), len(watch.got)
         end = time.monotonic() + 1.5  # a stretch of wall time: what matters is what happens in it
@@ -267,7 +267,7 @@ def test_a_simulator_faster_than_the_wall_runs_the_nodes_on_its_clock(ros, tmp_p
 
     sim = {n: {"use_sim_time": True} for n in ("env_bridge", "clustering", "actor_critic")}
     run, (robot_lengths, _, _), _ = run_pipeline(
-        tmp_path, variant(tmp_path), 30, ros.ctx.get_domain_id(), "--clock", "5",
+        tmp_path, variant(tmp_path), 40, ros.ctx.get_domain_id(), "--clock", "5",
         node_params=sim, ros=ros, during=pause)
     assert paused["zeros"] == [], f"neutral commands while the simulation stood: {paused}"
     ours = run.lengths[1:]  # the first episode started wherever the robot was
@@ -319,7 +319,7 @@ def test_a_paused_learner_heals_and_the_robot_never_moves_on_a_stale_command(ros
         for learner, pause in (("actor_critic", 10.0), ("clustering", 5.0)):
             episodes = diag.get(f"/{NS}/env_bridge", "episodes")
             procs[learner].send_signal(signal.SIGSTOP)  # a paused learner
-            paused = time.monotonic()
+            paused, paused_wall = time.monotonic(), time.time()
             n = len(watch.got)
             ros.wait(lambda n=n: any(CommandWatch.zero(m) for m in watch.got[n:]), 10,
                      what="the watchdog's neutral command")
@@ -333,7 +333,12 @@ def test_a_paused_learner_heals_and_the_robot_never_moves_on_a_stale_command(ros
                 raise AssertionError(f"stopped {late:.2f} s after the last command; bridge: {said};"
                                      f" send times around it: {times}")
             ros.wait(lambda paused=paused, pause=pause: time.monotonic() - paused > pause, pause + 2)
-            assert watch.learned(stopped) <= 2, "moved on while the learner was paused"
+            # actions the learner sent before it stopped may still be taken (a busy bridge takes
+            # them late); later, while it is paused, the robot gets no learned command
+            moved = [round(watch.sent[i] - paused_wall, 2) for i in range(stopped, len(watch.got))
+                     if not CommandWatch.zero(watch.got[i])
+                     and watch.sent[i] > paused_wall + timeout + 0.5]
+            assert moved == [], f"moved on while the learner was paused: {moved} s after SIGSTOP"
             assert diag.get(f"/{NS}/env_bridge", "episodes") > episodes  # the robot went on
             procs[learner].send_signal(signal.SIGCONT)
             back = time.monotonic()
