@@ -67,13 +67,15 @@ ensure_postgres() {
 JAZZY_VENV=${JAZZY_VENV:-.venv-jazzy}
 ensure_jazzy() { make_venv "$JAZZY_VENV" requirements/ros-jazzy.txt; }
 
-# The Jazzy subset: node start-up and parameters (test/ros), the live parameter change and the
-# lock-step equivalence across three processes.  The ROS wheels' loader must not inherit the
+# The Jazzy subset: node start-up and parameters (test/ros), the live parameter change, the
+# lock-step equivalence across three processes and a second bridge of the run (Jazzy's own way
+# of telling peers apart).  The ROS wheels' loader must not inherit the
 # Kilted venv's library path.
 jazzy_tests() {
   env -u _ROS_WHEELS_BOOTSTRAP_COMPLETE -u LD_LIBRARY_PATH "$JAZZY_VENV/bin/python" -m pytest -q \
     -p no:cacheprovider -n "${FEAST_TEST_WORKERS:-2}" --dist loadfile \
-    test/ros test/system/test_lockstep_equivalence.py test/system/test_live_params.py
+    test/ros test/system/test_lockstep_equivalence.py test/system/test_live_params.py \
+    "test/system/test_peers_processes.py::test_a_second_bridge_of_the_run_is_an_error_and_never_followed"
 }
 
 cmd=${1:-help}

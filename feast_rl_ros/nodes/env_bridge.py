@@ -176,15 +176,20 @@ class EnvBridge(LearnerNode):
                                     f" {printable(str(doc.get('bridge')), 40)})")
             if self.peers.instance(peer) == instance:
                 self.peers.unbind(peer)
-            if not named(self.instance) and time.monotonic() - self._reannounced > \
-                    self.peers.timeout:
-                # Jazzy: learners follow the newest env_info they got (no sender is named); if
-                # the bridge they follow has stopped, this one's env_info again brings them back
-                self._reannounced = time.monotonic()
-                self.info_pub.publish(self.info_doc(self.info))
+            self._reannounce()
             return
         self.elsewhere.pop(peer, None)
         self.offer_peer(peer, instance, doc)
+
+    def _reannounce(self) -> None:
+        """Jazzy: learners follow the newest env_info they got (no sender is named); while a
+        learner of this run follows another bridge, this one's env_info goes out again once per
+        peer_timeout (from the diagnostics period too: the learners say nothing new once that
+        bridge has stopped), so they come back to it when the other one is gone."""
+        if not named(self.instance) and self.elsewhere and getattr(self, "info", None) and \
+                time.monotonic() - self._reannounced > self.peers.timeout:
+            self._reannounced = time.monotonic()
+            self.info_pub.publish(self.info_doc(self.info))
 
     def own_instance_known(self) -> None:
         early, self._early_infos = self._early_infos, {}
@@ -403,6 +408,7 @@ class EnvBridge(LearnerNode):
             self._begin_episode()  # the next episode's first observation, as the runner's autoreset
 
     def status(self) -> tuple[int, str, dict[str, Any]]:
+        self._reannounce()
         level = 0
         msg = f"run {self.run_id}, episode {self.episode}, step {self.step_t}"
         if self.lock_step and self.awaiting is not None and \
