@@ -327,6 +327,10 @@ def test_a_paused_learner_heals_and_the_robot_never_moves_on_a_stale_command(ros
             stopped = next(i for i in range(last, len(watch.got)) if CommandWatch.zero(watch.got[i]))
             late = watch.sent[stopped] - watch.sent[last]  # the bridge's clock: when it sent them
             if late >= timeout + 0.5:  # what the bridge saw of it, for the failure's reader
+                name = f"/{NS}/env_bridge"  # a report sent after the neutral command
+                seen = diag.count.get(name, 0)
+                ros.wait(lambda name=name, seen=seen: diag.count.get(name, 0) >= seen + 2, 5,
+                         what="a fresh report")
                 said = {k: diag.get(f"/{NS}/env_bridge", k)
                         for k in ("watchdog_late_s", "executor_gap_s", "unanswered_s")}
                 times = [round(t - watch.sent[last], 3) for t in watch.sent[last - 3:stopped + 2]]
