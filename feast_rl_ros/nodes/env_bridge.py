@@ -186,7 +186,7 @@ class EnvBridge(LearnerNode):
         learner of this run follows another bridge, this one's env_info goes out again once per
         peer_timeout (from the diagnostics period too: the learners say nothing new once that
         bridge has stopped), so they come back to it when the other one is gone."""
-        if not named(self.instance) and self.elsewhere and getattr(self, "info", None) and \
+        if not named(self.instance) and self.elsewhere and \
                 time.monotonic() - self._reannounced > self.peers.timeout:
             self._reannounced = time.monotonic()
             self.info_pub.publish(self.info_doc(self.info))

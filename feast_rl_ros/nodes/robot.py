@@ -117,7 +117,7 @@ class RobotSource:
         self.signal_subs: list[Any] = []  # reward, terminal and end: drained before each step
         self.obs_subscribed = False
         self.cmd_pub = node.create_publisher(self.action_adapter.msg_type(), s.action_topic, LOOP_QOS)
-        self.resets = Resets(node, s, self.graph)
+        self.resets = Resets(node, s, self.graph, self._now)
         # the graph: every 0.5 s until every configured topic is resolved, then every 10 s (a
         # graph query costs the executor milliseconds: at 200 Hz it would show in the latency)
         self._graph_timer = node.create_timer(0.5, self._check_graph, clock=node.steady)
@@ -487,9 +487,9 @@ class RobotSource:
         ran, self._watchdog_ran = self._watchdog_ran, time.monotonic()
         if not neutral:  # the robot moves: how long the node left it unwatched
             self.executor_gap_s = max(self.executor_gap_s, self._watchdog_ran - ran)
-        if not neutral and self._now() - when > self.s.action_timeout:
-            self.watchdog_late_s = max(self.watchdog_late_s,
-                                       self._now() - when - self.s.action_timeout)
+        age = self._now() - when
+        if not neutral and age > self.s.action_timeout:
+            self.watchdog_late_s = max(self.watchdog_late_s, age - self.s.action_timeout)
             self.watchdog_fired = True
             self.neutral("watchdog")
             self.node.warn(f"no action for {self.s.action_timeout:g} s: sent the neutral command"

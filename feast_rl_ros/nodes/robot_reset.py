@@ -18,6 +18,7 @@ reset service or nothing (the robot resets itself), and resets that can fail.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from .qos import LOOP_QOS
@@ -28,8 +29,10 @@ from .settings import BridgeSettings
 class Resets:
     """The reset side of a :class:`~feast_rl_ros.nodes.robot.RobotSource`."""
 
-    def __init__(self, node: Any, s: BridgeSettings, graph: Wiring) -> None:
+    def __init__(self, node: Any, s: BridgeSettings, graph: Wiring, now: Callable[[], float]
+                 ) -> None:
         self.node = node
+        self.now = now  # seconds on the node's clock (simulated with use_sim_time)
         self.s = s
         self.graph = graph
         self.resetting_until = 0.0     # node clock: no episode starts before this
@@ -44,10 +47,6 @@ class Resets:
             self.pub = node.create_publisher(Empty, s.reset_topic, LOOP_QOS)
             self._empty = Empty
         self.client: Any = None
-
-    def now(self) -> float:
-        """Seconds on the node's clock (simulated with ``use_sim_time``)."""
-        return self.node.get_clock().now().nanoseconds * 1e-9
 
     @property
     def service_known(self) -> bool:
