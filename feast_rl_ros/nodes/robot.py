@@ -308,6 +308,7 @@ class RobotSource:
         self.fresh = True
         self.last_obs_time = self._now()  # the node's clock, as the resets'
         self.obs_stamp_ns = self._sent_ns(info)
+        self.resets.heard(info)
         if self.closing is not None:
             self._close(self.obs_stamp_ns - 1)  # this state was sent after the end: the next start
         if not self.node.started or self.node.prev_ended:
@@ -357,7 +358,7 @@ class RobotSource:
         self.fresh = False
         x = self.assembler.vector()
         if not n.started or n.prev_ended:
-            if self.resets.blocking(self.last_obs_time):
+            if self.resets.blocking(self.last_obs_time, self.obs_stamp_ns):
                 return  # the reset is not done: wait for a fresh observation after it
             if self.end_obs is not None and self.end_obs(x) is not None:
                 return  # still outside the bounds that ended the last episode: not a start

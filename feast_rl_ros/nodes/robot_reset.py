@@ -9,8 +9,13 @@ reset service or nothing (the robot resets itself), and resets that can fail.
   ignored) and made again, said the same way.  A ``Trigger`` answering ``success: false`` is a
   WARN.
 * either way, no episode starts before the reset is done and ``reset_settle`` seconds have
-  passed (:meth:`Resets.blocking`); the robot is also reset once before the first episode, as
-  an env is.
+  passed (:meth:`Resets.blocking`), and its first state is one the robot *sent* after the reset
+  was done: a state it sent while it waited may still sit in the bridge's queue when the answer
+  is handled (a busy machine), and arrive after it.  "Sent" is the message's source timestamp,
+  put on this machine's clock by the offset the robot's messages show (the least of received
+  minus sent over the last 32 observations: clock skew plus the quickest delivery), so a robot
+  whose clock is off by seconds is judged as well as one on this machine.  The robot is also
+  reset once before the first episode, as an env is.
 
 ``reset_timeout`` and ``reset_settle`` are seconds of the node's clock: simulated seconds with
 ``use_sim_time`` (a simulator five times faster than the wall settles five times sooner).
@@ -18,6 +23,8 @@ reset service or nothing (the robot resets itself), and resets that can fail.
 
 from __future__ import annotations
 
+import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -39,6 +46,8 @@ class Resets:
         self.pending = False           # a reset is out and not done (answered or delivered)
         self.call: tuple[Any, float] | None = None  # (future, deadline) of a service call
         self.due = 0.0                 # a reset topic without subscriber: published again then
+        self.done_ns = 0               # this machine's wall ns when the last reset was done
+        self.offsets: deque[int] = deque(maxlen=32)  # received - sent (ns) of recent observations
         self.first = bool(s.reset_topic or s.reset_service)  # reset before the first episode
         self.pub = None
         if s.reset_topic:
@@ -53,11 +62,25 @@ class Resets:
         """No reset service is configured, or its client exists (its type is known)."""
         return not self.s.reset_service or self.client is not None
 
-    def blocking(self, last_obs_time: float) -> bool:
+    def heard(self, info: Any) -> None:
+        """An observation's message info: its received minus sent time, for :meth:`sent_here`."""
+        sent = info.get("source_timestamp") if info else None
+        received = info.get("received_timestamp") if info else None
+        if sent and received:
+            self.offsets.append(int(received) - int(sent))
+
+    def sent_here(self, sent_ns: int) -> int:
+        """A source timestamp of the robot on this machine's wall clock (ns)."""
+        return sent_ns + (min(self.offsets) if self.offsets else 0)
+
+    def blocking(self, last_obs_time: float, sent_ns: int) -> bool:
         """An episode may not start yet: the reset is not done, or no observation has come since
-        it was (and ``reset_settle`` passed); ``last_obs_time`` on the node's clock."""
+        it was (and ``reset_settle`` passed; ``last_obs_time`` on the node's clock), or the
+        newest one was sent before it was done (``sent_ns``: its source timestamp; judged only
+        when the middleware gives both timestamps, else by arrival alone)."""
         return self.now() < self.resetting_until or self.pending or \
-            last_obs_time < self.resetting_until
+            last_obs_time < self.resetting_until or \
+            (bool(self.done_ns and self.offsets) and self.sent_here(sent_ns) < self.done_ns)
 
     def find_service(self) -> None:
         """The reset service's type from the ROS graph (Empty or Trigger), then its client."""
@@ -102,6 +125,7 @@ class Resets:
         key = f"reset topic {s.reset_topic}"
         if self.pub.get_subscription_count() > 0:
             self.pending = False
+            self.done_ns = time.time_ns()
             self.resetting_until = self.now() + s.reset_settle
             self.graph.clear(key)
             return
@@ -129,6 +153,7 @@ class Resets:
             return  # a call given up on (timed out) that answered late
         self.call = None
         self.pending = False
+        self.done_ns = time.time_ns()
         self.resetting_until = self.now() + self.s.reset_settle
         self.graph.clear(f"reset call {self.s.reset_service}")
         result = future.result()

@@ -213,6 +213,7 @@ class CommandWatch:
         self.got: list[Twist] = []
         self.at: list[float] = []
         self.sent: list[float] = []
+        self.seq: list[int] = []  # the publisher's sequence numbers: a gap is a command not seen
         self.node = ros.node("cmd_watch")
         self.node.create_subscription(Twist, "/cmd_vel", self._on, 50)
 
@@ -220,6 +221,7 @@ class CommandWatch:
         self.got.append(m)
         self.at.append(time.monotonic())
         self.sent.append(info["source_timestamp"] * 1e-9)
+        self.seq.append(info.get("publication_sequence_number") or 0)
 
     @staticmethod
     def zero(m: Twist) -> bool:
@@ -332,10 +334,11 @@ def test_a_paused_learner_heals_and_the_robot_never_moves_on_a_stale_command(ros
                 ros.wait(lambda name=name, seen=seen: diag.count.get(name, 0) >= seen + 2, 5,
                          what="a fresh report")
                 said = {k: diag.get(f"/{NS}/env_bridge", k)
-                        for k in ("watchdog_late_s", "executor_gap_s", "unanswered_s")}
+                        for k in ("watchdog_late_s", "executor_gap_s", "unanswered_s", "neutral")}
                 times = [round(t - watch.sent[last], 3) for t in watch.sent[last - 3:stopped + 2]]
                 raise AssertionError(f"stopped {late:.2f} s after the last command; bridge: {said};"
-                                     f" send times around it: {times}")
+                                     f" send times around it: {times}; their sequence numbers:"
+                                     f" {watch.seq[last - 3:stopped + 2]}")
             ros.wait(lambda paused=paused, pause=pause: time.monotonic() - paused > pause, pause + 2)
             # actions the learner sent before it stopped may still be taken (a busy bridge takes
             # them late); later, while it is paused, the robot gets no learned command

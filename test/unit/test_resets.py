@@ -1,0 +1,127 @@
+"""The reset side of a robot (``nodes/robot_reset.py``) without a ROS graph: a fake client whose
+answer the test gives, and the rule that a state the robot sent before the reset was done never
+opens the next episode, whatever the order the bridge handles them in and whatever the robot's
+clock says."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from feast_rl_ros.nodes.robot_reset import Resets
+from feast_rl_ros.nodes.settings import BridgeSettings
+
+S = 10**9
+
+
+class Future:
+    def __init__(self) -> None:
+        self.callbacks: list = []
+
+    def add_done_callback(self, cb) -> None:
+        self.callbacks.append(cb)
+
+    def result(self) -> object:
+        return object()  # std_srvs/Empty: no success field
+
+    def answer(self) -> None:
+        for cb in self.callbacks:
+            cb(self)
+
+
+class Client:
+    srv_type = type("Srv", (), {"Request": object})
+
+    def __init__(self) -> None:
+        self.calls: list[Future] = []
+        self.given_up: list[Future] = []
+
+    def service_is_ready(self) -> bool:
+        return True
+
+    def call_async(self, request: object) -> Future:
+        self.calls.append(Future())
+        return self.calls[-1]
+
+    def remove_pending_request(self, future: Future) -> None:
+        self.given_up.append(future)
+
+
+class Graph:
+    def __init__(self) -> None:
+        self.reports: list[str] = []
+
+    def report(self, key: str, text: str) -> None:
+        self.reports.append(text)
+
+    def clear(self, key: str) -> None:
+        pass
+
+
+class Counters:
+    def __init__(self) -> None:
+        self.n: dict[str, int] = {}
+
+    def add(self, key: str, k: int = 1) -> None:
+        self.n[key] = self.n.get(key, 0) + k
+
+
+class Node:
+    def __init__(self) -> None:
+        self.counters = Counters()
+
+
+@pytest.fixture
+def clock():
+    return {"t": 100.0}
+
+
+def resets(clock, timeout: float = 1.0) -> Resets:
+    r = Resets(Node(), BridgeSettings(source="topics", reset_service="/reset_robot",
+                                      reset_timeout=timeout), Graph(), lambda: clock["t"])
+    r.client, r._request = Client(), object
+    return r
+
+
+def info(sent_ns: int, received_ns: int) -> dict:
+    return {"source_timestamp": sent_ns, "received_timestamp": received_ns}
+
+
+@pytest.mark.parametrize("skew_s", [0.0, -10.0, 3.5])  # the robot's clock: ours, behind, ahead
+def test_a_state_sent_before_the_answer_is_not_a_start_even_when_handled_after_it(clock, skew_s):
+    r = resets(clock)
+    here = time.time_ns()
+    robot = here + int(skew_s * S)  # the same instant on the robot's clock
+    for k in range(5):  # the robot's stream while it waits: delivered in 0.3 ms
+        r.heard(info(robot - (10 - k) * S // 20, here - (10 - k) * S // 20 + 300_000))
+    r.reset()
+    assert r.pending and r.blocking(clock["t"], robot)
+    r.client.calls[-1].answer()
+    assert not r.pending and r.done_ns >= here
+    stale = robot - S // 20  # sent while it waited, 50 ms before the answer; handled after it
+    assert r.blocking(clock["t"], stale)
+    fresh = robot + (r.done_ns - here) + S // 20  # sent 50 ms after the answer
+    assert not r.blocking(clock["t"], fresh)
+
+
+def test_without_received_timestamps_arrival_alone_decides(clock):
+    r = resets(clock)
+    r.heard({"source_timestamp": 5})  # a middleware that gives no received time
+    r.reset()
+    r.client.calls[-1].answer()
+    assert not r.blocking(clock["t"], 5)  # a robot clock far behind: never a stall
+
+
+def test_a_call_given_up_answers_late_and_the_newest_call_decides(clock):
+    r = resets(clock, timeout=1.0)
+    r.reset()
+    first = r.client.calls[-1]
+    clock["t"] += 1.5
+    r.retry()
+    assert len(r.client.calls) == 2 and r.client.given_up == [first]
+    assert r.node.counters.n["reset_retries"] == 1 and "did not answer within 1 s" in r.graph.reports[-1]
+    first.answer()  # given up on: ignored
+    assert r.pending and r.blocking(clock["t"], time.time_ns())
+    r.client.calls[-1].answer()
+    assert not r.pending and not r.blocking(clock["t"], time.time_ns() + S)
