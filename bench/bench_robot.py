@@ -216,7 +216,7 @@ def learning(episodes: int, seed: int, tmp: Path, clock: float = 0.0, evaluate: 
     ``clock``: the robot simulates on its own ``/clock`` that many times faster than the wall
     and the nodes run with ``use_sim_time``; ``evaluate``: then that many greedy episodes of the
     learners' checkpoints on the same robot (``feast-rl evaluate``'s way, nothing learned)."""
-    from feast_rl_ros.experiments.evaluate import evaluate_pipeline_run
+    from feast_rl_ros.evaluate_nodes import evaluate_pipeline_run
     from feast_rl_ros.pipeline import Pipeline, learner_checkpoints
 
     domain = random.randint(1, 232)

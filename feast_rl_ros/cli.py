@@ -30,9 +30,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         state_warnings,
     )
     from .config import set_overrides
+    from .experiments.batch import check_algo
     from .experiments.periodic import train_and_save
     from .experiments.plots import learning_curves
-    from .experiments.runner import check_algo, default_workers
+    from .experiments.runner import default_workers
     from .experiments.store import check_resumable, save_run
     from .params_file import Value
 
@@ -91,6 +92,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from . import evaluate_nodes as nodes_ev
     from .experiments import evaluate as ev
 
     preset = load_preset(args.preset, namespace=args.namespace)
@@ -101,7 +103,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         training: dict = {"algo": "proposed", "trained_with": "feast-rl pipeline"}
         args.through_nodes = True
         ns = "" if args.namespace in ("", "/") else args.namespace
-        results = ev.evaluate_pipeline_run(preset, folder, nodes, args.episodes, args.seed, ns)
+        results = nodes_ev.evaluate_pipeline_run(preset, folder, nodes, args.episodes, args.seed, ns)
     elif robot:
         raise PresetError(f"--preset {preset.path} wires a robot: --checkpoints must be a feast-rl"
                           f" pipeline --out folder (checkpoints/clustering.npz, actor_critic.npz);"
@@ -110,7 +112,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         paths = ev.checkpoints(folder)
         training = ev.trained_with(preset, folder, paths)
         if args.through_nodes:
-            results = ev.evaluate_through_nodes(preset.path, paths, args.episodes, args.seed)
+            results = nodes_ev.evaluate_through_nodes(preset.path, paths, args.episodes, args.seed)
         else:
             results = ev.evaluate_in_process(preset, paths, args.episodes, args.seed)
     out = Path(args.out) if args.out else folder

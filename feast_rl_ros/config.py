@@ -33,12 +33,11 @@ from .core.actor_critic import ActorCriticConfig
 from .core.clustering import ClusteringConfig
 from .core.params import ParamError, build, check_value, param_fields, renamed_hint
 from .envs import EnvConfig
-from .experiments.baselines.ppo import PPOConfig
-from .experiments.baselines.tac import TabularConfig
 from .files import check_regular
-from .nodes.settings import NODE_SETTINGS
 from .params_file import ParamsFileError as PresetError  # one error type for files and options
 from .params_file import Value, clip, is_wildcard, node_values, parse_value, read_file
+from .settings.baselines import PPOConfig, TabularConfig
+from .settings.nodes import NODE_SETTINGS
 
 SECTIONS: dict[str, list[type]] = {
     "env_bridge": [EnvConfig, NODE_SETTINGS["env_bridge"]],
@@ -46,7 +45,7 @@ SECTIONS: dict[str, list[type]] = {
     "actor_critic": [ActorCriticConfig, NODE_SETTINGS["actor_critic"]],
 }
 """Node name -> the dataclasses whose fields are that node's parameters: its learning settings
-and its node-only settings (feast_rl_ros/nodes/settings.py, no ROS import)."""
+and its node-only settings (feast_rl_ros/settings/nodes.py, no ROS import)."""
 NODE_SECTIONS = tuple(SECTIONS)
 SECTIONS.update({"tac": [TabularConfig], "ppo": [PPOConfig]})  # baselines' presets (no node)
 

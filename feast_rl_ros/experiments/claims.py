@@ -33,11 +33,11 @@ from pathlib import Path
 import numpy as np
 
 from . import paper
+from .runs import HIGHER_IS_BETTER as HIGHER
+from .runs import block_label, block_tag
 from .seeds import HELD_OUT
 from .stats import curve_std, mean_std, run_means
 from .store import read_csv
-from .suite import HIGHER_IS_BETTER as HIGHER
-from .suite import block_label, block_tag
 
 ALPHA = 0.05
 BLOCKS = (0, HELD_OUT.start)

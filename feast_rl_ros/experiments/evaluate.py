@@ -11,22 +11,16 @@ through the three ROS nodes (``learning: false``, each node restoring a copy of 
 in lock-step they are the same episodes, step for step.
 
 A ``feast-rl pipeline --out`` run (a gymnasium preset's or a robot's) keeps its learners'
-checkpoints as ``OUT/checkpoints/clustering.npz`` and ``actor_critic.npz``: given such a folder,
-``feast-rl evaluate`` plays the greedy episodes through the three nodes (each restoring a copy,
-``learning: false``; the run's files are never written), on the preset's env or on the robot
-of a robot preset, and records the episodes the bridge reported: length, return and end kind.
-On a robot the first episode began wherever the robot was when the bridge started, so one more
-is played and the first is left out.
+checkpoints as ``OUT/checkpoints/clustering.npz`` and ``actor_critic.npz`` (:func:`node_checkpoints`).
+Playing episodes through the nodes is :mod:`feast_rl_ros.evaluate_nodes`, beside the pipeline
+it runs; this module runs no process.
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import re
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +53,7 @@ def trained_with(preset: Any, folder: Path, paths: dict[int, Path]) -> dict[str,
     trained on.  Returns what ``evaluation.json`` records of the training run."""
     from ..core.checkpoint import CheckpointError, load_with_fallback
     from ..files import read_text
-    from .runner import algo_of
+    from .batch import algo_of
 
     run: dict[str, Any] = {}
     run_file = folder / "run.json"
@@ -126,28 +120,6 @@ def evaluate_in_process(preset: Any, paths: dict[int, Path], episodes: int,
     return out
 
 
-def evaluate_through_nodes(preset_path: Path, paths: dict[int, Path], episodes: int,
-                           seed: int | None = None, log: Any = None
-                           ) -> dict[int, dict[str, list[float]]]:
-    """The same greedy episodes through the three ROS nodes (lock-step), one seed at a time."""
-    from ..pipeline import Pipeline
-
-    out = {}
-    for i, s in enumerate(sorted(paths)):
-        env_seed = s + EVAL_SEED_OFFSET if seed is None else seed + i
-        with tempfile.TemporaryDirectory(prefix="feast_eval_") as tmp:
-            params: dict[str, dict[str, Any]] = {"env_bridge": {"seed": env_seed}}
-            for node in ("clustering", "actor_critic"):
-                copy = Path(tmp) / f"{node}.npz"  # a copy: nodes save on exit, never over the run
-                shutil.copy(paths[s], copy)
-                params[node] = {"checkpoint_path": str(copy), "learning": False}
-            pipe = Pipeline(preset_path, episodes, env_seed, node_params=params,
-                            log=log or (lambda _: None))
-            run = pipe.run()
-        out[s] = {"lengths": list(map(float, run.lengths)), "returns": list(run.returns)}
-    return out
-
-
 LEARNERS = ("clustering", "actor_critic")
 
 
@@ -165,37 +137,6 @@ def node_checkpoints(folder: Path) -> dict[str, Path] | None:
         raise CheckpointError(f"{folder}: checkpoints/{missing[0]}.npz is missing (a feast-rl"
                               " pipeline run keeps both learners')")
     return paths
-
-
-def evaluate_pipeline_run(preset: Any, folder: Path, paths: dict[str, Path], episodes: int,
-                          seed: int | None = None, namespace: str = "", log: Any = None
-                          ) -> dict[int, dict[str, list[Any]]]:
-    """Greedy episodes of a pipeline run's learners through the three nodes (``learning:
-    false``, each node on a copy of its checkpoint), on the preset's env or on its robot;
-    ``{training seed: {"lengths", "returns", "ends"}}``."""
-    from ..files import read_text
-    from ..pipeline import Pipeline, choose_domain
-
-    run: dict[str, Any] = {}
-    if (folder / "run.json").is_file():
-        with contextlib.suppress(ValueError, RecursionError, OSError):
-            run = json.loads(read_text(folder / "run.json", RUN_FILE_BYTES, ValueError, "run.json"))
-    trained = int(run["seed"]) if isinstance(run, dict) and isinstance(run.get("seed"), int) else 0
-    robot = preset.extra["env_bridge"][0].source == "topics"
-    env_seed = trained + EVAL_SEED_OFFSET if seed is None else seed
-    with tempfile.TemporaryDirectory(prefix="feast_eval_") as tmp:
-        params: dict[str, dict[str, Any]] = {"env_bridge": {"seed": env_seed}}
-        for node, path in paths.items():
-            copy = Path(tmp) / f"{node}.npz"  # a copy: nodes save on exit, never over the run
-            shutil.copy(path, copy)
-            params[node] = {"checkpoint_path": str(copy), "learning": False}
-        domain, _ = choose_domain(None)  # ROS_DOMAIN_ID: the robot's domain
-        pipe = Pipeline(preset.path, episodes + robot, env_seed, domain, node_params=params,
-                        log=log or (lambda _: None), namespace=namespace)
-        r = pipe.run()
-    first = 1 if robot else 0  # a robot's first episode began where the robot was
-    return {trained: {"lengths": list(map(float, r.lengths[first:])),
-                      "returns": list(r.returns[first:]), "ends": list(r.ends[first:])}}
 
 
 def summary(results: dict[int, dict[str, list[float]]]) -> dict[str, Any]:

@@ -34,9 +34,9 @@ import numpy as np
 
 from ..config import load_preset
 from . import representation
+from .runs import ENVS, HIGHER_IS_BETTER, Scale, block_label, block_tag, diagnostics, run_algo
 from .seeds import BLOCKS, HELD_OUT, check_selection
 from .stats import compare, mean_std, run_means
-from .suite import ENVS, HIGHER_IS_BETTER, Scale, block_label, block_tag, diagnostics, run_algo
 
 FACTORS: tuple[tuple[str, tuple[Any, ...]], ...] = (
     ("td_timing", ("after", "before")),

@@ -2,12 +2,12 @@
 the machine's cores.
 
 Nothing here decides a run's numbers: each worker runs its share of the seeds as one batch,
-exactly as a single process would (``runner._run_batch``), so this module is not part of the
-stored runs' code version (:mod:`feast_rl_ros.experiments.versions`) and a change here keeps
-them.  Workers are *spawned*, not forked: a fork copies the parent's locks as they are at that
-moment, and one held by another of its threads stays held in the child for good (seen as a
-``feast-rl train --seeds 2`` on a busy machine that never started its first episode, its two
-workers waiting on the pool's task queue).
+exactly as a single process would (:func:`~feast_rl_ros.experiments.batch.run_batch`), so this
+module is not part of the stored runs' code version (:mod:`feast_rl_ros.experiments.versions`)
+and a change here keeps them.  Workers are *spawned*, not forked: a fork copies the parent's
+locks as they are at that moment, and one held by another of its threads stays held in the child
+for good (seen as a ``feast-rl train --seeds 2`` on a busy machine that never started its first
+episode, its two workers waiting on the pool's task queue).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from .batch import run_batch
 from .store import RunResult
 
 START_METHOD = "spawn"
@@ -60,8 +61,6 @@ def _ignore_sigint() -> None:
 
 
 def _worker(args: tuple, events: Any) -> RunResult:
-    from .runner import _run_batch
-
     preset, episodes, seeds, native, resume, algo, probe, stop = args
     pending: list[tuple[int, int, int, float]] = []
     last = [time.perf_counter()]
@@ -76,7 +75,7 @@ def _worker(args: tuple, events: Any) -> RunResult:
             pending.clear()
             last[0] = now
 
-    result = _run_batch(preset, episodes, seeds, native, report, resume, algo,
+    result = run_batch(preset, episodes, seeds, native, report, resume, algo,
                         probe.fresh(seeds) if probe is not None else None, stop)
     if pending:
         events.put(list(pending))

@@ -119,7 +119,7 @@ def write_report(results: Path, out: Path, readme: Path | None = None,
     README's generated blocks (the presets table and the readings tables)."""
     ros_doc = out.parent / "ros.md"
     if ros_doc.exists():
-        from ..nodes.settings import settings_table
+        from ..settings.nodes import settings_table
 
         update_block(ros_doc, "node-settings", settings_table())
     if readme is not None:

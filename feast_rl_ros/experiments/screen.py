@@ -43,9 +43,9 @@ from typing import Any
 import numpy as np
 
 from . import design
+from .runs import ENVS, HIGHER_IS_BETTER, Scale, block_label, run_algo
 from .seeds import BLOCKS, REPORTING, check_selection
 from .stats import compare, curve_std, run_means
-from .suite import ENVS, HIGHER_IS_BETTER, Scale, block_label, run_algo
 
 Overrides = dict[str, dict[str, Any]]
 

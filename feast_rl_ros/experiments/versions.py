@@ -19,14 +19,14 @@ from pathlib import Path
 from typing import Any
 
 PACKAGE = Path(__file__).resolve().parents[1]
-_ENV_LOOP = ("envs.py", "compiled_envs.py", "experiments/runner.py")
+_ENV_LOOP = ("envs.py", "compiled_envs.py", "experiments/batch.py", "experiments/runner.py")
 _ACTOR_CRITIC = ("core/actor_critic.py", "core/schedules.py", "core/stages.py", "core/hyper.py",
                  "core/clustering.py", "core/modulation.py")
 LEARNER_MODULES: dict[str, tuple[str, ...]] = {
     "proposed": _ENV_LOOP + _ACTOR_CRITIC + ("core/agent.py",),
-    "tac": _ENV_LOOP + _ACTOR_CRITIC + ("experiments/baselines/tac.py",),
+    "tac": _ENV_LOOP + _ACTOR_CRITIC + ("experiments/baselines/tac.py", "settings/baselines.py"),
     "random": _ENV_LOOP + _ACTOR_CRITIC + ("experiments/baselines/random_agent.py",),
-    "ppo": (*_ENV_LOOP, "experiments/baselines/ppo.py"),
+    "ppo": (*_ENV_LOOP, "experiments/baselines/ppo.py", "settings/baselines.py"),
 }
 """For each algorithm, the modules whose code decides its runs' numbers (inside the package)."""
 

@@ -35,10 +35,10 @@ from ..core.checkpoint import (
 from ..core.checkpoint import exists as checkpoint_exists
 from ..core.params import ParamError
 from ..core.stages import StateError
+from ..settings.nodes import ActorCriticNodeSettings
 from . import protocol as P
 from .common import LATCHED_QOS, LOOP_QOS, Codec, LearnerNode, run
 from .peers import Peer
-from .settings import ActorCriticNodeSettings
 
 MAX_BUFFER = P.MAX_BUFFER
 MAX_SCHEDULE_JUMP = 100_000

@@ -38,10 +38,10 @@ from ..core.checkpoint import exists as checkpoint_exists
 from ..core.clustering import ClusteringConfig
 from ..core.params import ParamError
 from ..core.stages import StateError
+from ..settings.nodes import ClusteringNodeSettings
 from . import protocol as P
 from .common import LOOP_QOS, Codec, LearnerNode, run
 from .peers import Peer
-from .settings import ClusteringNodeSettings
 
 MAX_BUFFER = P.MAX_BUFFER
 MAX_AWAITING = 1024  # clustered steps awaiting their TD error (free-running: ~1 s at 1 kHz)

@@ -37,6 +37,7 @@ from ..envs import (
     observation_dim,
     to_env_action,
 )
+from ..settings.nodes import BridgeSettings
 from . import protocol as P
 from .common import (
     EPISODE_QOS,
@@ -49,7 +50,6 @@ from .common import (
     run,
 )
 from .peers import label_of, named, printable, show
-from .settings import BridgeSettings
 
 STALL_RESENDS = 3
 """Lock-step: after this many re-sends of one step without its action the loop is reported

@@ -34,11 +34,11 @@ from typing import Any
 
 import numpy as np
 
+from ..settings.nodes import BridgeSettings, yaml_value
 from . import protocol as P
 from .common import LOOP_QOS
 from .robot_graph import SENSOR_DEPTH, SIGNAL_DEPTH, Wiring
 from .robot_reset import Resets
-from .settings import BridgeSettings, yaml_value
 
 LATENCY_WINDOW = 5000
 END_WAIT = 0.05

@@ -28,9 +28,9 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
+from ..settings.nodes import BridgeSettings
 from .qos import LOOP_QOS
 from .robot_graph import Wiring
-from .settings import BridgeSettings
 
 
 class Resets:

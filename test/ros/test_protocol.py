@@ -10,7 +10,7 @@ import pytest
 from feast_rl_ros.config import load_preset
 from feast_rl_ros.core.params import ParamError
 from feast_rl_ros.nodes import protocol as P
-from feast_rl_ros.nodes.settings import BridgeSettings
+from feast_rl_ros.settings.nodes import BridgeSettings
 
 
 def test_observation_round_trip_and_checks():

@@ -6,8 +6,9 @@ import pytest
 
 from feast_rl_ros.config import load_preset
 from feast_rl_ros.core.actor_critic import ActorCriticConfig
-from feast_rl_ros.experiments.baselines.tac import TabularAgent, TabularConfig
+from feast_rl_ros.experiments.baselines.tac import TabularAgent
 from feast_rl_ros.experiments.runner import train
+from feast_rl_ros.settings.baselines import TabularConfig
 
 
 class Corridor(gym.Env):
@@ -90,7 +91,8 @@ def test_random_agent_does_not_learn():
 def test_ppo_learns_the_corridor():
     pytest.importorskip("stable_baselines3")
     from feast_rl_ros.envs import EnvConfig
-    from feast_rl_ros.experiments.baselines.ppo import PPOConfig, train_ppo
+    from feast_rl_ros.experiments.baselines.ppo import train_ppo
+    from feast_rl_ros.settings.baselines import PPOConfig
 
     cfg = PPOConfig(n_steps=128, batch_size=32, learning_rate=3e-3, gamma=0.9, n_epochs=10)
     run = train_ppo(EnvConfig(env_id="FeastCorridor-v0"), cfg, episodes=300, seed=0)

@@ -66,10 +66,10 @@ def test_report_has_the_tuning_studies_and_their_validation(tmp_path):
 def test_a_stored_run_is_reused_only_with_its_settings_and_code(tmp_path, capsys, monkeypatch):
     import json
 
-    from feast_rl_ros.experiments import suite, versions
+    from feast_rl_ros.experiments import runs, versions
 
     def run(overrides=None):
-        return suite.run_algo("cart_pole", "proposed", suite.QUICK, tmp_path, overrides=overrides,
+        return runs.run_algo("cart_pole", "proposed", runs.QUICK, tmp_path, overrides=overrides,
                               tag="probe_run")
 
     first = run()
@@ -85,7 +85,7 @@ def test_a_stored_run_is_reused_only_with_its_settings_and_code(tmp_path, capsys
     assert json.loads((tmp_path / "runs" / "probe_run.json").read_text())["settings"][
         "clustering"]["eta_td"] == 0.0
     monkeypatch.setattr(versions, "code_version", lambda algo="proposed": "another")
-    monkeypatch.setattr(suite, "code_version", lambda algo="proposed": "another")
+    monkeypatch.setattr(runs, "code_version", lambda algo="proposed": "another")
     run({"clustering": {"eta_td": 0.0}})
     assert "stale (the learner code changed)" in capsys.readouterr().err
 
@@ -94,11 +94,12 @@ def test_rekey_moves_only_the_runs_of_that_algorithm_and_version_and_spares_the_
                                                                                    capsys):
     import json
 
-    from feast_rl_ros.experiments import suite, versions
+    from feast_rl_ros.experiments import versions
+    from feast_rl_ros.experiments.runs import QUICK, run_algo
 
     for tag in ("a", "b"):
-        suite.run_algo("cart_pole", "proposed", suite.QUICK, tmp_path, tag=tag)
-    suite.run_algo("cart_pole", "random", suite.QUICK, tmp_path, tag="r")
+        run_algo("cart_pole", "proposed", QUICK, tmp_path, tag=tag)
+    run_algo("cart_pole", "random", QUICK, tmp_path, tag="r")
     runs = tmp_path / "runs"
     for tag in ("a", "b", "r"):  # as if made by an older checkout
         m = json.loads((runs / f"{tag}.json").read_text())
@@ -108,8 +109,8 @@ def test_rekey_moves_only_the_runs_of_that_algorithm_and_version_and_spares_the_
     version = {t: json.loads((runs / f"{t}.json").read_text())["code_version"] for t in "abr"}
     assert version == {"a": versions.code_version("proposed"), "b": "old", "r": "old"}
     capsys.readouterr()
-    suite.run_algo("cart_pole", "proposed", suite.QUICK, tmp_path, tag="a")  # reused
-    suite.run_algo("cart_pole", "proposed", suite.QUICK, tmp_path, tag="b")  # computed again
+    run_algo("cart_pole", "proposed", QUICK, tmp_path, tag="a")  # reused
+    run_algo("cart_pole", "proposed", QUICK, tmp_path, tag="b")  # computed again
     err = capsys.readouterr().err
     assert "stored run b is stale (the learner code changed)" in err and "run a is" not in err
 
@@ -142,7 +143,7 @@ def test_held_out_seeds_are_refused_for_any_choice(tmp_path):
 def test_the_node_settings_table_in_docs_is_the_code_s():
     from pathlib import Path
 
-    from feast_rl_ros.nodes.settings import settings_table
+    from feast_rl_ros.settings.nodes import settings_table
 
     doc = (Path(__file__).resolve().parents[2] / "docs" / "ros.md").read_text()
     block = doc.split("<!-- node-settings:begin -->\n", 1)[1].split("<!-- node-settings:end -->")[0]

@@ -15,7 +15,7 @@ from feast_rl_ros.config import Preset, load_preset
 from feast_rl_ros.core.agent import Agent
 from feast_rl_ros.core.reference import ReferenceAgent, run_episodes
 from feast_rl_ros.envs import EnvBatch
-from feast_rl_ros.experiments.runner import resolve_bounds
+from feast_rl_ros.experiments.batch import resolve_bounds
 
 ENVS = {  # name: (preset, time limit): short limits, so episodes end both ways in a few steps
     "cart_pole": ("cart_pole", 20),          # Table 3 (b)
@@ -102,7 +102,7 @@ def kernel_state(agent: Agent, b: int) -> dict[str, np.ndarray]:
 
 def run_kernel(preset: Preset, learning_at: Callable[[int], bool] | None = None,
                stages: bool = False) -> tuple[list[list], list[list], list[list[bool]]]:
-    """The loop of ``experiments/runner.py`` (EnvBatch, next-step autoreset, finished agents
+    """The loop of ``experiments/batch.py`` (EnvBatch, next-step autoreset, finished agents
     paused): per agent its steps (winner, delta, actions), its episode ends (length, terminated,
     state) and the learning switch at each of its steps."""
     env = EnvBatch(preset.env, BATCH)

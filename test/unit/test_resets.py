@@ -10,7 +10,7 @@ import time
 import pytest
 
 from feast_rl_ros.nodes.robot_reset import Resets
-from feast_rl_ros.nodes.settings import BridgeSettings
+from feast_rl_ros.settings.nodes import BridgeSettings
 
 S = 10**9
 

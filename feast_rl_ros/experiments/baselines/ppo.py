@@ -13,22 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...core.params import param
 from ...envs import EnvConfig, make_env
-
-
-@dataclass
-class PPOConfig:
-    """Table 2 (b = CartPole, c = Acrobot)."""
-
-    n_units: int = param(64, "neurons in each hidden layer", low=1, high=4096)
-    n_layers: int = param(1, "hidden layers (1 for CartPole, 2 for Acrobot)", low=1, high=8)
-    n_steps: int = param(2048, "buffer size (steps per update)", low=16, high=1_000_000)
-    learning_rate: float = param(1e-4, "Adam learning rate", low=1e-8, high=1.0)
-    batch_size: int = param(64, "minibatch size", low=1, high=1_000_000)
-    gamma: float = param(0.99, "discount factor", low=0.0, high=1.0)
-    n_epochs: int = param(10, "surrogate-loss optimisation epochs per update", low=1, high=1000)
-    clip_range: float = param(0.2, "clipping parameter epsilon_clip", low=0.0, high=10.0)
+from ...settings.baselines import PPOConfig
 
 
 @dataclass

@@ -9,26 +9,12 @@ reading that gamma enters the trace decay (``trace_gamma``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from ...core.actor_critic import ActorCriticConfig
 from ...core.agent import ActorCriticStage
-from ...core.params import ParamError, param
-
-
-@dataclass
-class TabularConfig:
-    """The state discretisation of the TAC baseline (Table 1: "# of bins per dimension")."""
-
-    bins: int = param(10, "uniform bins per observation dimension", low=2, high=1000, live=False)
-    obs_low: list = param([], "lower bound of each dimension (empty: the env's bounds)", live=False)
-    obs_high: list = param([], "upper bound of each dimension", live=False)
-
-    def validate(self) -> None:
-        if len(self.obs_low) != len(self.obs_high):
-            raise ParamError("'obs_low' and 'obs_high' need the same length")
+from ...core.params import ParamError
+from ...settings.baselines import TabularConfig
 
 
 def n_states(bins: int, dim: int) -> int:
