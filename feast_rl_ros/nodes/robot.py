@@ -103,6 +103,7 @@ class RobotSource:
         self.executor_gap_s = 0.0   # the longest wait between two watchdog runs (a busy node)
         self._watchdog_ran = time.monotonic()
         self.obs_stamp_ns = 0          # source time of the newest sensor message
+        self.obs_sent_here: int | None = None  # the same on this machine's clock (Resets.heard)
         self.step_stamps: dict[P.Key, tuple[int, int]] = {}  # step -> (sensor ns, tick ns)
         self.latency_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)    # sensor -> command
         self.latency_in_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)  # sensor -> this node
@@ -308,7 +309,7 @@ class RobotSource:
         self.fresh = True
         self.last_obs_time = self._now()  # the node's clock, as the resets'
         self.obs_stamp_ns = self._sent_ns(info)
-        self.resets.heard(info)
+        self.obs_sent_here = self.resets.heard(key, info)
         if self.closing is not None:
             self._close(self.obs_stamp_ns - 1)  # this state was sent after the end: the next start
         if not self.node.started or self.node.prev_ended:
@@ -358,7 +359,7 @@ class RobotSource:
         self.fresh = False
         x = self.assembler.vector()
         if not n.started or n.prev_ended:
-            if self.resets.blocking(self.last_obs_time, self.obs_stamp_ns):
+            if self.resets.blocking(self.last_obs_time, self.obs_sent_here):
                 return  # the reset is not done: wait for a fresh observation after it
             if self.end_obs is not None and self.end_obs(x) is not None:
                 return  # still outside the bounds that ended the last episode: not a start

@@ -12,8 +12,8 @@ reset service or nothing (the robot resets itself), and resets that can fail.
   passed (:meth:`Resets.blocking`), and its first state is one the robot *sent* after the reset
   was done: a state it sent while it waited may still sit in the bridge's queue when the answer
   is handled (a busy machine), and arrive after it.  "Sent" is the message's source timestamp,
-  put on this machine's clock by the offset the robot's messages show (the least of received
-  minus sent over the last 32 observations: clock skew plus the quickest delivery), so a robot
+  put on this machine's clock by the offset the topic's messages show (the least of received
+  minus sent over its last 32 messages: clock skew plus the quickest delivery), so a robot
   whose clock is off by seconds is judged as well as one on this machine.  The robot is also
   reset once before the first episode, as an env is.
 
@@ -47,7 +47,7 @@ class Resets:
         self.call: tuple[Any, float] | None = None  # (future, deadline) of a service call
         self.due = 0.0                 # a reset topic without subscriber: published again then
         self.done_ns = 0               # this machine's wall ns when the last reset was done
-        self.offsets: deque[int] = deque(maxlen=32)  # received - sent (ns) of recent observations
+        self.offsets: dict[str, deque[int]] = {}  # topic -> received - sent (ns), recent messages
         self.first = bool(s.reset_topic or s.reset_service)  # reset before the first episode
         self.pub = None
         if s.reset_topic:
@@ -62,25 +62,27 @@ class Resets:
         """No reset service is configured, or its client exists (its type is known)."""
         return not self.s.reset_service or self.client is not None
 
-    def heard(self, info: Any) -> None:
-        """An observation's message info: its received minus sent time, for :meth:`sent_here`."""
+    def heard(self, topic: str, info: Any) -> int | None:
+        """When an observation on ``topic`` was sent, on this machine's wall clock (ns): its
+        source timestamp plus the least received-minus-sent of the topic's last 32 messages
+        (each topic its own: its publisher's clock may be another's).  None without both
+        timestamps (a middleware that gives no received time)."""
         sent = info.get("source_timestamp") if info else None
         received = info.get("received_timestamp") if info else None
-        if sent and received:
-            self.offsets.append(int(received) - int(sent))
+        if not (sent and received):
+            return None
+        offsets = self.offsets.setdefault(topic, deque(maxlen=32))
+        offsets.append(int(received) - int(sent))
+        return int(sent) + min(offsets)
 
-    def sent_here(self, sent_ns: int) -> int:
-        """A source timestamp of the robot on this machine's wall clock (ns)."""
-        return sent_ns + (min(self.offsets) if self.offsets else 0)
-
-    def blocking(self, last_obs_time: float, sent_ns: int) -> bool:
+    def blocking(self, last_obs_time: float, sent_here: int | None) -> bool:
         """An episode may not start yet: the reset is not done, or no observation has come since
         it was (and ``reset_settle`` passed; ``last_obs_time`` on the node's clock), or the
-        newest one was sent before it was done (``sent_ns``: its source timestamp; judged only
-        when the middleware gives both timestamps, else by arrival alone)."""
+        newest one was sent before it was done (``sent_here``, from :meth:`heard`; None: judged
+        by arrival alone)."""
         return self.now() < self.resetting_until or self.pending or \
             last_obs_time < self.resetting_until or \
-            (bool(self.done_ns and self.offsets) and self.sent_here(sent_ns) < self.done_ns)
+            (bool(self.done_ns) and sent_here is not None and sent_here < self.done_ns)
 
     def find_service(self) -> None:
         """The reset service's type from the ROS graph (Empty or Trigger), then its client."""

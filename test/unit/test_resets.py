@@ -94,23 +94,41 @@ def test_a_state_sent_before_the_answer_is_not_a_start_even_when_handled_after_i
     here = time.time_ns()
     robot = here + int(skew_s * S)  # the same instant on the robot's clock
     for k in range(5):  # the robot's stream while it waits: delivered in 0.3 ms
-        r.heard(info(robot - (10 - k) * S // 20, here - (10 - k) * S // 20 + 300_000))
+        r.heard("/joint_states", info(robot - (10 - k) * S // 20, here - (10 - k) * S // 20 + 300_000))
     r.reset()
-    assert r.pending and r.blocking(clock["t"], robot)
+    assert r.pending and r.blocking(clock["t"], here)
     r.client.calls[-1].answer()
     assert not r.pending and r.done_ns >= here
-    stale = robot - S // 20  # sent while it waited, 50 ms before the answer; handled after it
+    # sent while it waited, 50 ms before the answer, and handled after it (a busy bridge)
+    stale = r.heard("/joint_states", info(robot - S // 20, r.done_ns + S // 100))
     assert r.blocking(clock["t"], stale)
     fresh = robot + (r.done_ns - here) + S // 20  # sent 50 ms after the answer
-    assert not r.blocking(clock["t"], fresh)
+    assert not r.blocking(clock["t"], r.heard("/joint_states", info(fresh, fresh - robot + here
+                                                                    + 300_000)))
+
+
+def test_each_topic_has_its_own_clock(clock):
+    """Two sensors, one on this machine's clock and one 10 s behind: a fresh message of either
+    opens the episode (one offset for both would hold the slow one back for good)."""
+    r = resets(clock)
+    here = time.time_ns()
+    for k in range(5):
+        r.heard("/imu", info(here - k * S // 20, here - k * S // 20 + 200_000))
+        r.heard("/joint_states", info(here - 10 * S - k * S // 20, here - k * S // 20 + 200_000))
+    r.reset()
+    r.client.calls[-1].answer()
+    later = r.done_ns + S // 20
+    assert not r.blocking(clock["t"], r.heard("/joint_states", info(later - 10 * S, later + 200_000)))
+    assert not r.blocking(clock["t"], r.heard("/imu", info(later, later + 200_000)))
 
 
 def test_without_received_timestamps_arrival_alone_decides(clock):
     r = resets(clock)
-    r.heard({"source_timestamp": 5})  # a middleware that gives no received time
+    sent = r.heard("/joint_states", {"source_timestamp": 5})  # no received time given
+    assert sent is None
     r.reset()
     r.client.calls[-1].answer()
-    assert not r.blocking(clock["t"], 5)  # a robot clock far behind: never a stall
+    assert not r.blocking(clock["t"], sent)  # a robot clock far behind: never a stall
 
 
 def test_a_call_given_up_answers_late_and_the_newest_call_decides(clock):
