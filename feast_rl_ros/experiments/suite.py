@@ -14,6 +14,7 @@ name               what (paper)
 ``ablation_acrobot``    Acrobot ablation, 30 runs, t-tests (Table 6, Fig. 12)
 ``td_readings``    the readings of eqs. 13-14 against each other (``factorial.py``)
 ``readings_screen``  the open points of eqs. 1-12 in one fractional factorial (``screen.py``)
+``acrobot_split``  why Acrobot (c) seeds fail: when the seeds split by outcome (``split.py``)
 ``toy``            the 1-D clustering figures (Figs. 3-4) and the linear track (Fig. 7)
 ``compute``        wall time and floating-point operations per step, proposed vs PPO
 =================  ==========================================================================
@@ -36,6 +37,7 @@ from .plots import learning_curves
 from .runner import train
 from .runs import _RUN_SECONDS, ENVS, FULL, HIGHER_IS_BETTER, QUICK, Scale, block_label, block_tag, run_algo
 from .screen import exp_readings_screen
+from .split import exp_acrobot_split
 from .stats import compare, mean_std, run_means, with_curve_stds
 from .store import RunResult
 
@@ -322,6 +324,7 @@ EXPERIMENTS: dict[str, Callable[[Path, Scale], str]] = {
     "td_modulation": exp_td_modulation,
     "td_readings": exp_td_readings,
     "readings_screen": exp_readings_screen,
+    "acrobot_split": exp_acrobot_split,
     "tac_check": exp_tac_check,
     "toy": exp_toy,
     "compute": exp_compute,

@@ -336,9 +336,12 @@ def test_a_paused_learner_heals_and_the_robot_never_moves_on_a_stale_command(ros
                 said = {k: diag.get(f"/{NS}/env_bridge", k)
                         for k in ("watchdog_late_s", "executor_gap_s", "unanswered_s", "neutral")}
                 times = [round(t - watch.sent[last], 3) for t in watch.sent[last - 3:stopped + 2]]
-                raise AssertionError(f"stopped {late:.2f} s after the last command; bridge: {said};"
-                                     f" send times around it: {times}; their sequence numbers:"
-                                     f" {watch.seq[last - 3:stopped + 2]}")
+                log = (tmp_path / "env_bridge.log").read_text(errors="replace").splitlines()[-12:]
+                raise AssertionError(f"stopped {late:.2f} s after the last command (sent at"
+                                     f" {watch.sent[last]:.3f}); bridge: {said}; send times around"
+                                     f" it: {times}; their sequence numbers:"
+                                     f" {watch.seq[last - 3:stopped + 2]}; the bridge's log ends:\n"
+                                     + "\n".join(log))
             ros.wait(lambda paused=paused, pause=pause: time.monotonic() - paused > pause, pause + 2)
             # actions the learner sent before it stopped may still be taken (a busy bridge takes
             # them late); later, while it is paused, the robot gets no learned command
