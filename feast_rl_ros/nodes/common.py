@@ -75,6 +75,7 @@ class LearnerNode(NodeParameters, Peering, LifecycleNode):
         super().__init__(name, **kwargs)
         self._given = self._values_from(ros_args, kwargs.get("parameter_overrides") or [])
         self.counters = Counters()
+        self.slowest: tuple[str, float] = ("", 0.0)  # the longest callback so far (what, seconds)
         self._owners: dict[str, tuple[str, type]] = {}
         self._lock = threading.Lock()
         self.identity: dict[str, Any] = {"node": self.get_fully_qualified_name(),
@@ -234,7 +235,10 @@ class LearnerNode(NodeParameters, Peering, LifecycleNode):
 
     def _survive(self, what: str, fn: Callable[..., Any], *args: Any, topic: str = "") -> Any:
         """``fn(*args)``, such that nothing it raises kills the node: a protocol problem is a
-        counted refusal, any other failure is counted ``errors`` and logged (throttled)."""
+        counted refusal, any other failure is counted ``errors`` and logged (throttled).  The
+        longest call so far is kept (``slowest_callback`` on ``/diagnostics``: a callback that
+        holds the executor, e.g. for the watchdog's timer, is named there)."""
+        t0 = time.perf_counter()
         try:
             return fn(*args)
         except ProtocolError as exc:
@@ -245,6 +249,10 @@ class LearnerNode(NodeParameters, Peering, LifecycleNode):
             self.counters.errors += 1
             self.warn(f"{what}: {type(exc).__name__}: {str(exc)[:160]} (the node goes on)",
                       kind=f"{what}:{type(exc).__name__}")
+        finally:
+            took = time.perf_counter() - t0
+            if took > self.slowest[1]:
+                self.slowest = (topic or getattr(fn, "__name__", what), took)
         return None
 
     def _guarded(self, topic: str, cb: Callable[..., Any]) -> Callable[..., Any]:
@@ -337,6 +345,7 @@ class LearnerNode(NodeParameters, Peering, LifecycleNode):
         i = self.identity
         values = {**self.counters.as_dict(), "steps_per_s": round(rate, 1),
                   "uptime_s": round(now - self._t0, 1), **extra, "pid": i["pid"], "host": i["host"],
+                  "slowest_callback": self.slowest[0], "slowest_callback_s": round(self.slowest[1], 3),
                   "instance": show(self.instance),
                   **{f"peer {r}": p.describe() for r, p in self.peers.bound.items()}}
         values = {k: _readable(v) for k, v in values.items()}
