@@ -440,6 +440,7 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
     """A node's main: init, spin with ``spin_once`` until SIGINT/SIGTERM or the node is finished,
     save on the way out.  Returns the exit code (2 for a settings or checkpoint error)."""
     args = sys.argv if args is None else args
+    faulthandler.enable()  # a crash in a C extension prints every thread's Python stack first
     no_import_from_cwd()
     files = params_files(args)
     try:  # our reader first: rcl's errors for the same files are far less clear

@@ -24,7 +24,7 @@ from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import Log
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from feast_rl_ros.pipeline import Pipeline, die_with_parent
+from feast_rl_ros.pipeline import Pipeline, PipelineError, die_with_parent
 from test.rosutil import ROOT, Diag, node_proc, ros_env, stop
 
 pytestmark = pytest.mark.ros
@@ -103,6 +103,8 @@ def run_pipeline(tmp_path: Path, params: Path, episodes: int, domain: int, *robo
             t.start()
     try:
         run = pipe.run()
+    except PipelineError as exc:  # what the nodes said (a crash's stack among it) with the reason
+        raise PipelineError(f"{exc}; their last lines:\n" + "\n".join(lines[-40:])) from None
     finally:
         if actor is not None:
             actor.join()
@@ -333,7 +335,7 @@ def test_a_paused_learner_heals_and_the_robot_never_moves_on_a_stale_command(ros
                 seen = diag.count.get(name, 0)
                 ros.wait(lambda name=name, seen=seen: diag.count.get(name, 0) >= seen + 2, 5,
                          what="a fresh report")
-                said = {k: diag.get(f"/{NS}/env_bridge", k)
+                said = {k: diag.last.get(name, {}).get(k)  # as reported (a name is no number)
                         for k in ("watchdog_late_s", "executor_gap_s", "unanswered_s", "neutral",
                                   "slowest_callback", "slowest_callback_s")}
                 times = [round(t - watch.sent[last], 3) for t in watch.sent[last - 3:stopped + 2]]
