@@ -109,7 +109,7 @@ sys.path.insert(0, str(ROOT))
 NODES = ("env_bridge", "clustering", "actor_critic")
 MAX_LATE = 5  # sensor ticks: a tick later than this many periods is skipped, not sent in a burst
 COUNTERS = ("steps", "episodes", "dropped", "late", "stale", "rejected", "duplicate", "resent",
-            "lost", "td_missed", "ends_not_learned")  # the last three: extra counters of one node
+            "lost", "td_missed", "ends_not_learned", "reset_wait")  # the last four: one node's own
 MAX_PACED = 5  # opening / closing messages sent at most
 
 PARAMS = """\
@@ -366,9 +366,10 @@ def _isnum(v: str) -> bool:
 
 def _accounted(values: dict[str, str]) -> float:
     """The sensor messages env_bridge's counters account for: stepped on (a timer's steps without
-    a new message are ``dropped``), lost, or rejected."""
+    a new message are ``dropped``), lost, rejected, or sent before a reset was done
+    (``reset_wait``: not an episode's start)."""
     return (_num(values, "steps") - _num(values, "dropped") + _num(values, "lost")
-            + _num(values, "rejected"))
+            + _num(values, "rejected") + _num(values, "reset_wait"))
 
 
 # -- the steps a node took, read off its output ----------------------------------------------------
@@ -851,16 +852,18 @@ def analyse(result: dict[str, Any], listener: Listener, rss: dict[str, list[tupl
         head = result["phases"].get("opening", {}).get("unobserved_before_first", 0)
         e: dict[str, Any] = {"sent": sent, "steps": eb["steps"], "lost": eb["lost"],
                              "rejected": eb["rejected"], "dropped": eb["dropped"],
+                             "reset_wait": eb.get("reset_wait", 0),
                              "unobserved_before_first": head}
         if timer:
-            e["identity"] = "steps - dropped + lost + rejected <= sent"
+            e["identity"] = "steps - dropped + lost + rejected + reset_wait <= sent"
             e["superseded_between_ticks"] = sent - head - _accounted(
                 {k: str(v) for k, v in eb.items()})
             e["holds"] = e["superseded_between_ticks"] >= 0
             e["exact"] = None
         else:
-            e["identity"] = "steps + lost + rejected + unobserved_before_first == sent"
-            e["residual"] = sent - eb["steps"] - eb["lost"] - eb["rejected"] - head
+            e["identity"] = ("steps + lost + rejected + reset_wait + unobserved_before_first =="
+                             " sent")
+            e["residual"] = sent - eb["steps"] - eb["lost"] - eb["rejected"] - e["reset_wait"] - head
             e["exact"] = e["residual"] == 0
             e["steps_plus_lost_equals_sent"] = eb["steps"] + eb["lost"] == sent
         acc["env_bridge"] = e

@@ -62,7 +62,7 @@ class RobotSource:
 
         self.node = node
         self.s = s
-        node.counters.declare("no_fresh", "neutral", "lost_signals", "reset_retries")
+        node.counters.declare("no_fresh", "neutral", "lost_signals", "reset_retries", "reset_wait")
         self._check_names()
         self.adapters: dict[str, Any] = {}
         self.order: list[str] = []
@@ -360,7 +360,8 @@ class RobotSource:
         x = self.assembler.vector()
         if not n.started or n.prev_ended:
             if self.resets.blocking(self.last_obs_time, self.obs_sent_here):
-                return  # the reset is not done: wait for a fresh observation after it
+                n.counters.add("reset_wait")  # before the reset was done (or settled): no start
+                return
             if self.end_obs is not None and self.end_obs(x) is not None:
                 return  # still outside the bounds that ended the last episode: not a start
             n.started = True

@@ -80,7 +80,9 @@ def test_load_smoke_1khz(tmp_path):
     e = a["env_bridge"]
     assert r["sensor"]["sent_total"] == e["sent"] > 0
     assert e["rejected"] == 0 and e["residual"] == 0 and e["exact"], e
-    assert e["steps"] + e["lost"] + e["unobserved_before_first"] == e["sent"], e
+    # every message a step, lost, or sent before a reset was done (in flight when the episode
+    # ended: not the next episode's start)
+    assert e["steps"] + e["lost"] + e["reset_wait"] + e["unobserved_before_first"] == e["sent"], e
     for n in NODES:
         assert nodes[n]["rss_mib"]["growth"] < 16.0, (n, nodes[n]["rss_mib"])
     if not (ph["drain"]["settled"] and a["clustering"]["stream_complete"]
