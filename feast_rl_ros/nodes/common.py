@@ -45,6 +45,7 @@ from .peering import Peering
 from .peers import Peers, printable, show
 from .protocol import Counters, ForeignRun, ProtocolError
 from .qos import EPISODE_QOS, INFO_SUB_QOS, LATCHED_QOS, LOOP_QOS, SENSOR_QOS  # noqa: F401 (re-exported)
+from .stall import Hold, StallWatch
 
 _NUMBER = re.compile(r"-?\d+(\.\d*)?([eE][-+]?\d+)?")
 
@@ -76,6 +77,7 @@ class LearnerNode(NodeParameters, Peering, LifecycleNode):
         self._given = self._values_from(ros_args, kwargs.get("parameter_overrides") or [])
         self.counters = Counters()
         self.slowest: tuple[str, float] = ("", 0.0)  # the longest callback so far (what, seconds)
+        self.stall: StallWatch | None = None  # the watch on this node's executor (run() starts it)
         self._owners: dict[str, tuple[str, type]] = {}
         self._lock = threading.Lock()
         self.identity: dict[str, Any] = {"node": self.get_fully_qualified_name(),
@@ -346,6 +348,7 @@ class LearnerNode(NodeParameters, Peering, LifecycleNode):
         values = {**self.counters.as_dict(), "steps_per_s": round(rate, 1),
                   "uptime_s": round(now - self._t0, 1), **extra, "pid": i["pid"], "host": i["host"],
                   "slowest_callback": self.slowest[0], "slowest_callback_s": round(self.slowest[1], 3),
+                  **(self.stall.values() if self.stall is not None else {}),
                   "instance": show(self.instance),
                   **{f"peer {r}": p.describe() for r, p in self.peers.bound.items()}}
         values = {k: _readable(v) for k, v in values.items()}
@@ -390,6 +393,14 @@ class LearnerNode(NodeParameters, Peering, LifecycleNode):
         n = self.settings.checkpoint_every
         if n > 0 and episodes_done > 0 and episodes_done % n == 0:
             self.save_checkpoint()
+
+    def executor_held(self, seconds: float) -> None:
+        """Called from the stall watch's thread while the executor has run nothing for
+        ``seconds`` (more than its limit); the bridge stops the robot here."""
+
+    def executor_was_held(self, hold: Hold) -> None:
+        """A hold is over: one WARN line (throttled), the longest on /diagnostics."""
+        self.warn(hold.describe(), period=10.0, kind="stall")
 
     def finish(self) -> None:
         """When the node stops or is cleaned up: saves the checkpoint (once configured)."""
@@ -477,8 +488,12 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
         executor.add_node(node)
         gc.collect()
         gc.freeze()  # the start-up objects: later collections need not walk them (latency)
+        node.stall = StallWatch(on_hold=node.executor_held, on_end=node.executor_was_held)
+        node.stall.start()
         while not stop.is_set() and rclpy.ok() and not node.finished:
             executor.spin_once(timeout_sec=0.1)
+            node.stall.beat()
+        node.stall.stop()
         # before saving, handle what has arrived or is due (e.g. the TD error of the last step)
         node.begin_drain()
         deadline = time.monotonic() + 2.0
@@ -501,6 +516,8 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
             return 0
         raise
     finally:
+        if node is not None and node.stall is not None:
+            node.stall.stop()
         if node is not None:
             node.finish()
         if executor is not None:

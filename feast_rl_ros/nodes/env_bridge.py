@@ -439,6 +439,13 @@ class EnvBridge(LearnerNode):
         return not self.lock_step and bool(self.get_parameter("use_sim_time").value) and \
             self.get_clock().now().nanoseconds == 0
 
+    def executor_held(self, seconds: float) -> None:
+        """The executor (and with it the watchdog's timer) has run nothing for ``seconds``: the
+        watchdog's rule is applied from the stall watch's thread."""
+        robot = self.robot
+        if self.configured and self.active and robot is not None and not self.draining:
+            robot.stop_if_stale(f"watchdog, executor held {seconds:.1f} s")
+
     def begin_drain(self) -> None:
         super().begin_drain()
         if self.configured and self.robot is not None:  # the robot stops first: no command after

@@ -486,17 +486,25 @@ class RobotSource:
         if self.closing is not None and time.monotonic() - self.closing > END_WAIT:
             self._close(None)
         self.resets.retry()
-        when, neutral = self.last_command
         ran, self._watchdog_ran = self._watchdog_ran, time.monotonic()
-        if not neutral:  # the robot moves: how long the node left it unwatched
+        if not self.last_command[1]:  # the robot moves: how long the node left it unwatched
             self.executor_gap_s = max(self.executor_gap_s, self._watchdog_ran - ran)
-        age = self._now() - when
-        if not neutral and age > self.s.action_timeout:
-            self.watchdog_late_s = max(self.watchdog_late_s, age - self.s.action_timeout)
-            self.watchdog_fired = True
-            self.neutral("watchdog")
+        if self.stop_if_stale("watchdog"):
             self.node.warn(f"no action for {self.s.action_timeout:g} s: sent the neutral command"
                            " (is actor_critic running?)", period=10.0, kind="watchdog")
+
+    def stop_if_stale(self, why: str) -> bool:
+        """The watchdog's rule: the last command is a learned one older than ``action_timeout``,
+        so send the neutral command (True).  Also called from the stall watch's thread while the
+        executor is held (:mod:`.stall`), so a held executor never leaves the robot moving."""
+        when, neutral = self.last_command
+        age = self._now() - when
+        if neutral or age <= self.s.action_timeout:
+            return False
+        self.watchdog_late_s = max(self.watchdog_late_s, age - self.s.action_timeout)
+        self.watchdog_fired = True
+        self.neutral(why)
+        return True
 
     def unanswered(self) -> float:
         """Seconds since a step went out that no action has answered (0: all answered)."""

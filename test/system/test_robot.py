@@ -337,7 +337,8 @@ def test_a_paused_learner_heals_and_the_robot_never_moves_on_a_stale_command(ros
                          what="a fresh report")
                 said = {k: diag.last.get(name, {}).get(k)  # as reported (a name is no number)
                         for k in ("watchdog_late_s", "executor_gap_s", "unanswered_s", "neutral",
-                                  "slowest_callback", "slowest_callback_s")}
+                                  "slowest_callback", "slowest_callback_s", "stalls", "stall_s",
+                                  "stall_cpu_s", "stall_wait_s", "stall_in")}
                 times = [round(t - watch.sent[last], 3) for t in watch.sent[last - 3:stopped + 2]]
                 log = (tmp_path / "env_bridge.log").read_text(errors="replace").splitlines()[-12:]
                 raise AssertionError(f"stopped {late:.2f} s after the last command (sent at"

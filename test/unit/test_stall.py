@@ -1,0 +1,77 @@
+"""The stall watch (nodes/stall.py): a held executor is seen from a thread of its own, said with
+what held it, and the hook that stops the robot runs while it is held."""
+from __future__ import annotations
+
+import time
+
+from feast_rl_ros.nodes.stall import StallWatch
+
+
+def _held(watch: StallWatch, seconds: float, busy: bool) -> None:
+    """The 'executor' (this thread) beats, is held ``seconds``, then beats on."""
+    for _ in range(5):
+        watch.beat()
+        time.sleep(0.02)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        if not busy:
+            time.sleep(seconds)
+    for _ in range(10):
+        watch.beat()
+        time.sleep(0.02)
+    deadline = time.monotonic() + 5
+    while watch.holds == 0 and time.monotonic() < deadline:
+        watch.beat()
+        time.sleep(0.02)
+
+
+def test_a_sleeping_executor_is_seen_and_the_hook_runs_while_it_is_held():
+    calls: list[float] = []
+    ended = []
+    watch = StallWatch(limit=0.3, period=0.02, on_hold=calls.append, on_end=ended.append)
+    watch.start()
+    try:
+        _held(watch, 0.9, busy=False)
+    finally:
+        watch.stop()
+    assert watch.holds == 1 and len(ended) == 1
+    hold = watch.worst
+    assert 0.8 < hold.seconds < 1.5, hold
+    assert calls and min(calls) > 0.3 and max(calls) < hold.seconds + 0.05, calls
+    assert "_held" in hold.where, hold.where  # the main thread's stack, innermost frames
+    if hold.on_cpu_s >= 0:  # Linux: asleep, so hardly on a CPU
+        assert hold.on_cpu_s < 0.2, hold
+    v = watch.values()
+    assert v["stalls"] == 1 and v["stall_s"] == round(hold.seconds, 3)
+    assert "ran nothing for" in hold.describe()
+
+
+def test_a_busy_executor_is_said_to_have_been_on_a_cpu_or_waiting_for_one():
+    watch = StallWatch(limit=0.3, period=0.02)
+    watch.start()
+    try:
+        _held(watch, 0.8, busy=True)
+    finally:
+        watch.stop()
+    hold = watch.worst
+    assert watch.holds == 1 and hold.seconds > 0.7, hold
+    if hold.on_cpu_s >= 0:  # the busy loop ran or waited for a CPU (never asleep)
+        assert hold.on_cpu_s + hold.waiting_s > 0.6 * hold.seconds, hold
+
+
+def test_a_beating_executor_is_never_held_and_a_failing_hook_does_not_end_the_watch():
+    def boom(_: float) -> None:
+        raise RuntimeError("no robot")
+
+    watch = StallWatch(limit=0.3, period=0.02, on_hold=boom)
+    watch.start()
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 0.6:
+            watch.beat()
+            time.sleep(0.05)
+        assert watch.holds == 0
+        _held(watch, 0.5, busy=False)
+    finally:
+        watch.stop()
+    assert watch.holds == 1 and "on_hold failed: RuntimeError" in watch.worst.where
