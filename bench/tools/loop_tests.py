@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -62,6 +63,7 @@ def main() -> int:
     if not args.resume:
         out.write_text("")
     busy = hogs(args.hogs)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # a stopped loop stops its hogs too
     try:
         for r in range(len(rows), args.rounds):
             t0 = time.monotonic()
@@ -80,6 +82,8 @@ def main() -> int:
     finally:
         for h in busy:
             h.kill()
+    if len(rows) < args.rounds:
+        print(f"stopped after {len(rows)} of {args.rounds} rounds (--resume goes on)")
     passed: Counter[str] = Counter()
     seen: Counter[str] = Counter()
     failed_in: dict[str, list[int]] = {}

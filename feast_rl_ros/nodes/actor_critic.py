@@ -141,8 +141,9 @@ class ActorCriticNode(LearnerNode):
         from ..core.agent import ActorCriticStage
 
         try:
-            stage = ActorCriticStage(self.cfg, self.n_hidden, self.n_actions, 1)
-            stage.warm_up()
+            with self.setting_up("building the actor-critic"):
+                stage = ActorCriticStage(self.cfg, self.n_hidden, self.n_actions, 1)
+                stage.warm_up()
         except (ParamError, ValueError) as exc:
             self._fatal(f"cannot build the actor-critic: {exc}")
             return

@@ -166,8 +166,9 @@ class ClusteringNode(LearnerNode):
                         f" dimensions, so {bad} do not exist")
             return False
         try:
-            stage = ClusteringStage(cfg, dim, 1)
-            stage.warm_up()
+            with self.setting_up("building the clustering layers"):
+                stage = ClusteringStage(cfg, dim, 1)
+                stage.warm_up()
         except (ParamError, ValueError) as exc:
             self._fatal(f"cannot build the clustering layers: {exc}")
             return False

@@ -66,7 +66,10 @@ class Resets:
         """When an observation on ``topic`` was sent, on this machine's wall clock (ns): its
         source timestamp plus the least received-minus-sent of the topic's last 32 messages
         (each topic its own: its publisher's clock may be another's).  None without both
-        timestamps (a middleware that gives no received time)."""
+        timestamps (a middleware that gives no received time), and without a reset to wait for
+        (a robot that resets itself: nothing is judged by it, nothing is kept)."""
+        if self.pub is None and not self.s.reset_service:
+            return None
         sent = info.get("source_timestamp") if info else None
         received = info.get("received_timestamp") if info else None
         if not (sent and received):

@@ -13,7 +13,10 @@ when the beat is older than ``limit``,
   how much waiting for one (a starved process, not a busy node).
 
 The longest hold is on ``/diagnostics`` (``stall_s``, ``stall_cpu_s``, ``stall_wait_s``,
-``stall_in``) and each hold over ``limit`` is one WARN line (throttled by the node).
+``stall_in``) and each hold over ``limit`` is one WARN line (throttled by the node).  Set-up
+work the node knows holds it (building the layers and loading their compiled kernels when a
+peer's set-up message comes) is said in advance with :meth:`StallWatch.expect`: such a hold is
+not a WARN, and its longest is ``setup_hold_s``, apart from the others.
 """
 from __future__ import annotations
 
@@ -22,7 +25,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 
@@ -34,6 +37,7 @@ class Hold:
     on_cpu_s: float = -1.0   # the main thread's CPU time in it (-1: not known on this system)
     waiting_s: float = -1.0  # the main thread's time waiting for a CPU in it (-1: not known)
     where: str = ""          # the innermost frames of the main thread's stack during the hold
+    expected: str = ""       # set-up work the node said would hold it (:meth:`StallWatch.expect`)
 
     def describe(self) -> str:
         cpu = (f"; on a CPU {self.on_cpu_s:.2f} s, waiting for one {self.waiting_s:.2f} s"
@@ -74,6 +78,17 @@ class StallWatch:
         self._thread: threading.Thread | None = None
         self._main = 0
         self._main_tid = 0
+        self._expected = ""
+        self.setup_worst = 0.0  # the longest hold in work said in advance (:meth:`expect`)
+
+    @contextlib.contextmanager
+    def expect(self, what: str) -> Iterator[None]:
+        """Work of the executor's thread that may hold it (set-up): not a stall to warn of."""
+        self._expected = what
+        try:
+            yield
+        finally:
+            self._expected = ""
 
     def start(self) -> None:
         self._main, self._main_tid = threading.get_ident(), threading.get_native_id()
@@ -110,6 +125,7 @@ class StallWatch:
                 continue
             if hold is None:  # the hold as it is now: where the main thread stands
                 hold = Hold(where=_where(sys._current_frames().get(self._main)))
+            hold.expected = hold.expected or self._expected
             if self.on_hold is not None:
                 try:
                     self.on_hold(now - beat)
@@ -117,6 +133,9 @@ class StallWatch:
                     hold.where += f" (on_hold failed: {type(exc).__name__}: {exc})"
 
     def _ended(self, hold: Hold) -> None:
+        if hold.expected:
+            self.setup_worst = max(self.setup_worst, hold.seconds)
+            return
         self.holds += 1
         if hold.seconds > self.worst.seconds:
             self.worst = hold
@@ -129,4 +148,30 @@ class StallWatch:
         w = self.worst
         return {"stalls": self.holds, "stall_s": round(w.seconds, 3),
                 "stall_cpu_s": round(w.on_cpu_s, 3), "stall_wait_s": round(w.waiting_s, 3),
-                "stall_in": w.where}
+                "stall_in": w.where, "setup_hold_s": round(self.setup_worst, 3)}
+
+
+PROFILE_VARS = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
+
+
+def dds_transports(environ: dict[str, str]) -> tuple[str | None, str]:
+    """The Fast DDS transports a node process uses: (the ``FASTDDS_BUILTIN_TRANSPORTS`` value to
+    set before ``rclpy.init``, or None to leave it; what is used, for ``/diagnostics``).
+
+    Fast DDS's shared-memory transport shares locks between processes: a peer stopped while it
+    holds one (SIGSTOP, a debugger, a swapped-out process) held every publish of this node for
+    1 s (``healthy_check_timeout_ms``, measured: ``/joint_states`` 1.006 s, with the GIL held, so
+    no thread of the node could send the neutral command either).  UDP on the loopback shares
+    nothing, so by default a node uses UDPv4 only.  The user's own choice stands: a
+    ``FASTDDS_BUILTIN_TRANSPORTS`` given (``DEFAULT`` brings shared memory back), a Fast DDS
+    profiles file, or another middleware (``RMW_IMPLEMENTATION``)."""
+    rmw = environ.get("RMW_IMPLEMENTATION", "") or "rmw_fastrtps_cpp"
+    if not rmw.startswith("rmw_fastrtps"):
+        return None, f"{rmw}'s own"
+    given = environ.get("FASTDDS_BUILTIN_TRANSPORTS")
+    if given:
+        return None, f"{given} (FASTDDS_BUILTIN_TRANSPORTS as given)"
+    for var in PROFILE_VARS:
+        if environ.get(var):
+            return None, f"as the profiles file {var} says"
+    return "UDPv4", "UDPv4 (the nodes' default: no shared memory, so a stopped peer holds nothing)"

@@ -143,3 +143,14 @@ def test_a_call_given_up_answers_late_and_the_newest_call_decides(clock):
     assert r.pending and r.blocking(clock["t"], time.time_ns())
     r.client.calls[-1].answer()
     assert not r.pending and not r.blocking(clock["t"], time.time_ns() + S)
+
+
+def test_a_robot_that_resets_itself_keeps_no_offsets_and_is_never_blocked(clock):
+    """No reset topic or service: the robot resets itself, so a state is never judged by when
+    it was sent (nothing is kept per observation) and no episode waits."""
+    r = Resets(Node(), BridgeSettings(source="topics"), Graph(), lambda: clock["t"])
+    now = time.time_ns()
+    assert r.heard("/joint_states", info(now - S, now)) is None
+    assert r.offsets == {}
+    r.reset()
+    assert not r.pending and not r.blocking(clock["t"], None)

@@ -20,7 +20,7 @@ def _held(watch: StallWatch, seconds: float, busy: bool) -> None:
         watch.beat()
         time.sleep(0.02)
     deadline = time.monotonic() + 5
-    while watch.holds == 0 and time.monotonic() < deadline:
+    while watch.holds == 0 and not watch.setup_worst and time.monotonic() < deadline:
         watch.beat()
         time.sleep(0.02)
 
@@ -75,3 +75,32 @@ def test_a_beating_executor_is_never_held_and_a_failing_hook_does_not_end_the_wa
     finally:
         watch.stop()
     assert watch.holds == 1 and "on_hold failed: RuntimeError" in watch.worst.where
+
+
+def test_set_up_work_said_in_advance_is_no_stall():
+    ended = []
+    watch = StallWatch(limit=0.3, period=0.02, on_end=ended.append)
+    watch.start()
+    try:
+        with watch.expect("building the layers"):
+            _held(watch, 0.6, busy=False)
+        watch.beat()
+        time.sleep(0.1)
+    finally:
+        watch.stop()
+    assert watch.holds == 0 and ended == [] and watch.worst.seconds == 0
+    assert 0.5 < watch.setup_worst < 1.2, watch.setup_worst
+    assert watch.values()["setup_hold_s"] == round(watch.setup_worst, 3)
+
+
+def test_the_nodes_use_udp_unless_the_user_chose_the_transports():
+    from feast_rl_ros.nodes.stall import dds_transports
+
+    assert dds_transports({})[0] == "UDPv4"
+    assert dds_transports({"RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"})[0] == "UDPv4"
+    assert dds_transports({"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"}) == (
+        None, "DEFAULT (FASTDDS_BUILTIN_TRANSPORTS as given)")
+    assert dds_transports({"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/dds.xml"})[0] is None
+    assert dds_transports({"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/dds.xml"})[0] is None
+    assert dds_transports({"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}) == (
+        None, "rmw_cyclonedds_cpp's own")
