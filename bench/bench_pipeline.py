@@ -8,10 +8,6 @@ ratio pipeline / ring says how much the nodes add to the transport.
 
     python bench/bench_pipeline.py [--seconds 8]
 
-The ring's processes use the transports the nodes use (:func:`feast_rl_ros.nodes.stall.dds_transports`:
-UDPv4 on the loopback unless ``FASTDDS_BUILTIN_TRANSPORTS`` says otherwise; run it with
-``FASTDDS_BUILTIN_TRANSPORTS=DEFAULT`` for both on shared memory).
-
 The nodes run rclpy's SingleThreadedExecutor (the EventsExecutor passes no MessageInfo, which
 the nodes need to know their peers; they refuse it).
 """
@@ -42,11 +38,7 @@ def ring_member(role: str, executor: str, seconds: float) -> int:
     from std_msgs.msg import Float64MultiArray
 
     from feast_rl_ros.nodes.common import make_executor
-    from feast_rl_ros.nodes.stall import dds_transports
 
-    transport, _ = dds_transports(dict(os.environ))  # the same transports as the nodes use
-    if transport is not None:
-        os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = transport
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     stop = {"now": False}
     signal.signal(signal.SIGINT, lambda *_: stop.update(now=True))
@@ -204,11 +196,8 @@ def main() -> int:
     inproc = bench_inprocess()
     kinds = (args.executor,)
     load = os.getloadavg()[0]
-    from feast_rl_ros.nodes.stall import dds_transports
-
     print(f"in-process (feast-rl train, 1 seed): {inproc:,.0f} steps/s   (load average {load:.1f},"
-          f" {os.cpu_count()} cores; ring and pipeline alternate {args.rounds}x, medians;"
-          f" transports {dds_transports(dict(os.environ))[1]})")
+          f" {os.cpu_count()} cores; ring and pipeline alternate {args.rounds}x, medians)")
     dom = base
     for kind in kinds:
         rings, pipes = [], []

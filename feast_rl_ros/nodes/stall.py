@@ -12,11 +12,15 @@ when the beat is older than ``limit``,
   ``/proc/<pid>/task/<tid>/schedstat`` how much of the hold the main thread spent on a CPU and
   how much waiting for one (a starved process, not a busy node).
 
-The longest hold is on ``/diagnostics`` (``stall_s``, ``stall_cpu_s``, ``stall_wait_s``,
-``stall_in``) and each hold over ``limit`` is one WARN line (throttled by the node).  Set-up
-work the node knows holds it (building the layers and loading their compiled kernels when a
-peer's set-up message comes) is said in advance with :meth:`StallWatch.expect`: such a hold is
-not a WARN, and its longest is ``setup_hold_s``, apart from the others.
+A hold in which the watch's own thread got no turn either (a call that keeps Python's GIL, such
+as a ``publish()`` blocked inside the middleware; a process that gets no CPU) cannot be acted
+on; it is said after the fact, with the main thread's CPU and waiting times over it (both near
+0: blocked in a call; waiting near the hold: starved).  The longest hold is on
+``/diagnostics`` (``stall_s``, ``stall_cpu_s``, ``stall_wait_s``, ``stall_in``) and each hold
+over ``limit`` is one WARN line (throttled by the node).  Set-up work the node knows holds it
+(building the layers and loading their compiled kernels when a peer's set-up message comes) is
+said in advance with :meth:`StallWatch.expect`: such a hold is not a WARN, and its longest is
+``setup_hold_s``, apart from the others.
 """
 from __future__ import annotations
 
@@ -109,8 +113,19 @@ class StallWatch:
         seen = self._beat
         before = _schedstat(self._main_tid)  # the main thread's counters at the last beat seen
         hold: Hold | None = None
+        woke, stat = time.monotonic(), before
         while not self._stop.wait(self.period):
             beat, now = self._beat, time.monotonic()
+            last_woke, woke, last_stat, stat = woke, now, stat, _schedstat(self._main_tid)
+            if hold is None and now - last_woke > self.period + self.limit:
+                # the watch itself got no turn: a call that keeps the GIL (inside the middleware)
+                # or a process without CPU; said after the fact, from the main thread's counters
+                unseen = Hold(seconds=now - last_woke - self.period, expected=self._expected,
+                              where="a call that kept the GIL, or no CPU for the process (the"
+                                    " watch's own thread got no turn)")
+                if last_stat is not None and stat is not None:
+                    unseen.on_cpu_s, unseen.waiting_s = stat[0] - last_stat[0], stat[1] - last_stat[1]
+                self._ended(unseen)
             if beat != seen:  # the executor ran: a hold, if there was one, is over
                 if hold is not None:
                     hold.seconds = beat - seen
@@ -150,28 +165,3 @@ class StallWatch:
                 "stall_cpu_s": round(w.on_cpu_s, 3), "stall_wait_s": round(w.waiting_s, 3),
                 "stall_in": w.where, "setup_hold_s": round(self.setup_worst, 3)}
 
-
-PROFILE_VARS = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
-
-
-def dds_transports(environ: dict[str, str]) -> tuple[str | None, str]:
-    """The Fast DDS transports a node process uses: (the ``FASTDDS_BUILTIN_TRANSPORTS`` value to
-    set before ``rclpy.init``, or None to leave it; what is used, for ``/diagnostics``).
-
-    Fast DDS's shared-memory transport shares locks between processes: a peer stopped while it
-    holds one (SIGSTOP, a debugger, a swapped-out process) held every publish of this node for
-    1 s (``healthy_check_timeout_ms``, measured: ``/joint_states`` 1.006 s, with the GIL held, so
-    no thread of the node could send the neutral command either).  UDP on the loopback shares
-    nothing, so by default a node uses UDPv4 only.  The user's own choice stands: a
-    ``FASTDDS_BUILTIN_TRANSPORTS`` given (``DEFAULT`` brings shared memory back), a Fast DDS
-    profiles file, or another middleware (``RMW_IMPLEMENTATION``)."""
-    rmw = environ.get("RMW_IMPLEMENTATION", "") or "rmw_fastrtps_cpp"
-    if not rmw.startswith("rmw_fastrtps"):
-        return None, f"{rmw}'s own"
-    given = environ.get("FASTDDS_BUILTIN_TRANSPORTS")
-    if given:
-        return None, f"{given} (FASTDDS_BUILTIN_TRANSPORTS as given)"
-    for var in PROFILE_VARS:
-        if environ.get(var):
-            return None, f"as the profiles file {var} says"
-    return "UDPv4", "UDPv4 (the nodes' default: no shared memory, so a stopped peer holds nothing)"

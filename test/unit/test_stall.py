@@ -93,14 +93,32 @@ def test_set_up_work_said_in_advance_is_no_stall():
     assert watch.values()["setup_hold_s"] == round(watch.setup_worst, 3)
 
 
-def test_the_nodes_use_udp_unless_the_user_chose_the_transports():
-    from feast_rl_ros.nodes.stall import dds_transports
 
-    assert dds_transports({})[0] == "UDPv4"
-    assert dds_transports({"RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"})[0] == "UDPv4"
-    assert dds_transports({"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"}) == (
-        None, "DEFAULT (FASTDDS_BUILTIN_TRANSPORTS as given)")
-    assert dds_transports({"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/dds.xml"})[0] is None
-    assert dds_transports({"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/dds.xml"})[0] is None
-    assert dds_transports({"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}) == (
-        None, "rmw_cyclonedds_cpp's own")
+def test_a_call_that_keeps_the_gil_is_said_after_the_fact():
+    """The watch's own thread cannot run while a C call keeps the GIL (``sum`` over a range
+    runs in C without letting go of it): the hold is still said, once it is over."""
+    t0 = time.perf_counter()
+    sum(range(10**6))
+    n = int(10**6 * 0.9 / max(time.perf_counter() - t0, 1e-6))  # ~0.9 s of one C call
+    watch = StallWatch(limit=0.3, period=0.02)
+    watch.start()
+    try:
+        for _ in range(5):
+            watch.beat()
+            time.sleep(0.02)
+        t1 = time.perf_counter()
+        sum(range(n))
+        held = time.perf_counter() - t1
+        watch.beat()
+        deadline = time.monotonic() + 5
+        while watch.holds == 0 and time.monotonic() < deadline:
+            watch.beat()
+            time.sleep(0.02)
+    finally:
+        watch.stop()
+    assert held > 0.5, held  # the call was long enough to be a hold
+    hold = watch.worst
+    assert watch.holds == 1 and "kept the GIL" in hold.where, hold
+    assert 0.5 * held < hold.seconds < held + 0.2, (hold, held)
+    if hold.on_cpu_s >= 0:  # a call on a CPU (or waiting for one), not asleep
+        assert hold.on_cpu_s + hold.waiting_s > 0.5 * hold.seconds, hold
