@@ -494,7 +494,8 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
         executor.add_node(node)
         gc.collect()
         gc.freeze()  # the start-up objects: later collections need not walk them (latency)
-        node.stall = StallWatch(on_hold=node.executor_held, on_end=node.executor_was_held)
+        node.stall = StallWatch(on_hold=node.executor_held, on_end=node.executor_was_held,
+                                starting=lambda: node.counters.steps < 2)
         node.stall.start()
         while not stop.is_set() and rclpy.ok() and not node.finished:
             executor.spin_once(timeout_sec=0.1)

@@ -19,8 +19,9 @@ on; it is said after the fact, with the main thread's CPU and waiting times over
 ``/diagnostics`` (``stall_s``, ``stall_cpu_s``, ``stall_wait_s``, ``stall_in``) and each hold
 over ``limit`` is one WARN line (throttled by the node).  Set-up work the node knows holds it
 (building the layers and loading their compiled kernels when a peer's set-up message comes) is
-said in advance with :meth:`StallWatch.expect`: such a hold is not a WARN, and its longest is
-``setup_hold_s``, apart from the others.
+said in advance with :meth:`StallWatch.expect`, and so is the start (``starting``: the node's
+first steps, whose first calls load compiled kernels): such a hold is not a WARN, and its
+longest is ``setup_hold_s``, apart from the others.
 """
 from __future__ import annotations
 
@@ -72,8 +73,10 @@ class StallWatch:
 
     def __init__(self, limit: float = 0.5, period: float = 0.05,
                  on_hold: Callable[[float], None] | None = None,
-                 on_end: Callable[[Hold], None] | None = None) -> None:
+                 on_end: Callable[[Hold], None] | None = None,
+                 starting: Callable[[], bool] | None = None) -> None:
         self.limit, self.period = limit, period
+        self.starting = starting  # True while the node is starting (its first steps load kernels)
         self.on_hold, self.on_end = on_hold, on_end
         self.worst = Hold()
         self.holds = 0  # how many holds were longer than ``limit``
@@ -120,7 +123,7 @@ class StallWatch:
             if hold is None and now - last_woke > self.period + self.limit:
                 # the watch itself got no turn: a call that keeps the GIL (inside the middleware)
                 # or a process without CPU; said after the fact, from the main thread's counters
-                unseen = Hold(seconds=now - last_woke - self.period, expected=self._expected,
+                unseen = Hold(seconds=now - last_woke - self.period, expected=self._said(),
                               where="a call that kept the GIL, or no CPU for the process (the"
                                     " watch's own thread got no turn)")
                 if last_stat is not None and stat is not None:
@@ -140,12 +143,18 @@ class StallWatch:
                 continue
             if hold is None:  # the hold as it is now: where the main thread stands
                 hold = Hold(where=_where(sys._current_frames().get(self._main)))
-            hold.expected = hold.expected or self._expected
+            hold.expected = hold.expected or self._said()
             if self.on_hold is not None:
                 try:
                     self.on_hold(now - beat)
                 except Exception as exc:  # the watch must go on (the node says it on its log)
                     hold.where += f" (on_hold failed: {type(exc).__name__}: {exc})"
+
+    def _said(self) -> str:
+        """The set-up work going on, if any: said with :meth:`expect`, or the start itself."""
+        if self._expected:
+            return self._expected
+        return "start-up" if self.starting is not None and self.starting() else ""
 
     def _ended(self, hold: Hold) -> None:
         if hold.expected:

@@ -122,3 +122,16 @@ def test_a_call_that_keeps_the_gil_is_said_after_the_fact():
     assert 0.5 * held < hold.seconds < held + 0.2, (hold, held)
     if hold.on_cpu_s >= 0:  # a call on a CPU (or waiting for one), not asleep
         assert hold.on_cpu_s + hold.waiting_s > 0.5 * hold.seconds, hold
+
+
+def test_a_hold_while_the_node_is_starting_is_set_up():
+    state = {"starting": True}
+    watch = StallWatch(limit=0.3, period=0.02, starting=lambda: state["starting"])
+    watch.start()
+    try:
+        _held(watch, 0.5, busy=False)  # the first steps (kernels loading): set-up
+        state["starting"] = False
+        _held(watch, 0.5, busy=False)  # later: a stall
+    finally:
+        watch.stop()
+    assert watch.setup_worst > 0.4 and watch.holds == 1, (watch.setup_worst, watch.holds)
