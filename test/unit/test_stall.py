@@ -97,9 +97,12 @@ def test_set_up_work_said_in_advance_is_no_stall():
 def test_a_call_that_keeps_the_gil_is_said_after_the_fact():
     """The watch's own thread cannot run while a C call keeps the GIL (``sum`` over a range
     runs in C without letting go of it): the hold is still said, once it is over."""
-    t0 = time.perf_counter()
-    sum(range(10**6))
-    n = int(10**6 * 0.9 / max(time.perf_counter() - t0, 1e-6))  # ~0.9 s of one C call
+    took = []
+    for _ in range(3):  # the quickest of three: a call sized from it takes at least ~1.2 s
+        t0 = time.perf_counter()
+        sum(range(10**6))
+        took.append(time.perf_counter() - t0)
+    n = int(10**6 * 1.2 / max(min(took), 1e-6))
     watch = StallWatch(limit=0.3, period=0.02)
     watch.start()
     try:
