@@ -45,7 +45,7 @@ from .peering import Peering
 from .peers import Peers, printable, show
 from .protocol import Counters, ForeignRun, ProtocolError
 from .qos import EPISODE_QOS, INFO_SUB_QOS, LATCHED_QOS, LOOP_QOS, SENSOR_QOS  # noqa: F401 (re-exported)
-from .stall import Hold, StallWatch
+from .stall import Hold, StallWatch, dds_transports, transports_in_use
 
 _NUMBER = re.compile(r"-?\d+(\.\d*)?([eE][-+]?\d+)?")
 
@@ -78,6 +78,7 @@ class LearnerNode(NodeParameters, Peering, LifecycleNode):
         self.counters = Counters()
         self.slowest: tuple[str, float] = ("", 0.0)  # the longest callback so far (what, seconds)
         self.stall: StallWatch | None = None  # the watch on this node's executor (run() starts it)
+        self.transports = ""  # the Fast DDS transports in use, as found (run(), /diagnostics)
         self._owners: dict[str, tuple[str, type]] = {}
         self._lock = threading.Lock()
         self.identity: dict[str, Any] = {"node": self.get_fully_qualified_name(),
@@ -347,6 +348,7 @@ class LearnerNode(NodeParameters, Peering, LifecycleNode):
         i = self.identity
         values = {**self.counters.as_dict(), "steps_per_s": round(rate, 1),
                   "uptime_s": round(now - self._t0, 1), **extra, "pid": i["pid"], "host": i["host"],
+                  "transports": self.transports,
                   "slowest_callback": self.slowest[0], "slowest_callback_s": round(self.slowest[1], 3),
                   **(self.stall.values() if self.stall is not None else {}),
                   "instance": show(self.instance),
@@ -466,6 +468,9 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
         ros_args_of(args)
     except ParamError as exc:
         return _fatal(str(exc))
+    transport = dds_transports(dict(os.environ))
+    if transport is not None:  # before the middleware starts (rclpy.init and the first node)
+        os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = transport
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as exc:
@@ -490,6 +495,7 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
             if files and not any(f in text for f in files):
                 text += f" (parameter file{'s' if len(files) > 1 else ''}: {', '.join(files)})"
             return _fatal(text)
+        node.transports = transports_in_use(transport, node.get_logger().info)
         executor = make_executor(node.settings.executor)
         executor.add_node(node)
         gc.collect()

@@ -174,3 +174,51 @@ class StallWatch:
                 "stall_cpu_s": round(w.on_cpu_s, 3), "stall_wait_s": round(w.waiting_s, 3),
                 "stall_in": w.where, "setup_hold_s": round(self.setup_worst, 3)}
 
+
+
+PROFILE_VARS = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
+
+
+def dds_transports(environ: dict[str, str]) -> str | None:
+    """The ``FASTDDS_BUILTIN_TRANSPORTS`` value a node process sets before ``rclpy.init``, or
+    None to leave the transports as they are.
+
+    Fast DDS's shared-memory transport lets a stopped peer hold this process's ``publish()``,
+    GIL and all: pausing a learner 60 times for 1.5 s beside the test robot at 200 Hz held the
+    bridge 11 times, up to 1.47 s, and 0 times over UDPv4 (docs/ros.md, "What held the
+    bridge").  So a node asks for UDPv4 only, unless the user chose: ``FASTDDS_BUILTIN_TRANSPORTS``
+    given (``DEFAULT`` brings shared memory back), a Fast DDS profiles file, or another
+    middleware.  (Under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` rmw_fastrtps keeps shared
+    memory whatever is asked: :func:`shared_memory_in_use` says what is.)"""
+    rmw = environ.get("RMW_IMPLEMENTATION", "") or "rmw_fastrtps_cpp"
+    if not rmw.startswith("rmw_fastrtps") or environ.get("FASTDDS_BUILTIN_TRANSPORTS"):
+        return None
+    if any(environ.get(var) for var in PROFILE_VARS):
+        return None
+    return "UDPv4"
+
+
+def shared_memory_in_use(maps: str = "/proc/self/maps") -> bool | None:
+    """Whether this process has Fast DDS shared-memory segments mapped (None: cannot tell)."""
+    try:
+        with open(maps) as f:
+            return any("/dev/shm/fastdds_" in line for line in f)
+    except OSError:
+        return None
+
+
+def transports_in_use(asked: str | None, info: Callable[[str], None]) -> str:
+    """What the middleware uses, as this process finds it (for ``/diagnostics``), and one
+    ``info`` line when UDPv4 was asked for and shared memory is used anyway."""
+    import os
+
+    shm = shared_memory_in_use()
+    if shm is None:
+        return f"FASTDDS_BUILTIN_TRANSPORTS={os.environ.get('FASTDDS_BUILTIN_TRANSPORTS', '')}"
+    if not shm:
+        return "UDP (no shared memory)"
+    if asked is not None:
+        info("Fast DDS uses shared memory although this node asked for UDPv4 only (rmw_fastrtps"
+             " keeps it under ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST): a peer process that is"
+             " stopped can then hold this node's publishing for about 1 s (docs/ros.md)")
+    return "shared memory and UDP"

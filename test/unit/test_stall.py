@@ -138,3 +138,23 @@ def test_a_hold_while_the_node_is_starting_is_set_up():
     finally:
         watch.stop()
     assert watch.setup_worst > 0.4 and watch.holds == 1, (watch.setup_worst, watch.holds)
+
+
+def test_the_nodes_ask_for_udp_unless_the_user_chose_and_say_what_is_used(tmp_path):
+    from feast_rl_ros.nodes.stall import dds_transports, shared_memory_in_use, transports_in_use
+
+    assert dds_transports({}) == "UDPv4"
+    assert dds_transports({"RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}) == "UDPv4"
+    assert dds_transports({"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"}) is None
+    assert dds_transports({"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/dds.xml"}) is None
+    assert dds_transports({"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/dds.xml"}) is None
+    assert dds_transports({"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}) is None
+    maps = tmp_path / "maps"
+    maps.write_text("7f00-7f10 rw-s 00000000 00:19 12 /dev/shm/fastdds_port7000\n")
+    assert shared_memory_in_use(str(maps)) is True
+    maps.write_text("7f00-7f10 r-xp 00000000 08:01 99 /usr/lib/libc.so.6\n")
+    assert shared_memory_in_use(str(maps)) is False
+    assert shared_memory_in_use(str(tmp_path / "none")) is None
+    said: list[str] = []
+    assert transports_in_use(None, said.append) in ("UDP (no shared memory)", "shared memory and UDP")
+    assert said == []  # nothing asked: nothing to say
