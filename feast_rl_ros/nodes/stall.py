@@ -176,6 +176,7 @@ class StallWatch:
 
 
 
+SHM_PREFIXES = ("/dev/shm/fastdds_", "/dev/shm/fastrtps_")
 PROFILE_VARS = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
 
 
@@ -199,10 +200,11 @@ def dds_transports(environ: dict[str, str]) -> str | None:
 
 
 def shared_memory_in_use(maps: str = "/proc/self/maps") -> bool | None:
-    """Whether this process has Fast DDS shared-memory segments mapped (None: cannot tell)."""
+    """Whether this process has Fast DDS shared-memory segments mapped (None: cannot tell):
+    ``/dev/shm/fastdds_*`` (Fast DDS 3, Kilted) or ``/dev/shm/fastrtps_*`` (2.x, Jazzy)."""
     try:
         with open(maps) as f:
-            return any("/dev/shm/fastdds_" in line for line in f)
+            return any(p in line for line in f for p in SHM_PREFIXES)
     except OSError:
         return None
 

@@ -152,6 +152,8 @@ def test_the_nodes_ask_for_udp_unless_the_user_chose_and_say_what_is_used(tmp_pa
     maps = tmp_path / "maps"
     maps.write_text("7f00-7f10 rw-s 00000000 00:19 12 /dev/shm/fastdds_port7000\n")
     assert shared_memory_in_use(str(maps)) is True
+    maps.write_text("7f00-7f10 rw-s 00000000 00:19 12 /dev/shm/fastrtps_port7000\n")  # Jazzy
+    assert shared_memory_in_use(str(maps)) is True
     maps.write_text("7f00-7f10 r-xp 00000000 08:01 99 /usr/lib/libc.so.6\n")
     assert shared_memory_in_use(str(maps)) is False
     assert shared_memory_in_use(str(tmp_path / "none")) is None
