@@ -8,6 +8,7 @@ processes bound in each role), its QoS profiles :mod:`feast_rl_ros.nodes.qos`.
 
 from __future__ import annotations
 
+import contextlib
 import faulthandler
 import gc
 import itertools
@@ -39,13 +40,14 @@ from std_srvs.srv import Trigger
 from ..core.params import ParamError
 from ..params_file import read_file
 from ..params_file import ros_args as ros_args_of
+from . import transport
 from .codec import Codec, check_layout, deserialize, floats, ints, layout  # noqa: F401 (re-exported)
 from .node_params import NodeParameters
 from .peering import Peering
 from .peers import Peers, printable, show
 from .protocol import Counters, ForeignRun, ProtocolError
 from .qos import EPISODE_QOS, INFO_SUB_QOS, LATCHED_QOS, LOOP_QOS, SENSOR_QOS  # noqa: F401 (re-exported)
-from .stall import Hold, StallWatch, dds_transports, transports_in_use
+from .stall import Hold, StallWatch
 
 _NUMBER = re.compile(r"-?\d+(\.\d*)?([eE][-+]?\d+)?")
 
@@ -450,6 +452,12 @@ def no_import_from_cwd() -> None:
     sys.path[:] = [p for p in sys.path if p not in ("", ".", here)]
 
 
+def _remove(path: str | None) -> None:
+    if path is not None:
+        with contextlib.suppress(OSError):
+            os.unlink(path)
+
+
 def _fatal(text: str) -> int:
     print(f"[FATAL] {text}", file=sys.stderr, flush=True)
     return 2
@@ -468,12 +476,11 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
         ros_args_of(args)
     except ParamError as exc:
         return _fatal(str(exc))
-    transport = dds_transports(dict(os.environ))
-    if transport is not None:  # before the middleware starts (rclpy.init and the first node)
-        os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = transport
+    asked, profile = transport.prepare(os.environ)  # before the middleware starts
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as exc:
+        _remove(profile)
         return _fatal(f"ROS could not start with these arguments: {str(exc).splitlines()[0]}"
                       + (f" (parameter files: {', '.join(files)})" if files else ""))
     stop = threading.Event()
@@ -495,7 +502,8 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
             if files and not any(f in text for f in files):
                 text += f" (parameter file{'s' if len(files) > 1 else ''}: {', '.join(files)})"
             return _fatal(text)
-        node.transports = transports_in_use(transport, node.get_logger().info)
+        node.transports = transport.in_use(asked, node.get_logger().info)
+        profile = _remove(profile)  # read when the node's participant was made
         executor = make_executor(node.settings.executor)
         executor.add_node(node)
         gc.collect()
@@ -529,6 +537,7 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
             return 0
         raise
     finally:
+        _remove(profile)
         if node is not None and node.stall is not None:
             node.stall.stop()
         if node is not None:

@@ -4,11 +4,18 @@ from __future__ import annotations
 
 import time
 
-from feast_rl_ros.nodes.stall import StallWatch
+from feast_rl_ros.nodes.stall import Hold, StallWatch
+
+
+def own(holds: list[Hold]) -> list[Hold]:
+    """The holds the test made: not those of a loaded machine that gave this process no CPU
+    (the main thread waiting for one most of the time)."""
+    return [h for h in holds if not (h.waiting_s > 0.5 * h.seconds)]
 
 
 def _held(watch: StallWatch, seconds: float, busy: bool) -> None:
     """The 'executor' (this thread) beats, is held ``seconds``, then beats on."""
+    before = (watch.holds, watch.setup_worst)
     for _ in range(5):
         watch.beat()
         time.sleep(0.02)
@@ -20,7 +27,7 @@ def _held(watch: StallWatch, seconds: float, busy: bool) -> None:
         watch.beat()
         time.sleep(0.02)
     deadline = time.monotonic() + 5
-    while watch.holds == 0 and not watch.setup_worst and time.monotonic() < deadline:
+    while (watch.holds, watch.setup_worst) == before and time.monotonic() < deadline:
         watch.beat()
         time.sleep(0.02)
 
@@ -34,27 +41,28 @@ def test_a_sleeping_executor_is_seen_and_the_hook_runs_while_it_is_held():
         _held(watch, 0.9, busy=False)
     finally:
         watch.stop()
-    assert watch.holds == 1 and len(ended) == 1
-    hold = watch.worst
+    assert len(own(ended)) == 1, ended
+    hold = own(ended)[0]
     assert 0.8 < hold.seconds < 1.5, hold
     assert calls and min(calls) > 0.3 and max(calls) < hold.seconds + 0.05, calls
     assert "_held" in hold.where, hold.where  # the main thread's stack, innermost frames
     if hold.on_cpu_s >= 0:  # Linux: asleep, so hardly on a CPU
         assert hold.on_cpu_s < 0.2, hold
     v = watch.values()
-    assert v["stalls"] == 1 and v["stall_s"] == round(hold.seconds, 3)
+    assert v["stalls"] == len(ended) and v["stall_s"] == round(watch.worst.seconds, 3)
     assert "ran nothing for" in hold.describe()
 
 
 def test_a_busy_executor_is_said_to_have_been_on_a_cpu_or_waiting_for_one():
-    watch = StallWatch(limit=0.3, period=0.02)
+    ended: list[Hold] = []
+    watch = StallWatch(limit=0.3, period=0.02, on_end=ended.append)
     watch.start()
     try:
         _held(watch, 0.8, busy=True)
     finally:
         watch.stop()
-    hold = watch.worst
-    assert watch.holds == 1 and hold.seconds > 0.7, hold
+    hold = max(ended, key=lambda h: h.seconds)
+    assert hold.seconds > 0.7, ended
     if hold.on_cpu_s >= 0:  # the busy loop ran or waited for a CPU (never asleep)
         assert hold.on_cpu_s + hold.waiting_s > 0.6 * hold.seconds, hold
 
@@ -63,18 +71,19 @@ def test_a_beating_executor_is_never_held_and_a_failing_hook_does_not_end_the_wa
     def boom(_: float) -> None:
         raise RuntimeError("no robot")
 
-    watch = StallWatch(limit=0.3, period=0.02, on_hold=boom)
+    ended: list[Hold] = []
+    watch = StallWatch(limit=0.3, period=0.02, on_hold=boom, on_end=ended.append)
     watch.start()
     try:
         t0 = time.monotonic()
         while time.monotonic() - t0 < 0.6:
             watch.beat()
             time.sleep(0.05)
-        assert watch.holds == 0
+        assert own(ended) == [], ended
         _held(watch, 0.5, busy=False)
     finally:
         watch.stop()
-    assert watch.holds == 1 and "on_hold failed: RuntimeError" in watch.worst.where
+    assert [h for h in own(ended) if "on_hold failed: RuntimeError" in h.where], ended
 
 
 def test_set_up_work_said_in_advance_is_no_stall():
@@ -88,7 +97,7 @@ def test_set_up_work_said_in_advance_is_no_stall():
         time.sleep(0.1)
     finally:
         watch.stop()
-    assert watch.holds == 0 and ended == [] and watch.worst.seconds == 0
+    assert own(ended) == [], ended
     assert 0.5 < watch.setup_worst < 1.2, watch.setup_worst
     assert watch.values()["setup_hold_s"] == round(watch.setup_worst, 3)
 
@@ -103,7 +112,8 @@ def test_a_call_that_keeps_the_gil_is_said_after_the_fact():
         sum(range(10**6))
         took.append(time.perf_counter() - t0)
     n = int(10**6 * 1.2 / max(min(took), 1e-6))
-    watch = StallWatch(limit=0.3, period=0.02)
+    ended: list[Hold] = []
+    watch = StallWatch(limit=0.3, period=0.02, on_end=ended.append)
     watch.start()
     try:
         for _ in range(5):
@@ -114,14 +124,15 @@ def test_a_call_that_keeps_the_gil_is_said_after_the_fact():
         held = time.perf_counter() - t1
         watch.beat()
         deadline = time.monotonic() + 5
-        while watch.holds == 0 and time.monotonic() < deadline:
+        while not any("kept the GIL" in h.where for h in ended) and time.monotonic() < deadline:
             watch.beat()
             time.sleep(0.02)
     finally:
         watch.stop()
     assert held > 0.5, held  # the call was long enough to be a hold
-    hold = watch.worst
-    assert watch.holds == 1 and "kept the GIL" in hold.where, hold
+    gil = [h for h in ended if "kept the GIL" in h.where]
+    assert gil, ended
+    hold = max(gil, key=lambda h: h.seconds)
     assert 0.5 * held < hold.seconds < held + 0.2, (hold, held)
     if hold.on_cpu_s >= 0:  # a call on a CPU (or waiting for one), not asleep
         assert hold.on_cpu_s + hold.waiting_s > 0.5 * hold.seconds, hold
@@ -129,7 +140,9 @@ def test_a_call_that_keeps_the_gil_is_said_after_the_fact():
 
 def test_a_hold_while_the_node_is_starting_is_set_up():
     state = {"starting": True}
-    watch = StallWatch(limit=0.3, period=0.02, starting=lambda: state["starting"])
+    ended: list[Hold] = []
+    watch = StallWatch(limit=0.3, period=0.02, starting=lambda: state["starting"],
+                       on_end=ended.append)
     watch.start()
     try:
         _held(watch, 0.5, busy=False)  # the first steps (kernels loading): set-up
@@ -137,26 +150,4 @@ def test_a_hold_while_the_node_is_starting_is_set_up():
         _held(watch, 0.5, busy=False)  # later: a stall
     finally:
         watch.stop()
-    assert watch.setup_worst > 0.4 and watch.holds == 1, (watch.setup_worst, watch.holds)
-
-
-def test_the_nodes_ask_for_udp_unless_the_user_chose_and_say_what_is_used(tmp_path):
-    from feast_rl_ros.nodes.stall import dds_transports, shared_memory_in_use, transports_in_use
-
-    assert dds_transports({}) == "UDPv4"
-    assert dds_transports({"RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}) == "UDPv4"
-    assert dds_transports({"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"}) is None
-    assert dds_transports({"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/dds.xml"}) is None
-    assert dds_transports({"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/dds.xml"}) is None
-    assert dds_transports({"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}) is None
-    maps = tmp_path / "maps"
-    maps.write_text("7f00-7f10 rw-s 00000000 00:19 12 /dev/shm/fastdds_port7000\n")
-    assert shared_memory_in_use(str(maps)) is True
-    maps.write_text("7f00-7f10 rw-s 00000000 00:19 12 /dev/shm/fastrtps_port7000\n")  # Jazzy
-    assert shared_memory_in_use(str(maps)) is True
-    maps.write_text("7f00-7f10 r-xp 00000000 08:01 99 /usr/lib/libc.so.6\n")
-    assert shared_memory_in_use(str(maps)) is False
-    assert shared_memory_in_use(str(tmp_path / "none")) is None
-    said: list[str] = []
-    assert transports_in_use(None, said.append) in ("UDP (no shared memory)", "shared memory and UDP")
-    assert said == []  # nothing asked: nothing to say
+    assert watch.setup_worst > 0.4 and len(own(ended)) == 1, (watch.setup_worst, ended)

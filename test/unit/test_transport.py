@@ -1,0 +1,61 @@
+"""The Fast DDS transports a node asks for (nodes/transport.py): UDP unless the user chose, the
+same under LOCALHOST by a loopback profile, and what is in use read from the process itself."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from feast_rl_ros.nodes import transport
+
+
+def test_udp_unless_the_user_chose():
+    assert transport.plan({}) == "udp"
+    assert transport.plan({"RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}) == "udp"
+    assert transport.plan({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}) == "loopback"
+    assert transport.plan({"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"}) is None
+    assert transport.plan({"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/dds.xml",
+                           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}) is None
+    assert transport.plan({"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/dds.xml"}) is None
+    assert transport.plan({"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}) is None
+
+
+def test_prepare_sets_the_environment_and_writes_the_loopback_profile():
+    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    asked, path = transport.prepare(env)
+    try:
+        assert asked == "UDPv4 on 127.0.0.1" and "ROS_AUTOMATIC_DISCOVERY_RANGE" not in env
+        assert env["FASTDDS_DEFAULT_PROFILES_FILE"] == path
+        assert "<address>127.0.0.1</address>" in Path(path).read_text()
+    finally:
+        os.unlink(path)
+    env = {}
+    assert transport.prepare(env) == ("UDPv4", None) and env == {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+    env = {"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"}
+    assert transport.prepare(env) == (None, None) and env == {"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"}
+
+
+def test_shared_memory_is_read_from_the_maps(tmp_path):
+    maps = tmp_path / "maps"
+    for name, shm in (("/dev/shm/fastdds_port7000", True), ("/dev/shm/fastrtps_port7000", True),
+                      ("/usr/lib/libc.so.6", False)):
+        maps.write_text(f"7f00-7f10 rw-s 00000000 00:19 12 {name}\n")
+        assert transport.shared_memory_in_use(str(maps)) is shm, name
+    assert transport.shared_memory_in_use(str(tmp_path / "none")) is None
+
+
+def test_a_process_under_localhost_maps_no_shared_memory(tmp_path):
+    """A real middleware: as a node does it, under LOCALHOST, no shared memory is mapped."""
+    code = ("import os, rclpy; from feast_rl_ros.nodes import transport;"
+            " asked, path = transport.prepare(os.environ); rclpy.init();"
+            " n = rclpy.create_node('t'); os.unlink(path);"
+            " print(transport.in_use(asked, print)); n.destroy_node(); rclpy.shutdown()")
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+           "ROS_DOMAIN_ID": str(150 + os.getpid() % 50), "ROS_LOG_DIR": str(tmp_path)}
+    for var in ("FASTDDS_BUILTIN_TRANSPORTS", *transport.PROFILE_VARS):
+        env.pop(var, None)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "UDP (no shared memory): asked for UDPv4 on 127.0.0.1"
