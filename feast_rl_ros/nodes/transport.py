@@ -7,10 +7,11 @@ the neutral command (``bench/tools/pause_stress.py``: 3 and 11 holds in 60 pause
 memory, 0 over UDP; docs/ros.md, "What held the bridge").  So a node asks for UDPv4 only:
 
 * by default ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``;
-* under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, where rmw_fastrtps puts shared memory back
-  whatever that variable or a profiles file says, the same meaning another way: a Fast DDS
-  profile of one UDPv4 transport bound to 127.0.0.1 (:data:`LOOPBACK_PROFILE`), and the range
-  variable taken out of this process's environment (so rmw_fastrtps uses the profile).
+* under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` rmw_fastrtps puts shared memory back
+  whatever that variable or a profiles file says; the same meaning without shared memory is a
+  Fast DDS profile of one UDPv4 transport bound to 127.0.0.1 (:data:`LOOPBACK_PROFILE`, with
+  the range variable taken out of this process's environment), not used for now
+  (:data:`LOCALHOST_PLAN`): LOCALHOST keeps shared memory, said in one INFO line.
 
 The user's own choice stands: ``FASTDDS_BUILTIN_TRANSPORTS`` given (``DEFAULT`` brings shared
 memory back), a profiles file (``FASTDDS_DEFAULT_PROFILES_FILE``), another middleware.
@@ -46,6 +47,13 @@ LOOPBACK_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 """UDPv4 on the loopback only: what LOCALHOST means, without shared memory."""
 
 
+LOCALHOST_PLAN: str | None = None
+"""Under LOCALHOST: None, shared memory as rmw_fastrtps sets it.  ``"loopback"`` (the profile
+above) removed every hold in ``pause_stress.py`` and passed the suite, but in a 20-round loop of
+the paused-learner test one round's learner never drove the robot within 60 s, cause unknown;
+until that is understood, LOCALHOST keeps the middleware's own transports."""
+
+
 def plan(environ: MutableMapping[str, str]) -> str | None:
     """What to ask for: ``"udp"``, ``"loopback"`` (LOCALHOST) or None (the user chose)."""
     rmw = environ.get("RMW_IMPLEMENTATION", "") or "rmw_fastrtps_cpp"
@@ -54,7 +62,7 @@ def plan(environ: MutableMapping[str, str]) -> str | None:
     if any(environ.get(var) for var in PROFILE_VARS):
         return None
     if environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").upper() == "LOCALHOST":
-        return "loopback"
+        return LOCALHOST_PLAN
     return "udp"
 
 

@@ -13,7 +13,7 @@ from feast_rl_ros.nodes import transport
 def test_udp_unless_the_user_chose():
     assert transport.plan({}) == "udp"
     assert transport.plan({"RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}) == "udp"
-    assert transport.plan({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}) == "loopback"
+    assert transport.plan({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}) == transport.LOCALHOST_PLAN
     assert transport.plan({"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"}) is None
     assert transport.plan({"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/dds.xml",
                            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}) is None
@@ -21,7 +21,8 @@ def test_udp_unless_the_user_chose():
     assert transport.plan({"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}) is None
 
 
-def test_prepare_sets_the_environment_and_writes_the_loopback_profile():
+def test_prepare_sets_the_environment_and_writes_the_loopback_profile(monkeypatch):
+    monkeypatch.setattr(transport, "LOCALHOST_PLAN", "loopback")
     env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     asked, path = transport.prepare(env)
     try:
@@ -45,9 +46,10 @@ def test_shared_memory_is_read_from_the_maps(tmp_path):
     assert transport.shared_memory_in_use(str(tmp_path / "none")) is None
 
 
-def test_a_process_under_localhost_maps_no_shared_memory(tmp_path):
-    """A real middleware: as a node does it, under LOCALHOST, no shared memory is mapped."""
+def test_a_process_with_the_loopback_profile_maps_no_shared_memory(tmp_path):
+    """A real middleware: with the loopback profile under LOCALHOST, no shared memory."""
     code = ("import os, rclpy; from feast_rl_ros.nodes import transport;"
+            " transport.LOCALHOST_PLAN = 'loopback';"
             " asked, path = transport.prepare(os.environ); rclpy.init();"
             " n = rclpy.create_node('t'); os.unlink(path);"
             " print(transport.in_use(asked, print)); n.destroy_node(); rclpy.shutdown()")
@@ -59,3 +61,18 @@ def test_a_process_under_localhost_maps_no_shared_memory(tmp_path):
                          timeout=60)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().splitlines()[-1] == "UDP (no shared memory): asked for UDPv4 on 127.0.0.1"
+
+
+def test_a_process_asking_for_udp_maps_no_shared_memory(tmp_path):
+    """The default outside LOCALHOST: UDPv4 only, no shared memory mapped."""
+    code = ("import os, rclpy; from feast_rl_ros.nodes import transport;"
+            " asked, path = transport.prepare(os.environ); rclpy.init();"
+            " n = rclpy.create_node('t');"
+            " print(transport.in_use(asked, print)); n.destroy_node(); rclpy.shutdown()")
+    env = {**os.environ, "ROS_DOMAIN_ID": str(150 + os.getpid() % 50), "ROS_LOG_DIR": str(tmp_path)}
+    for var in ("FASTDDS_BUILTIN_TRANSPORTS", "ROS_AUTOMATIC_DISCOVERY_RANGE", *transport.PROFILE_VARS):
+        env.pop(var, None)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "UDP (no shared memory): asked for UDPv4"
