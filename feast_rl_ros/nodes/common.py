@@ -400,8 +400,6 @@ class LearnerNode(NodeParameters, Peering, LifecycleNode):
 
     def setting_up(self, what: str) -> Any:
         """A context for set-up work that holds the executor (a hold in it is no stall WARN)."""
-        import contextlib
-
         return self.stall.expect(what) if self.stall is not None else contextlib.nullcontext()
 
     def executor_held(self, seconds: float) -> None:
@@ -503,7 +501,8 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
                 text += f" (parameter file{'s' if len(files) > 1 else ''}: {', '.join(files)})"
             return _fatal(text)
         node.transports = transport.in_use(asked, node.get_logger().info)
-        profile = _remove(profile)  # read when the node's participant was made
+        _remove(profile)  # read when the node's participant was made
+        profile = None
         executor = make_executor(node.settings.executor)
         executor.add_node(node)
         gc.collect()
