@@ -77,6 +77,9 @@ class Signal(NamedTuple):
     end: tuple[bool, str] | None
 
 
+_NEVER = -(2**62)  # no end judged yet
+
+
 class StepInbox:
     """Rewards and end signals kept by the time they were sent, each taken by its own step.
 
@@ -93,20 +96,31 @@ class StepInbox:
         inbox.take(110)        # (0.0, (True, "reward == 0"))
         inbox.start(120)       # a new episode: what was sent before 120 is the old one's
 
-    ``take`` sums the rewards and keeps the strongest end (terminated over truncated).  At most
-    ``capacity`` signals wait; beyond that the oldest is dropped and counted in ``dropped`` (a
-    robot streaming rewards with no observation to take them).
+    ``take`` sums the rewards and keeps the strongest end (terminated over truncated).  Every end
+    heard is remembered by its send time (also one sent before the episode started, which
+    ``add`` refuses): when ``take`` returns an end, the ends up to it that were sent more than
+    ``apart_ns`` apart are ends of different robot episodes (one episode's ends go out together,
+    in one control tick; two episodes are at least a step apart), and all but the last are
+    episodes none of whose states arrived, counted in ``merged`` (a late copy of the end taken
+    before is not).  At most ``capacity`` signals wait; beyond that the oldest is dropped and
+    counted in ``dropped`` (a robot streaming rewards with no observation to take them).
     """
 
     def __init__(self, capacity: int = 1024) -> None:
         self.capacity = int(capacity)
         self.start_ns = 0
         self.dropped = 0
+        self.merged = 0
+        self._ends: list[int] = []     # send times of the ends heard and not yet judged
+        self._last_end = _NEVER        # send time of the newest end judged
         self._items: list[Signal] = []
 
     def add(self, stamp_ns: int, reward: float = 0.0, end: tuple[bool, str] | None = None) -> bool:
         """Keep a signal sent at ``stamp_ns``; False (dropped) when it was sent before the
         current episode started: it belongs to the episode before."""
+        if end is not None:
+            self._ends.append(int(stamp_ns))
+            del self._ends[:-self.capacity]
         if stamp_ns < self.start_ns:
             return False
         self._items.append(Signal(int(stamp_ns), float(reward), end))
@@ -115,8 +129,10 @@ class StepInbox:
             self.dropped += 1
         return True
 
-    def take(self, stamp_ns: int) -> tuple[float, tuple[bool, str] | None]:
-        """The reward sum and the end of every signal sent up to ``stamp_ns``, removed."""
+    def take(self, stamp_ns: int, apart_ns: int | None = None
+             ) -> tuple[float, tuple[bool, str] | None]:
+        """The reward sum and the end of every signal sent up to ``stamp_ns``, removed; with an
+        end and ``apart_ns`` (None: not judged), the robot episodes merged into it are counted."""
         reward, end, keep = 0.0, None, []
         for sig in self._items:
             if sig.sent_ns > stamp_ns:
@@ -126,7 +142,23 @@ class StepInbox:
             if sig.end is not None and (end is None or (sig.end[0] and not end[0])):
                 end = sig.end  # terminated (sig.end[0]) wins over truncated
         self._items = keep
+        if end is not None:
+            self._judge(stamp_ns, apart_ns)
         return reward, end
+
+    def _judge(self, stamp_ns: int, apart_ns: int | None) -> None:
+        """Count the episodes whose ends (heard up to ``stamp_ns``) went without a state."""
+        ends = sorted(t for t in self._ends if t <= stamp_ns)
+        self._ends = [t for t in self._ends if t > stamp_ns]
+        if not ends:
+            return
+        if apart_ns is not None:
+            last, groups = self._last_end, 0
+            for t in ends:
+                groups += t - last > apart_ns  # a new group: another episode's end
+                last = t
+            self.merged += max(0, groups - 1)
+        self._last_end = ends[-1]
 
     def has_end(self, stamp_ns: int) -> bool:
         """Whether an end signal sent up to ``stamp_ns`` waits."""
@@ -136,6 +168,8 @@ class StepInbox:
         """An episode may start at the observation sent at ``stamp_ns``: drop what came before."""
         self.start_ns = int(stamp_ns)
         self._items = [sig for sig in self._items if sig.sent_ns > stamp_ns]
+        if self._last_end == _NEVER:  # before the first episode: the robot's ends are not ours
+            self._ends = [t for t in self._ends if t > stamp_ns]
 
     def __len__(self) -> int:
         return len(self._items)

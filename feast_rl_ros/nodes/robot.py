@@ -62,7 +62,8 @@ class RobotSource:
 
         self.node = node
         self.s = s
-        node.counters.declare("no_fresh", "neutral", "lost_signals", "reset_retries", "reset_wait")
+        node.counters.declare("no_fresh", "neutral", "lost_signals", "reset_retries", "reset_wait",
+                              "ends_merged")
         self._check_names()
         self.adapters: dict[str, Any] = {}
         self.order: list[str] = []
@@ -115,6 +116,8 @@ class RobotSource:
         self._n_intervals = 0
         self.graph = Wiring(node, s.topic_timeout)
         self._seq: dict[tuple[str, bytes], int] = {}  # (topic, publisher) -> last sequence number
+        self._sent_gaps: deque[int] = deque(maxlen=33)  # ns between consecutive states (sent)
+        self._last_sent: tuple[int, int] = (0, 0)       # (sequence number, source ns) of the last
         self.signal_subs: list[Any] = []  # reward, terminal and end: drained before each step
         self.obs_subscribed = False
         self.cmd_pub = node.create_publisher(self.action_adapter.msg_type(), s.action_topic, LOOP_QOS)
@@ -310,6 +313,8 @@ class RobotSource:
         self.last_obs_time = self._now()  # the node's clock, as the resets'
         self.obs_stamp_ns = self._sent_ns(info)
         self.obs_sent_here = self.resets.heard(key, info)
+        if first:
+            self._note_period(info)
         if self.closing is not None:
             self._close(self.obs_stamp_ns - 1)  # this state was sent after the end: the next start
         if not self.node.started or self.node.prev_ended:
@@ -368,7 +373,7 @@ class RobotSource:
             n.step_t, n.ep_return, n.prev_ended = 0, 0.0, False
             self._send(x, 0.0, False, False)
             return
-        r, end = self.inbox.take(self.obs_stamp_ns)  # what was sent up to this observation
+        r, end = self._take(self.obs_stamp_ns)  # what was sent up to this observation
         if self.closes_itself and end is not None:
             # the end was sent before this state: the episode closes on its own (its final step
             # carries the last state again) and this state may open the next one
@@ -418,10 +423,37 @@ class RobotSource:
             if until_ns is None:
                 self.closing = None  # the end was taken by a step meanwhile
             return  # else: the end was sent after this state, it closes the episode after it
-        r, end = self.inbox.take(until)
+        r, end = self._take(until)
         self.closing = None
         n.step_t += 1
         self._finish_step(self.last_x, r, end)
+
+    def _note_period(self, info: Any) -> None:
+        """The robot's state period as it sent them (source times of consecutive sequence
+        numbers): half of it tells one episode's ends from two episodes' in :meth:`_take`."""
+        seq = info.get("publication_sequence_number") if info else None
+        sent = info.get("source_timestamp") if info else None
+        if not (seq and sent):
+            return
+        last_seq, last_sent = self._last_sent
+        if seq == last_seq + 1 and sent > last_sent:
+            self._sent_gaps.append(int(sent) - last_sent)
+        self._last_sent = (int(seq), int(sent))
+
+    def _take(self, until_ns: int) -> tuple[float, tuple[bool, str] | None]:
+        """The inbox's rewards and end up to ``until_ns``; ends of robot episodes none of whose
+        states arrived (a busy bridge's best-effort queue overwritten) merge into this one's:
+        counted ``ends_merged`` and said (throttled), as the package's episodes then are fewer
+        than the robot's."""
+        apart = int(np.median(self._sent_gaps)) // 2 if len(self._sent_gaps) >= 3 else None
+        before = self.inbox.merged
+        r, end = self.inbox.take(until_ns, apart)
+        if self.inbox.merged > before:
+            self.node.counters.add("ends_merged", self.inbox.merged - before)
+            self.node.warn(f"{self.inbox.merged - before} episode(s) of the robot ended with none"
+                           " of their states arrived (lost from a best-effort queue): merged into"
+                           " this one", kind="ends merged")
+        return r, end
 
     def _send(self, x: np.ndarray, r: float, term: bool, trunc: bool) -> None:
         n = self.node

@@ -10,11 +10,15 @@ reset service or nothing (the robot resets itself), and resets that can fail.
   WARN.
 * either way, no episode starts before the reset is done and ``reset_settle`` seconds have
   passed (:meth:`Resets.blocking`), and its first state is one the robot *sent* after the reset
-  was done: a state it sent while it waited may still sit in the bridge's queue when the answer
-  is handled (a busy machine), and arrive after it.  "Sent" is the message's source timestamp,
-  put on this machine's clock by the offset the topic's messages show (the least of received
-  minus sent over its last 32 messages: clock skew plus the quickest delivery), so a robot
-  whose clock is off by seconds is judged as well as one on this machine.  The robot is also
+  was done and (on the wall clock) ``reset_settle`` later: a state it sent while it waited may
+  still sit in the bridge's queue when the answer is handled or the settling time is over (a
+  busy machine), and arrive after it.  A robot that takes longer than ``reset_settle`` to act
+  on a reset topic sends states of before its reset that open the next episode: set
+  ``reset_settle`` above its slowest reaction (a reset service's answer has no such doubt).
+  "Sent" is the message's source timestamp, put on this machine's clock by the offset the
+  topic's messages show (the least of received minus sent over its last 32 messages: clock
+  skew plus the quickest delivery), so a robot whose clock is off by seconds is judged as well
+  as one on this machine.  The robot is also
   reset once before the first episode, as an env is.
 
 ``reset_timeout`` and ``reset_settle`` are seconds of the node's clock: simulated seconds with
@@ -47,6 +51,7 @@ class Resets:
         self.call: tuple[Any, float] | None = None  # (future, deadline) of a service call
         self.due = 0.0                 # a reset topic without subscriber: published again then
         self.done_ns = 0               # this machine's wall ns when the last reset was done
+        self.sim = bool(node.get_parameter("use_sim_time").value)
         self.offsets: dict[str, deque[int]] = {}  # topic -> received - sent (ns), recent messages
         self.first = bool(s.reset_topic or s.reset_service)  # reset before the first episode
         self.pub = None
@@ -81,11 +86,17 @@ class Resets:
     def blocking(self, last_obs_time: float, sent_here: int | None) -> bool:
         """An episode may not start yet: the reset is not done, or no observation has come since
         it was (and ``reset_settle`` passed; ``last_obs_time`` on the node's clock), or the
-        newest one was sent before it was done (``sent_here``, from :meth:`heard`; None: judged
-        by arrival alone)."""
+        newest one was sent before it was done and settled (``sent_here``, from :meth:`heard`;
+        None: judged by arrival alone)."""
         return self.now() < self.resetting_until or self.pending or \
             last_obs_time < self.resetting_until or \
-            (bool(self.done_ns) and sent_here is not None and sent_here < self.done_ns)
+            (bool(self.done_ns) and sent_here is not None and
+             sent_here < self.done_ns + self.settle_ns)
+
+    @property
+    def settle_ns(self) -> int:
+        """``reset_settle`` in wall ns (a simulated second has no fixed wall length: 0 there)."""
+        return 0 if self.sim else int(self.s.reset_settle * 1e9)
 
     def find_service(self) -> None:
         """The reset service's type from the ROS graph (Empty or Trigger), then its client."""

@@ -26,7 +26,8 @@ the ways real drivers do:
 
 An episode of length n is n physics steps: with its start state, n + 1 states (n without the
 final one).  It counts the commands it got and the neutral ones, and prints ``COMMANDS n
-NEUTRAL k``, ``LAST_NEUTRAL 0|1`` and the episode lengths when it stops (SIGINT/SIGTERM).
+NEUTRAL k``, ``LAST_NEUTRAL 0|1``, the episode lengths and (``--reset topic``) how many ms
+after it was sent it acted on each reset (``RESET_LATE_MS``) when it stops (SIGINT/SIGTERM).
 
     python -m feast_rl_ros.robots.pole_robot [--rate 50] [--limit 500] [--seed 0]
         [--reset self|topic|service] [--final-state yes|no] [--bool] [--best-effort]
@@ -39,6 +40,7 @@ import argparse
 import math
 import signal
 import threading
+import time
 
 import numpy as np
 
@@ -165,9 +167,17 @@ def main(argv: list[str] | None = None) -> int:
         new_episode()
         return req_res[-1] if len(req_res) == 2 else None  # a service's response
 
+    def on_reset_topic(msg: Empty, info: object) -> None:
+        """A reset topic's message, and how late it is acted on (sent -> now, on this machine's
+        wall clock: the test's bridge runs here too)."""
+        sent = info.get("source_timestamp") if info else None
+        if sent:
+            st.setdefault("reset_late", []).append(round((time.time_ns() - sent) / 1e6, 1))
+        on_reset(msg)
+
     node.create_subscription(Twist, "cmd_vel", on_cmd, 10)
     if args.reset == "topic":
-        node.create_subscription(Empty, "reset", lambda m: on_reset(m), 10)
+        node.create_subscription(Empty, "reset", on_reset_topic, 10)
     elif args.reset == "service":
         if args.no_answer:
             from rclpy.callback_groups import ReentrantCallbackGroup
@@ -190,6 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         print(f"COMMANDS {st['commands']} NEUTRAL {st['neutral']}", flush=True)
         print(f"RESET_CALLS {st.get('reset_calls', 0)}", flush=True)
+        print(f"RESET_LATE_MS {st.get('reset_late', [])}", flush=True)
         print(f"LAST_NEUTRAL {int(st['last_neutral'])}", flush=True)
         print(f"LENGTHS {st['lengths']}", flush=True)
         node.destroy_node()

@@ -7,6 +7,7 @@ type, a topic nobody publishes) are said in one line."""
 
 from __future__ import annotations
 
+import math
 import re
 import signal
 import subprocess
@@ -72,6 +73,12 @@ class Robot:
         return lengths, int(m.group(1)), int(m.group(2))
 
     @staticmethod
+    def reset_late_ms(text: str) -> list[float]:
+        """How late (ms after it was sent) the robot acted on each reset topic message."""
+        found = re.search(r"RESET_LATE_MS \[([^\]]*)\]", text)
+        return [float(x) for x in found.group(1).split(",") if x.strip()] if found else []
+
+    @staticmethod
     def value(text: str, key: str) -> int:
         return int(re.search(rf"{key} (\d+)", text).group(1))
 
@@ -118,11 +125,28 @@ def run_pipeline(tmp_path: Path, params: Path, episodes: int, domain: int, *robo
     return run, Robot.parse(text), lines
 
 
-def contiguous(sub: list[int], seq: list[int], slack: tuple[int, int]) -> bool:
-    """``sub`` is a run of ``seq``, each ``a`` within ``b + slack[0] <= a <= b + slack[1]``."""
-    return any(all(b + slack[0] <= a <= b + slack[1]
-                   for a, b in zip(sub, seq[i:i + len(sub)], strict=True))
-               for i in range(len(seq) - len(sub) + 1))
+def aligned(sub: list[int], seq: list[int], slack: tuple[int, int], skips: int = 0) -> int | None:
+    """``sub`` is a run of ``seq`` with at most ``skips`` of its episodes left out (the robot's
+    episodes none of whose states the bridge got: ``ends_merged``), each ``a`` of ``sub`` within
+    ``b + slack[0] <= a <= b + slack[1]`` of its ``b``: the fewest steps ``sub`` is short of the
+    episodes it matched (None: no such run)."""
+    from functools import cache
+
+    @cache
+    def short(j: int, k: int, left: int) -> float:
+        if j == len(sub):
+            return 0
+        if k == len(seq):
+            return float("inf")
+        best = float("inf")
+        if seq[k] + slack[0] <= sub[j] <= seq[k] + slack[1]:
+            best = seq[k] - sub[j] + short(j + 1, k + 1, left)
+        if left and j:
+            best = min(best, short(j, k + 1, left - 1))
+        return best
+
+    found = min((short(0, i, skips) for i in range(len(seq))), default=float("inf"))
+    return None if found == float("inf") else int(found)
 
 
 # The robot publishes its start state and then a state per step; its end goes with (or, for a
@@ -150,28 +174,35 @@ def contiguous(sub: list[int], seq: list[int], slack: tuple[int, int]) -> bool:
 def test_episode_ends_from_what_the_robot_publishes(ros, tmp_path, case, bridge, robot_args, slack):
     params = variant(tmp_path, **bridge)
     diag = Diag(ros)
-    before = {"lost": 0}  # the bridge's lost count while episode 0 ran (start-up: not compared)
+    # the bridge's lost and ends_merged counts while episode 0 ran (start-up: not compared)
+    before = {"lost": 0, "ends_merged": 0}
 
     def on_diag(msg: DiagnosticArray) -> None:
         for st in msg.status:
             v = {kv.key: kv.value for kv in st.values}
             if st.hardware_id == f"/{NS}/env_bridge" and v.get("episodes") == "0":
-                before["lost"] = int(float(v.get("lost", 0)))
+                before.update({k: int(float(v.get(k, 0))) for k in before})
 
     ros.node("lost_watch").create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
     run, (robot_lengths, commands, neutral), _ = run_pipeline(
         tmp_path, params, 6, ros.ctx.get_domain_id(), *robot_args, ros=ros)
+    if "reset_settle" in bridge:  # a robot (starved by a busy machine) that acted on a reset
+        # later than reset_settle sent states of before it that the bridge took as the next
+        # episode's: as many steps too many as it sent meanwhile (at 20 Hz), and no more
+        late = max(Robot.reset_late_ms((tmp_path / "robot.log").read_text()), default=0.0)
+        slack = (slack[0], slack[1] + math.ceil(max(0.0, late / 1e3 - bridge["reset_settle"]) * 20))
+        print(f"{case}: the robot acted on a reset at most {late:.0f} ms after it was sent")
     ours = run.lengths[1:]  # the first episode started wherever the robot was
     # the robot's states the bridge says it never got (a busy machine's best-effort queue) in
     # the episodes compared: each makes one episode a step shorter, and no more than that
     lost = max(0, int(diag.get(f"/{NS}/env_bridge", "lost")) - before["lost"])
+    merged = max(0, int(diag.get(f"/{NS}/env_bridge", "ends_merged")) - before["ends_merged"])
     assert int(diag.get(f"/{NS}/env_bridge", "lost_signals")) == 0  # reliable: none lost
-    fits = [sum(b - a for a, b in zip(ours, robot_lengths[i:], strict=False))
-            for i in range(len(robot_lengths) - len(ours) + 1)
-            if contiguous(ours, robot_lengths[i:i + len(ours)], (slack[0] - lost, slack[1]))]
-    print(f"{case}: lost {lost} (before {before['lost']}); ours {run.lengths}; robot {robot_lengths}")
-    assert fits, (case, run.lengths, str(robot_lengths), lost)
-    short = min(fits)  # steps fewer than the robot's, over the episodes compared
+    short = aligned(ours, robot_lengths, (slack[0] - lost, slack[1]), merged)
+    print(f"{case}: lost {lost} merged {merged} (before {before}); ours {run.lengths};"
+          f" robot {robot_lengths}")
+    assert short is not None, (case, run.lengths, str(robot_lengths), lost, merged)
+    # steps fewer than the robot's, over the episodes compared
     assert short <= lost - slack[0] * len(ours), (case, "steps missing beyond the states lost",
                                                   short, lost)
     assert all(r > 0 for r in run.returns[1:]), run.returns  # the rewards arrive, not zeros
@@ -276,10 +307,10 @@ def test_a_simulator_faster_than_the_wall_runs_the_nodes_on_its_clock(ros, tmp_p
     assert paused["zeros"] == [], f"neutral commands while the simulation stood: {paused}"
     ours = run.lengths[1:]  # the first episode started wherever the robot was
     lost = int(diag.get(f"/{NS}/env_bridge", "lost"))
-    fits = [i for i in range(len(robot_lengths) - len(ours) + 1)
-            if contiguous(ours, robot_lengths[i:i + len(ours)], (-lost, 0))]
-    print(f"5 x: lost {lost}; ours {run.lengths}; robot {robot_lengths}")
-    assert fits, f"ours {run.lengths} robot {robot_lengths} lost {lost}"
+    merged = int(diag.get(f"/{NS}/env_bridge", "ends_merged"))
+    print(f"5 x: lost {lost} merged {merged}; ours {run.lengths}; robot {robot_lengths}")
+    assert aligned(ours, robot_lengths, (-lost, 0), merged) is not None, \
+        f"ours {run.lengths} robot {robot_lengths} lost {lost} merged {merged}"
     assert all(r > 0 for r in run.returns[1:]), run.returns
 
 

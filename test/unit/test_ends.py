@@ -93,3 +93,31 @@ def test_inbox_gives_each_signal_to_the_step_it_was_sent_with():
         small.add(t, 1.0)
     assert small.take(100) == (3.0, None)       # the newest three
     assert small.dropped == 7                   # the others counted, not lost in silence
+
+
+def test_inbox_counts_the_robot_episodes_none_of_whose_states_arrived():
+    """A busy bridge loses a whole short episode's states from its best-effort queue: the ends
+    of that episode and of the next one (sent 30 ns apart, a state period of 10) are taken by
+    one state, one episode of the robot's is merged, and counted; one episode's own ends sent
+    together, and a late copy of an end taken before, are not."""
+    from msg_adapters.ends import StepInbox
+
+    inbox = StepInbox()
+    inbox.add(50, 0.0, (True, "reward == 0"))      # before the first episode: not ours
+    inbox.start(60)
+    inbox.add(100, 0.0, (True, "reward == 0"))
+    inbox.add(101, 0.0, (False, "episode_done"))   # the same episode's, in the same tick
+    assert inbox.take(105, apart_ns=5)[1] == (True, "reward == 0") and inbox.merged == 0
+    inbox.start(110)
+    assert not inbox.add(102, 0.0, (False, "episode_done"))  # a late copy of the end taken
+    inbox.add(140, 0.0, (True, "reward == 0"))     # an episode of which nothing arrived ...
+    inbox.add(170, 0.0, (True, "reward == 0"))     # ... and the one that was going on
+    assert inbox.take(175, apart_ns=5)[1] is not None and inbox.merged == 1
+    inbox.start(180)
+    inbox.add(200, 0.0, (True, "reward == 0"))     # an episode of which nothing arrived, its
+    inbox.start(215)                               # end heard only after the next one began:
+    inbox.add(230, 0.0, (True, "reward == 0"))     # refused by the episode, judged all the same
+    assert inbox.take(235, apart_ns=5)[1] is not None and inbox.merged == 2
+    inbox.add(260, 0.0, (True, "reward == 0"))
+    inbox.add(290, 0.0, (True, "reward == 0"))
+    assert inbox.take(295)[1] is not None and inbox.merged == 2  # no period known: not judged

@@ -71,15 +71,20 @@ class Node:
     def __init__(self) -> None:
         self.counters = Counters()
 
+    def get_parameter(self, name: str) -> object:
+        assert name == "use_sim_time"
+        return type("Parameter", (), {"value": False})()
+
 
 @pytest.fixture
 def clock():
     return {"t": 100.0}
 
 
-def resets(clock, timeout: float = 1.0) -> Resets:
+def resets(clock, timeout: float = 1.0, settle: float = 0.0) -> Resets:
     r = Resets(Node(), BridgeSettings(source="topics", reset_service="/reset_robot",
-                                      reset_timeout=timeout), Graph(), lambda: clock["t"])
+                                      reset_timeout=timeout, reset_settle=settle), Graph(),
+               lambda: clock["t"])
     r.client, r._request = Client(), object
     return r
 
@@ -105,6 +110,23 @@ def test_a_state_sent_before_the_answer_is_not_a_start_even_when_handled_after_i
     fresh = robot + (r.done_ns - here) + S // 20  # sent 50 ms after the answer
     assert not r.blocking(clock["t"], r.heard("/joint_states", info(fresh, fresh - robot + here
                                                                     + 300_000)))
+
+
+def test_a_state_sent_within_reset_settle_is_not_a_start_even_when_handled_after_it(clock):
+    """reset_settle 0.15 s: a state the robot sent 0.1 s after the reset was done, still in the
+    queue of a busy bridge when the settling time is over, is not the next episode's first (a
+    robot still acting on its reset may have sent it); one sent 0.2 s after it is."""
+    r = resets(clock, settle=0.15)
+    here = time.time_ns()
+    for k in range(5):
+        r.heard("/joint_states", info(here - k * S // 20, here - k * S // 20 + 300_000))
+    r.reset()
+    r.client.calls[-1].answer()
+    clock["t"] += 0.3  # the node's clock: settled
+    early = r.done_ns + S // 10
+    assert r.blocking(clock["t"], r.heard("/joint_states", info(early, early + 2 * S // 10)))
+    late = r.done_ns + 2 * S // 10
+    assert not r.blocking(clock["t"], r.heard("/joint_states", info(late, late + 300_000)))
 
 
 def test_each_topic_has_its_own_clock(clock):
