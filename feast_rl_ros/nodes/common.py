@@ -1,5 +1,6 @@
 """What the three nodes share: the node base class (throttled warnings, refusals that never kill a
-node, publishing once matched, diagnostics, checkpoints, shutdown) and ``main()``.
+node, publishing once matched, diagnostics, checkpoints, shutdown); a node's process (its
+``main()``) is :mod:`feast_rl_ros.nodes.process`.
 
 Its parameters are :mod:`feast_rl_ros.nodes.node_params` (declared from dataclasses, live changes
 in effect at once), its peers :mod:`feast_rl_ros.nodes.peering` (loop messages only from the
@@ -9,16 +10,11 @@ processes bound in each role), its QoS profiles :mod:`feast_rl_ros.nodes.qos`.
 from __future__ import annotations
 
 import contextlib
-import faulthandler
-import gc
-import itertools
 import math
 import os
 import re
 import secrets
-import signal
 import socket
-import sys
 import threading
 import time
 from collections import deque
@@ -26,34 +22,24 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import (
     String,
 )
 from std_srvs.srv import Trigger
 
 from ..core.params import ParamError
-from ..params_file import read_file
-from ..params_file import ros_args as ros_args_of
-from . import transport
 from .codec import Codec, check_layout, deserialize, floats, ints, layout  # noqa: F401 (re-exported)
 from .node_params import NodeParameters
 from .peering import Peering
 from .peers import Peers, printable, show
+from .process import make_executor, run  # noqa: F401 (re-exported: each node's main)
 from .protocol import Counters, ForeignRun, ProtocolError
 from .qos import EPISODE_QOS, INFO_SUB_QOS, LATCHED_QOS, LOOP_QOS, SENSOR_QOS  # noqa: F401 (re-exported)
 from .stall import Hold, StallWatch
 
 _NUMBER = re.compile(r"-?\d+(\.\d*)?([eE][-+]?\d+)?")
-
-SHUTDOWN_LIMIT_S = 10.0
-"""After SIGINT/SIGTERM a node that has not exited within this many seconds prints every
-thread's stack (what it is stuck in) and exits with code 1, rather than hanging on."""
 
 
 class LearnerNode(NodeParameters, Peering, LifecycleNode):
@@ -430,119 +416,3 @@ def _readable(v: Any) -> Any:
 def info_msg(text: str) -> String:
     return String(data=text)
 
-
-def make_executor(kind: str, context: Any = None) -> Any:
-    """The executor of a node process (``single_threaded``: the settings refuse the others)."""
-    return SingleThreadedExecutor(context=context)
-
-
-def params_files(args: list[str]) -> list[str]:
-    """The ``--params-file`` paths of a ROS command line (for error messages)."""
-    return [b for a, b in itertools.pairwise(args) if a == "--params-file"]
-
-
-def no_import_from_cwd() -> None:
-    """``python -m`` puts the working directory first on ``sys.path``: a node never imports from
-    there (a ``module:Env`` id, even an allowed one, comes from the installed packages)."""
-    import os
-
-    here = os.getcwd()
-    sys.path[:] = [p for p in sys.path if p not in ("", ".", here)]
-
-
-def _remove(path: str | None) -> None:
-    if path is not None:
-        with contextlib.suppress(OSError):
-            os.unlink(path)
-
-
-def _fatal(text: str) -> int:
-    print(f"[FATAL] {text}", file=sys.stderr, flush=True)
-    return 2
-
-
-def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> int:
-    """A node's main: init, spin with ``spin_once`` until SIGINT/SIGTERM or the node is finished,
-    save on the way out.  Returns the exit code (2 for a settings or checkpoint error)."""
-    args = sys.argv if args is None else args
-    faulthandler.enable()  # a crash in a C extension prints every thread's Python stack first
-    no_import_from_cwd()
-    files = params_files(args)
-    try:  # our reader first: rcl's errors for the same files are far less clear
-        for f in files:
-            read_file(f)
-        ros_args_of(args)
-    except ParamError as exc:
-        return _fatal(str(exc))
-    asked, profile = transport.prepare(os.environ)  # before the middleware starts
-    try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except RCLError as exc:
-        _remove(profile)
-        return _fatal(f"ROS could not start with these arguments: {str(exc).splitlines()[0]}"
-                      + (f" (parameter files: {', '.join(files)})" if files else ""))
-    stop = threading.Event()
-
-    def _stop(*_: Any) -> None:
-        if not stop.is_set():  # a stuck shutdown says where it is stuck, and ends
-            faulthandler.dump_traceback_later(SHUTDOWN_LIMIT_S, exit=True)
-        stop.set()
-
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, _stop)
-    node = None
-    executor = None
-    try:
-        try:
-            node = factory(ros_args=args)
-        except (ParamError, ValueError) as exc:  # before any learning: name the files too
-            text = str(exc)
-            if files and not any(f in text for f in files):
-                text += f" (parameter file{'s' if len(files) > 1 else ''}: {', '.join(files)})"
-            return _fatal(text)
-        node.transports = transport.in_use(asked, node.get_logger().info)
-        _remove(profile)  # read when the node's participant was made
-        profile = None
-        executor = make_executor(node.settings.executor)
-        executor.add_node(node)
-        gc.collect()
-        gc.freeze()  # the start-up objects: later collections need not walk them (latency)
-        node.stall = StallWatch(on_hold=node.executor_held, on_end=node.executor_was_held,
-                                starting=lambda: node.counters.steps < 2)
-        node.stall.start()
-        while not stop.is_set() and rclpy.ok() and not node.finished:
-            executor.spin_once(timeout_sec=0.1)
-            node.stall.beat()
-        node.stall.stop()
-        # before saving, handle what has arrived or is due (e.g. the TD error of the last step)
-        node.begin_drain()
-        deadline = time.monotonic() + 2.0
-        for i in range(1000):
-            if not rclpy.ok() or (not node.busy() and i > 20) or time.monotonic() > deadline:
-                break
-            executor.spin_once(timeout_sec=0.01 if node.busy() else 0.0)
-        if rclpy.ok() and node.configured:  # the final counters (the timer's may be a period old)
-            try:
-                node._publish_diagnostics()
-            except Exception as exc:  # a report must not stop the save below
-                node.get_logger().error(f"final diagnostics not published: {exc}")
-            for _ in range(2):  # a moment for them to go out
-                executor.spin_once(timeout_sec=0.05)
-        return node.exit_code or 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    except RCLError:
-        if not rclpy.ok():
-            return 0
-        raise
-    finally:
-        _remove(profile)
-        if node is not None and node.stall is not None:
-            node.stall.stop()
-        if node is not None:
-            node.finish()
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
