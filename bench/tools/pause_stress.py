@@ -4,7 +4,7 @@ the bridge").
 
 The test robot (``python -m feast_rl_ros.robots.pole_robot --rate RATE``) and the three nodes
 wired by ``config/robot_example.yaml`` run in the namespace ``agent`` on their own ROS domain,
-with ``--hogs`` busy processes beside them.  After a warm-up, actor_critic and clustering are
+with ``--hogs`` busy processes beside them.  Once the bridge has made ``--warm-steps`` steps, actor_critic and clustering are
 stopped in turn (SIGSTOP) for ``--pause`` seconds, ``--pauses`` times in all, and continued.
 At the end: the bridge's own report from ``/diagnostics`` (``stalls``: holds of its executor
 over 0.5 s, the longest ``stall_s`` and what it was, ``slowest_callback_s``), and whether the
@@ -40,7 +40,9 @@ def main() -> int:
     ap.add_argument("--pause", type=float, default=1.5, help="seconds each learner stands")
     ap.add_argument("--rate", type=float, default=200.0, help="the robot's rate (Hz)")
     ap.add_argument("--hogs", type=int, default=2)
-    ap.add_argument("--warmup", type=float, default=25.0)
+    ap.add_argument("--warmup", type=float, default=60.0,
+                    help="at most this many seconds for the bridge's first --warm-steps steps")
+    ap.add_argument("--warm-steps", type=int, default=500)
     ap.add_argument("--domain", type=int, default=100 + os.getpid() % 100)
     args = ap.parse_args()
     logs = Path(os.environ.get("TMPDIR", "/tmp")) / f"pause_stress_{os.getpid()}"
@@ -80,9 +82,15 @@ def main() -> int:
 
     threading.Thread(target=spin, daemon=True).start()
     try:
-        time.sleep(args.warmup)
+        deadline = time.monotonic() + args.warmup  # the learners drive the robot: then pause
+        while float(said.get("steps", 0)) < args.warm_steps:
+            if time.monotonic() > deadline:
+                print(f"the bridge made {said.get('steps', 0)} steps in {args.warmup:g} s (of"
+                      f" {args.warm_steps}): see {logs}", file=sys.stderr)
+                return 1
+            time.sleep(0.2)
         maps = Path(f"/proc/{procs['env_bridge'].pid}/maps").read_text()
-        shm = "/dev/shm/fastdds_" in maps
+        shm = "/dev/shm/fastdds_" in maps or "/dev/shm/fastrtps_" in maps  # Fast DDS 3.x, 2.x
         for i in range(args.pauses):
             p = procs["actor_critic" if i % 2 == 0 else "clustering"]
             p.send_signal(signal.SIGSTOP)

@@ -441,7 +441,11 @@ class EnvBridge(LearnerNode):
 
     def executor_held(self, seconds: float) -> None:
         """The executor (and with it the watchdog's timer) has run nothing for ``seconds``: the
-        watchdog's rule is applied from the stall watch's thread."""
+        watchdog's rule is applied from the stall watch's thread.  No lock: the main thread may
+        meanwhile finish its callback and send a learned command, and either order is safe (a
+        neutral after a fresh command stops the robot until the next one; a fresh command after
+        the neutral is a live learner's), a DDS writer takes concurrent writes, and
+        ``last_command`` is replaced as a whole."""
         robot = self.robot
         if self.configured and self.active and robot is not None and not self.draining:
             robot.stop_if_stale(f"watchdog, executor held {seconds:.1f} s")
