@@ -4,8 +4,9 @@ the bridge").
 
 The test robot (``python -m feast_rl_ros.robots.pole_robot --rate RATE``) and the three nodes
 wired by ``config/robot_example.yaml`` run in the namespace ``agent`` on their own ROS domain,
-with ``--hogs`` busy processes beside them.  Once the bridge has made ``--warm-steps`` steps, actor_critic and clustering are
-stopped in turn (SIGSTOP) for ``--pause`` seconds, ``--pauses`` times in all, and continued.
+with ``--hogs`` busy processes beside them.  Once the bridge has made ``--warm-steps`` steps,
+actor_critic and clustering are stopped in turn (SIGSTOP) for ``--pause`` seconds,
+``--pauses`` times in all, and continued.
 At the end: the bridge's own report from ``/diagnostics`` (``stalls``: holds of its executor
 over 0.5 s, the longest ``stall_s`` and what it was, ``slowest_callback_s``), and whether the
 bridge process had Fast DDS shared memory mapped.
