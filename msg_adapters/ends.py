@@ -102,8 +102,12 @@ class StepInbox:
     ``apart_ns`` apart are ends of different robot episodes (one episode's ends go out together,
     in one control tick; two episodes are at least a step apart), and all but the last are
     episodes none of whose states arrived, counted in ``merged`` (a late copy of the end taken
-    before is not).  At most ``capacity`` signals wait; beyond that the oldest is dropped and
-    counted in ``dropped`` (a robot streaming rewards with no observation to take them).
+    before is not), at most as many as the states the caller says were lost meanwhile (each
+    such episode lost at least its start state: a robot that repeats its end while it waits
+    for a reset loses none).  ``ended`` tells it of an episode the caller ended itself (a step
+    limit, observation bounds): ends up to then are that episode's.  At most ``capacity``
+    signals wait; beyond that the oldest is dropped and counted in ``dropped`` (a robot
+    streaming rewards with no observation to take them).
     """
 
     def __init__(self, capacity: int = 1024) -> None:
@@ -129,10 +133,11 @@ class StepInbox:
             self.dropped += 1
         return True
 
-    def take(self, stamp_ns: int, apart_ns: int | None = None
+    def take(self, stamp_ns: int, apart_ns: int | None = None, lost: int | None = None
              ) -> tuple[float, tuple[bool, str] | None]:
         """The reward sum and the end of every signal sent up to ``stamp_ns``, removed; with an
-        end and ``apart_ns`` (None: not judged), the robot episodes merged into it are counted."""
+        end and ``apart_ns`` (None: not judged), the robot episodes merged into it are counted,
+        at most ``lost`` (the states lost since the last end; None: no bound)."""
         reward, end, keep = 0.0, None, []
         for sig in self._items:
             if sig.sent_ns > stamp_ns:
@@ -143,10 +148,16 @@ class StepInbox:
                 end = sig.end  # terminated (sig.end[0]) wins over truncated
         self._items = keep
         if end is not None:
-            self._judge(stamp_ns, apart_ns)
+            self._judge(stamp_ns, apart_ns, lost)
         return reward, end
 
-    def _judge(self, stamp_ns: int, apart_ns: int | None) -> None:
+    def ended(self, stamp_ns: int) -> None:
+        """The episode ended at the observation sent at ``stamp_ns`` (for whatever reason): the
+        ends sent up to it are its own, none of them another episode's."""
+        self._ends = [t for t in self._ends if t > stamp_ns]
+        self._last_end = max(self._last_end, int(stamp_ns))
+
+    def _judge(self, stamp_ns: int, apart_ns: int | None, lost: int | None) -> None:
         """Count the episodes whose ends (heard up to ``stamp_ns``) went without a state."""
         ends = sorted(t for t in self._ends if t <= stamp_ns)
         self._ends = [t for t in self._ends if t > stamp_ns]
@@ -157,7 +168,8 @@ class StepInbox:
             for t in ends:
                 groups += t - last > apart_ns  # a new group: another episode's end
                 last = t
-            self.merged += max(0, groups - 1)
+            merged = max(0, groups - 1)
+            self.merged += merged if lost is None else min(merged, max(0, lost))
         self._last_end = ends[-1]
 
     def has_end(self, stamp_ns: int) -> bool:

@@ -116,16 +116,16 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
         while not stop.is_set() and rclpy.ok() and not node.finished:
             executor.spin_once(timeout_sec=0.1)
             node.stall.beat()
-        # before saving, handle what has arrived or is due (e.g. the TD error of the last step);
-        # still watched: a hold here stops a moving robot as one before does
+        # the drain is not watched: it may wait (up to NEUTRAL_CONFIRM s) for the neutral
+        # command's acknowledgement, and the robot is stopped first by it
+        node.stall.stop()
+        # before saving, handle what has arrived or is due (e.g. the TD error of the last step)
         node.begin_drain()
         deadline = time.monotonic() + 2.0
         for i in range(1000):
             if not rclpy.ok() or (not node.busy() and i > 20) or time.monotonic() > deadline:
                 break
             executor.spin_once(timeout_sec=0.01 if node.busy() else 0.0)
-            node.stall.beat()
-        node.stall.stop()
         if rclpy.ok() and node.configured:  # the final counters (the timer's may be a period old)
             try:
                 node._publish_diagnostics()
@@ -143,7 +143,7 @@ def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> i
     finally:
         _remove(profile)
         if node is not None and node.stall is not None:
-            node.stall.stop()
+            node.stall.stop()  # when the loop above did not get to it (idempotent)
         if node is not None:
             node.finish()
         if executor is not None:

@@ -119,6 +119,7 @@ class RobotSource(RobotSignals):
         self._seq: dict[tuple[str, bytes], int] = {}  # (topic, publisher) -> last sequence number
         self._sent_gaps: deque[int] = deque(maxlen=33)  # ns between consecutive states (sent)
         self._last_sent: tuple[int, int] = (0, 0)       # (sequence number, source ns) of the last
+        self._lost_states = 0  # states of the first observation topic lost since the last end
         self.signal_subs: list[Any] = []  # reward, terminal and end: drained before each step
         self.obs_subscribed = False
         self.cmd_pub = node.create_publisher(self.action_adapter.msg_type(), s.action_topic, LOOP_QOS)
@@ -339,6 +340,8 @@ class RobotSource(RobotSignals):
         self._send(x, r, term, trunc)
         if term or trunc:
             n._end_episode(term, trunc)
+            self.inbox.ended(self.obs_stamp_ns)  # the ends sent so far are this episode's
+            self._lost_states = 0
             self.closing = None
             self.neutral("episode end")
             self.resets.reset()

@@ -17,7 +17,7 @@ from .robot_graph import SIGNAL_DEPTH
 class RobotSignals:
     """The signal inputs of :class:`~feast_rl_ros.nodes.robot.RobotSource` (a part of it: its
     state is the source's, made in its ``__init__``: ``inbox``, ``_seq``, ``_sent_gaps``,
-    ``_last_sent``, ``signal_subs``, ``closing``)."""
+    ``_last_sent``, ``_lost_states``, ``signal_subs``, ``closing``)."""
 
     node: Any
     s: Any
@@ -30,6 +30,8 @@ class RobotSignals:
     _seq: dict[tuple[str, bytes], int]
     _sent_gaps: deque[int]
     _last_sent: tuple[int, int]
+    _lost_states: int
+    order: list[str]
 
     @staticmethod
     def _sent_ns(info: Any) -> int:
@@ -97,6 +99,8 @@ class RobotSignals:
         last = self._seq.get((key, gid))
         if last is not None and seq > last + 1:
             self.node.counters.add(counter, seq - last - 1)
+            if key == self.order[0]:
+                self._lost_states += seq - last - 1  # bounds the episodes merged (_take)
         self._seq[(key, gid)] = seq
 
     def _note_period(self, info: Any) -> None:
@@ -114,11 +118,14 @@ class RobotSignals:
     def _take(self, until_ns: int) -> tuple[float, tuple[bool, str] | None]:
         """The inbox's rewards and end up to ``until_ns``; ends of robot episodes none of whose
         states arrived (a busy bridge's best-effort queue overwritten) merge into this one's:
-        counted ``ends_merged`` and said (throttled), as the package's episodes then are fewer
-        than the robot's."""
+        counted ``ends_merged`` (at most the first observation topic's states lost since the
+        last end) and said (throttled), as the package's episodes then are fewer than the
+        robot's."""
         apart = int(np.median(self._sent_gaps)) // 2 if len(self._sent_gaps) >= 3 else None
         before = self.inbox.merged
-        r, end = self.inbox.take(until_ns, apart)
+        r, end = self.inbox.take(until_ns, apart, self._lost_states)
+        if end is not None:
+            self._lost_states = 0
         if self.inbox.merged > before:
             self.node.counters.add("ends_merged", self.inbox.merged - before)
             self.node.warn(f"{self.inbox.merged - before} episode(s) of the robot ended with none"

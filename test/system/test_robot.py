@@ -125,12 +125,16 @@ def run_pipeline(tmp_path: Path, params: Path, episodes: int, domain: int, *robo
     return run, Robot.parse(text), lines
 
 
-def aligned(sub: list[int], seq: list[int], slack: tuple[int, int], skips: int = 0) -> int | None:
+def aligned(sub: list[int], seq: list[int], slack: tuple[int, int | list[int]], skips: int = 0
+            ) -> int | None:
     """``sub`` is a run of ``seq`` with at most ``skips`` of its episodes left out (the robot's
     episodes none of whose states the bridge got: ``ends_merged``), each ``a`` of ``sub`` within
-    ``b + slack[0] <= a <= b + slack[1]`` of its ``b``: the fewest steps ``sub`` is short of the
-    episodes it matched (None: no such run)."""
+    ``b + slack[0] <= a <= b + slack[1]`` of its ``b`` (``slack[1]`` one number, or one per
+    episode of ``sub``): the fewest steps ``sub`` is short of the episodes it matched (None: no
+    such run)."""
     from functools import cache
+
+    upper = slack[1] if isinstance(slack[1], list) else [slack[1]] * len(sub)
 
     @cache
     def short(j: int, k: int, left: int) -> float:
@@ -139,7 +143,7 @@ def aligned(sub: list[int], seq: list[int], slack: tuple[int, int], skips: int =
         if k == len(seq):
             return float("inf")
         best = float("inf")
-        if seq[k] + slack[0] <= sub[j] <= seq[k] + slack[1]:
+        if seq[k] + slack[0] <= sub[j] <= seq[k] + upper[j]:
             best = seq[k] - sub[j] + short(j + 1, k + 1, left)
         if left and j:
             best = min(best, short(j, k + 1, left - 1))
@@ -186,13 +190,18 @@ def test_episode_ends_from_what_the_robot_publishes(ros, tmp_path, case, bridge,
     ros.node("lost_watch").create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
     run, (robot_lengths, commands, neutral), _ = run_pipeline(
         tmp_path, params, 6, ros.ctx.get_domain_id(), *robot_args, ros=ros)
+    ours = run.lengths[1:]  # the first episode started wherever the robot was
     if "reset_settle" in bridge:  # a robot (starved by a busy machine) that acted on a reset
         # later than reset_settle sent states of before it that the bridge took as the next
-        # episode's: as many steps too many as it sent meanwhile (at 20 Hz), and no more
-        late = max(Robot.reset_late_ms((tmp_path / "robot.log").read_text()), default=0.0)
-        slack = (slack[0], slack[1] + math.ceil(max(0.0, late / 1e3 - bridge["reset_settle"]) * 20))
-        print(f"{case}: the robot acted on a reset at most {late:.0f} ms after it was sent")
-    ours = run.lengths[1:]  # the first episode started wherever the robot was
+        # episode's: as many steps too many as it sent meanwhile (at 20 Hz), and no more.  The
+        # k-th reset opens episode k (the first one goes before episode 0)
+        late = Robot.reset_late_ms((tmp_path / "robot.log").read_text())
+        if len(late) < len(run.lengths):  # a reset not paired (not seen): the latest for all
+            late = [max(late, default=0.0)] * len(run.lengths)
+        extra = [math.ceil(max(0.0, ms / 1e3 - bridge["reset_settle"]) * 20)
+                 for ms in late[1:len(run.lengths)]]
+        slack = (slack[0], [slack[1] + e for e in extra])
+        print(f"{case}: the robot acted on the resets {late} ms after they were sent")
     # the robot's states the bridge says it never got (a busy machine's best-effort queue) in
     # the episodes compared: each makes one episode a step shorter, and no more than that
     lost = max(0, int(diag.get(f"/{NS}/env_bridge", "lost")) - before["lost"])

@@ -121,3 +121,30 @@ def test_inbox_counts_the_robot_episodes_none_of_whose_states_arrived():
     inbox.add(260, 0.0, (True, "reward == 0"))
     inbox.add(290, 0.0, (True, "reward == 0"))
     assert inbox.take(295)[1] is not None and inbox.merged == 2  # no period known: not judged
+
+
+def test_repeated_ends_and_the_bridge_s_own_ends_are_no_merged_episodes():
+    """A robot that repeats its end every tick while it waits for its reset (a Bool terminal
+    topic that stays true) loses no state: however many ends, none is a merged episode; and the
+    robot's end of an episode the bridge ended itself (its step limit) is that episode's."""
+    from msg_adapters.ends import StepInbox
+
+    inbox = StepInbox()
+    inbox.start(0)
+    inbox.add(100, 0.0, (True, "/fallen is true"))
+    assert inbox.take(105, apart_ns=5, lost=0)[1] is not None
+    for t in range(110, 200, 10):                  # waiting for the reset: the end again and again
+        inbox.add(t, 0.0, (True, "/fallen is true"))
+    inbox.start(205)                               # the reset done: the next start state
+    inbox.add(300, 0.0, (True, "/fallen is true"))
+    assert inbox.take(305, apart_ns=5, lost=0)[1] is not None and inbox.merged == 0
+    inbox.start(310)
+    inbox.ended(350)                               # the bridge's step limit, at the state of 350
+    inbox.add(351, 0.0, (True, "/fallen is true"))  # the robot's own end of it, a moment later
+    inbox.start(360)
+    inbox.add(400, 0.0, (True, "/fallen is true"))
+    assert inbox.take(405, apart_ns=5, lost=3)[1] is not None and inbox.merged == 0
+    inbox.start(410)
+    inbox.add(440, 0.0, (True, "/fallen is true"))  # lost: every state of this episode ...
+    inbox.add(470, 0.0, (True, "/fallen is true"))
+    assert inbox.take(475, apart_ns=5, lost=4)[1] is not None and inbox.merged == 1
