@@ -15,7 +15,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
@@ -27,9 +27,6 @@ from ..params_file import read_file
 from ..params_file import ros_args as ros_args_of
 from . import transport
 from .stall import StallWatch
-
-if TYPE_CHECKING:
-    from .common import LearnerNode
 
 SHUTDOWN_LIMIT_S = 10.0
 """After SIGINT/SIGTERM a node that has not exited within this many seconds prints every
@@ -64,9 +61,10 @@ def _fatal(text: str) -> int:
     return 2
 
 
-def run(factory: Callable[..., LearnerNode], args: list[str] | None = None) -> int:
-    """A node's main: init, spin with ``spin_once`` until SIGINT/SIGTERM or the node is finished,
-    save on the way out.  Returns the exit code (2 for a settings or checkpoint error)."""
+def run(factory: Callable[..., Any], args: list[str] | None = None) -> int:
+    """A node's main (``factory``: a :class:`~feast_rl_ros.nodes.common.LearnerNode` class):
+    init, spin with ``spin_once`` until SIGINT/SIGTERM or the node is finished, save on the way
+    out.  Returns the exit code (2 for a settings or checkpoint error)."""
     args = sys.argv if args is None else args
     faulthandler.enable()  # a crash in a C extension prints every thread's Python stack first
     no_import_from_cwd()
