@@ -5,8 +5,11 @@
 * raw gymnasium CartPole-v1 ``env.step`` rate (``gym.make``, with its wrappers);
 * env + agent steps per second through :func:`feast_rl_ros.experiments.runner.train`;
 * agent-only cost per step, replaying recorded observations, as a ratio of one ``env.step``;
-* throughput of 10 seeds in one call (batched; 1 or 2 processes; native vector env) vs the
-  same 10 seeds as 10 single-seed calls in one process.
+* throughput of 10 seeds in one call (batched; 1 or 2 processes, new or kept from an earlier
+  call; native vector env) vs the same 10 seeds as 10 single-seed calls in one process;
+* ``feast-rl train`` as a user runs it: 10 single-seed invocations against one for 10 seeds, and
+  the default ``--workers`` against ``--workers 1`` on a short and on a long run (``--long``
+  episodes), with the start-up of the spawned workers and their efficiency measured.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import numpy as np
 
 from feast_rl_ros.config import load_preset
 from feast_rl_ros.core.agent import Agent
+from feast_rl_ros.experiments.parallel import kept_workers, startup_seconds
 from feast_rl_ros.experiments.runner import train
 
 
@@ -60,6 +64,7 @@ def agent_step_seconds(preset, n: int = 50_000) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--long", type=int, default=1000, help="episodes of the long CLI run")
     args = ap.parse_args()
     preset = load_preset("cart_pole")
     train(preset, 2, 1)  # compile the kernels outside the timings
@@ -81,14 +86,20 @@ def main() -> None:
     rate_seq = steps_seq / (time.perf_counter() - t)
     print(f"{seeds} seeds x {args.episodes} episodes, {seeds} single-seed calls: {rate_seq:10,.0f} steps/s")
     for label, kw in (("one call, batched, 1 process", {"workers": 1}),
-                      ("one call, batched, 2 processes", {"workers": 2}),
+                      ("one call, batched, 2 new processes", {"workers": 2}),
+                      ("one call, batched, 2 kept processes", {"workers": 2, "kept": True}),
                       ("one call, native vector env", {"native": True})):
-        t = time.perf_counter()
-        r = train(preset, args.episodes, seeds, **kw)
-        rate = r.steps / (time.perf_counter() - t)
+        with kept_workers():
+            if kw.pop("kept", False):
+                train(preset, 2, seeds, **kw)  # an earlier call of the experiment starts them
+            t = time.perf_counter()
+            r = train(preset, args.episodes, seeds, **kw)
+            rate = r.steps / (time.perf_counter() - t)
         print(f"{seeds} seeds x {args.episodes} episodes, {label}: {rate:10,.0f} steps/s"
               f" = {rate / rate_seq:.2f}x the single-seed calls")
     cli_calls(args.episodes, seeds)
+    for episodes in (args.episodes, args.long):
+        default_against_one(episodes, seeds)
 
 
 def cli_calls(episodes: int, seeds: int) -> None:
@@ -112,6 +123,32 @@ def cli_calls(episodes: int, seeds: int) -> None:
         t_batch = time.perf_counter() - t
     print(f"{seeds} x `feast-rl train --seeds 1`: {t_single:.1f} s; one `feast-rl train --seeds"
           f" {seeds}`: {t_batch:.1f} s; ratio {t_single / t_batch:.2f}x")
+
+
+def default_against_one(episodes: int, seeds: int) -> None:
+    """``feast-rl train --seeds 10`` with the default ``--workers`` against ``--workers 1`` (the
+    default must never be slower), and, where the default spawned workers, what they cost to
+    start (the figure the default is chosen on) and what share of the cores they learned with."""
+    import subprocess
+    import sys
+    import tempfile
+
+    exe = [sys.executable, "-m", "feast_rl_ros.cli", "train", "--preset", "cart_pole",
+           "--episodes", str(episodes), "--seeds", str(seeds)]
+    times, said = {}, ""
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, extra in (("--workers 1", ["--workers", "1"]), ("default", [])):
+            t = time.perf_counter()
+            done = subprocess.run([*exe, *extra, "--out", f"{tmp}/{len(times)}"], check=True,
+                                  capture_output=True, text=True)
+            times[label] = time.perf_counter() - t
+            said += "".join(line for line in done.stderr.splitlines(keepends=True)
+                            if "worker processes" in line)
+    print(f"{seeds} seeds x {episodes} episodes, `feast-rl train`: default --workers"
+          f" {times['default']:.1f} s, --workers 1 {times['--workers 1']:.1f} s; ratio"
+          f" {times['--workers 1'] / times['default']:.2f}x")
+    print(f"  default chose: {said.strip() or 'one process'}; a worker's start-up now"
+          f" {startup_seconds():.2f} s (median of the last measured)")
 
 
 if __name__ == "__main__":

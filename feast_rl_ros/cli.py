@@ -31,9 +31,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     )
     from .config import set_overrides
     from .experiments.batch import check_algo
-    from .experiments.periodic import train_and_save
+    from .experiments.periodic import AUTO, train_and_save
     from .experiments.plots import learning_curves
-    from .experiments.runner import default_workers
     from .experiments.store import check_resumable, save_run
     from .params_file import Value
 
@@ -46,7 +45,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                           " pipeline, not in process")
     algo = check_algo(preset, args.algo)
     checked_env(preset.env).close()  # an unknown env id fails here, before anything is written
-    workers = default_workers(args.seeds) if args.workers == 0 else checked_workers(args.workers)
+    workers = AUTO if args.workers == 0 else checked_workers(args.workers)
     out = Path(args.out)
     prepare_out(out, resume=args.resume, force=args.force)  # and locks it for this process
     if args.resume:  # every seed's checkpoint read and checked now, before any work
@@ -65,6 +64,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     with StopOnSignal() as stopper:
         result = train_and_save(preset, args.episodes, args.seeds, out, args.save_every,
                                 args.resume, lambda r: save_run(out, preset, r, extra),
+                                on_workers=lambda n, why: print(
+                                    f"feast-rl train: {n} worker processes for the rest: {why}",
+                                    file=sys.stderr),
                                 native=args.env_batch == "native", on_episode=on_episode,
                                 workers=workers, algo=algo, stop=stopper.event)
     bar.close()
@@ -267,8 +269,13 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--namespace", default="/", type=namespace_arg, help="the namespace whose"
                    " sections of the preset apply (as the nodes read it under -r __ns:=...)")
     t.add_argument("--workers", type=bounded_int(0, 256), default=0,
-                   help="processes sharing the seeds (0: one per core, at most one per seed; at"
-                        " most what the machine's cores and free memory hold, ~250 MB each)")
+                   help="processes sharing the seeds, at most what the machine's cores and free"
+                        " memory hold (~250 MB each). 0 (default): the first stretch of episodes"
+                        " runs in this process, which measures its speed; the rest is shared by as"
+                        " many workers as finish it soonest given a worker's measured start-up"
+                        " (kept in ~/.cache/feast_rl_ros), else one process; without stretches"
+                        " (--save-every 0, --algo tac/random, --env-batch native) one process,"
+                        " and for PPO one per seed")
     t.add_argument("--save-every", type=bounded_float(0.0, 86_400.0), default=SAVE_EVERY,
                    metavar="SECONDS", help="save the checkpoints, episodes.csv and run.json about"
                    f" this often (default {SAVE_EVERY:g}; 0: only at the end), each seed at an"

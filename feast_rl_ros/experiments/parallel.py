@@ -13,8 +13,11 @@ episode, its two workers waiting on the pool's task queue).
 from __future__ import annotations
 
 import contextlib
+import json
 import multiprocessing as mp
+import os
 import queue
+import statistics
 import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
@@ -27,6 +30,14 @@ from .store import RunResult
 START_METHOD = "spawn"
 WORKER_BYTES = 250 * 1024**2
 """What one spawned worker takes (numpy, numba, gymnasium and a batch: ~230 MB measured)."""
+STARTUP_S = 3.0
+"""A worker's start-up (a new interpreter, the imports, its env and its compiled kernels loaded
+from numba's cache) until one has been measured on this machine: 2-3 s measured on 2 cores."""
+EFFICIENCY = 0.75
+"""The share of ``n`` cores that ``n`` workers turn into learning (their batches are smaller
+than one process's, and the parent gathers their episodes): measured by ``bench/bench_core.py``."""
+KEPT_STARTUPS = 5
+"""The start-ups remembered (in the user's cache), of which the median is used."""
 
 
 def worker_limit() -> tuple[int, str]:
@@ -51,6 +62,55 @@ def worker_limit() -> tuple[int, str]:
     why = (f"{cores} core{'s' if cores != 1 else ''}; {free / 1024**3:.1f} GB of memory available"
            f" at ~{WORKER_BYTES // 1024**2} MB per worker")
     return min(cores, by_memory), why
+
+
+def _startup_file() -> str:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "feast_rl_ros", "worker_startup.json")
+
+
+def startup_seconds() -> float:
+    """A worker's start-up on this machine: the median of the last :data:`KEPT_STARTUPS`
+    measured (kept in ``$XDG_CACHE_HOME/feast_rl_ros/worker_startup.json``), else
+    :data:`STARTUP_S`."""
+    try:
+        with open(_startup_file()) as fh:
+            seen = [float(x) for x in json.load(fh)["seconds"] if 0 < float(x) < 3600]
+    except (OSError, ValueError, KeyError, TypeError):
+        seen = []
+    return statistics.median(seen) if seen else STARTUP_S
+
+
+def note_startup(seconds: float) -> None:
+    """Remember one measured start-up of fresh workers (a cache: a failure to write it only
+    means the next run decides on the older figures)."""
+    path = _startup_file()
+    try:
+        with open(path) as fh:
+            seen = [float(x) for x in json.load(fh)["seconds"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        seen = []
+    seen = [*seen, round(float(seconds), 3)][-KEPT_STARTUPS:]
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        tmp = f"{path}.{os.getpid()}"
+        with open(tmp, "w") as fh:
+            json.dump({"seconds": seen}, fh)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+def workers_that_pay(one_process_s: float, limit: int, startup_s: float) -> int:
+    """The number of workers that learns ``one_process_s`` seconds of one process's work the
+    soonest: ``n`` workers take ``startup_s + one_process_s / (n * EFFICIENCY)``, one process
+    (no start-up: it is this one) ``one_process_s``.  1 unless more workers are faster."""
+    best, best_s = 1, one_process_s
+    for n in range(2, max(limit, 1) + 1):
+        t = startup_s + one_process_s / (n * EFFICIENCY)
+        if t < best_s:
+            best, best_s = n, t
+    return best
 
 
 def _ignore_sigint() -> None:
@@ -106,17 +166,19 @@ def kept_workers() -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def _workers(n: int) -> Iterator[tuple[Any, Any]]:
-    """A pool of ``n`` spawned workers and a manager: kept ones inside :func:`kept_workers`,
-    else new ones, ended after the block.  A pool a failure went through is never kept."""
-    if _KEPT is not None and n in _KEPT:
+def _workers(n: int) -> Iterator[tuple[Any, Any, bool]]:
+    """A pool of ``n`` spawned workers, a manager, and whether they are new: kept ones inside
+    :func:`kept_workers`, else new ones, ended after the block.  A pool a failure went through
+    is never kept."""
+    fresh = _KEPT is None or n not in _KEPT
+    if not fresh:
         pool, manager = _KEPT.pop(n)
     else:
         ctx = mp.get_context(START_METHOD)
         manager = ctx.Manager()
         pool = ctx.Pool(n, initializer=_ignore_sigint)
     try:
-        yield pool, manager
+        yield pool, manager, fresh
     except BaseException:
         pool.terminate()
         pool.join()
@@ -137,7 +199,7 @@ def train_in_workers(preset: Any, episodes: int, seeds: Sequence[int], workers: 
     ``seeds`` as one batch; ``on_episode`` is called in this process as episodes end."""
     chunks = [list(c) for c in np.array_split(list(seeds), workers) if len(c)]
     t0 = time.perf_counter()
-    with _workers(len(chunks)) as (pool, manager):
+    with _workers(len(chunks)) as (pool, manager, fresh):
         events = manager.Queue()
         shared_stop = manager.Event() if stop is not None else None
         pending = [pool.apply_async(_worker, ((preset, episodes, [int(s) for s in c], native, resume,
@@ -158,6 +220,9 @@ def train_in_workers(preset: Any, episodes: int, seeds: Sequence[int], workers: 
             for ev in events.get():
                 on_episode(*ev)
     out = RunResult(seeds=list(seeds), seconds=time.perf_counter() - t0)
+    if fresh and not any(part.interrupted for part in parts):
+        # everything but the workers' learning: spawning, imports, envs, kernels, the results
+        note_startup(out.seconds - max(part.seconds for part in parts))
     for part in parts:
         out.lengths += part.lengths
         out.returns += part.returns

@@ -9,8 +9,14 @@ stretch in progress; ``--resume`` continues from the last save with no episode m
 Stretches are sized from the speed measured so far so that one takes about ``period`` seconds
 of learning if episodes grow to twice their recent length (never beyond the env's time limit).
 
-Nothing here decides a run's numbers (only when it is saved), so this module is not part of the
-stored runs' code version (:mod:`feast_rl_ros.experiments.versions`).
+``workers=AUTO`` (``feast-rl train``'s default) chooses the worker processes from the work: the
+first stretch runs in this process, which measures its speed; the rest of the run is shared by as
+many workers as finish it soonest, given the measured start-up of a worker
+(:func:`~feast_rl_ros.experiments.parallel.workers_that_pay`), and one process when none would.
+
+Nothing here decides a run's numbers (only when it is saved, and in which processes, which do not
+change them), so this module is not part of the stored runs' code version
+(:mod:`feast_rl_ros.experiments.versions`).
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .parallel import kept_workers
+from .parallel import EFFICIENCY, kept_workers, startup_seconds, worker_limit, workers_that_pay
 from .runner import train
 from .store import RunResult, check_resumable, save_run
 
@@ -27,6 +33,8 @@ FIRST_STRETCH = 100
 """Episodes per seed of the first stretch, before any speed is known."""
 GROWTH = 8
 """A stretch has at most this many times the episodes of the one before."""
+AUTO = 0
+"""``workers=AUTO``: as many worker processes as pay for their start-up (see the module)."""
 
 
 def longest_episode(env_cfg: Any) -> int | None:
@@ -52,17 +60,44 @@ def stretch(period: float, steps_per_s: float, recent: list[float], longest: int
     return max(1, min(fits, GROWTH * last))
 
 
+def auto_workers(seeds: int, algo: str) -> int:
+    """``workers=AUTO`` for a run that is not trained in stretches (nothing measured before it
+    starts): one process per seed up to the machine's limit for PPO (a seed is minutes of
+    torch), else one process."""
+    return min(seeds, worker_limit()[0]) if algo == "ppo" else 1
+
+
+def workers_for_the_rest(first: RunResult, episodes_left: int, seeds: int,
+                         startup_s: float | None = None) -> tuple[int, str]:
+    """The workers for the rest of a run whose first stretch ran in this process as ``first``,
+    and why: its learning speed (steps per second, all seeds) and recent episode lengths give
+    the seconds the rest would take here (episodes only as long as the last ten, so an
+    underestimate while the agents learn), against a worker's start-up."""
+    rate = first.steps / max(first.seconds, 1e-3)
+    recent = [sum(r[-10:]) / len(r[-10:]) if r else 1.0 for r in first.lengths]
+    one_process = episodes_left * sum(recent) / max(rate, 1e-3)
+    startup = startup_seconds() if startup_s is None else startup_s
+    limit = min(seeds, worker_limit()[0])
+    n = workers_that_pay(one_process, limit, startup)
+    return n, (f"the remaining {episodes_left} episodes per seed take ~{one_process:.0f} s in one"
+               f" process; a worker starts in ~{startup:.1f} s")
+
+
 def train_and_save(preset: Any, episodes: int, seeds: int, out: Path, period: float,
                    resume: bool, save: Callable[[RunResult], None] | None = None,
+                   on_workers: Callable[[int, str], None] | None = None,
                    **kw: Any) -> RunResult:
     """:func:`~feast_rl_ros.experiments.runner.train` ``seeds`` seeds to ``episodes`` episodes
     into the run directory ``out``, saved (``save(result)``, default :func:`save_run`) after
     every stretch of about ``period`` seconds (0: once, at the end).  ``resume``: continue the
     run in ``out``.  Stretches need checkpoints and exact resumes: the proposed agent on one env
     per seed; anything else is trained in one go.  ``kw`` goes to ``train`` (``algo``,
-    ``workers``, ``on_episode``, ``stop``, ``native``)."""
+    ``workers`` (:data:`AUTO`: see the module), ``on_episode``, ``stop``, ``native``).
+    ``on_workers(n, why)`` is told when :data:`AUTO` chose ``n`` > 1 workers."""
     save = save or (lambda r: save_run(out, preset, r))
     stretched = period > 0 and kw.get("algo", "proposed") == "proposed" and not kw.get("native")
+    if kw.get("workers", 1) == AUTO and not stretched:
+        kw["workers"] = auto_workers(seeds, kw.get("algo", "proposed"))
     if not stretched:
         result = train(preset, episodes, seeds, resume=out if resume else None, **kw)
         save(result)
@@ -70,17 +105,23 @@ def train_and_save(preset: Any, episodes: int, seeds: int, out: Path, period: fl
     first = preset.env.seed
     done = min(check_resumable(out, [first + i for i in range(seeds)])) if resume else 0
     with kept_workers():  # spawned, and their kernels loaded, once for all stretches
-        return _stretches(preset, episodes, seeds, out, period, resume, save, done, **kw)
+        return _stretches(preset, episodes, seeds, out, period, resume, save, done, on_workers,
+                          **kw)
 
 
 def _stretches(preset: Any, episodes: int, seeds: int, out: Path, period: float, resume: bool,
-               save: Callable[[RunResult], None], done: int, **kw: Any) -> RunResult:
-    """The loop of :func:`train_and_save`: a stretch, a save, the next stretch's size."""
+               save: Callable[[RunResult], None], done: int,
+               on_workers: Callable[[int, str], None] | None, **kw: Any) -> RunResult:
+    """The loop of :func:`train_and_save`: a stretch, a save, the next stretch's size (and after
+    the first, with ``workers=AUTO``, the workers for the rest)."""
     target, size = min(episodes, done + FIRST_STRETCH), FIRST_STRETCH
     longest = longest_episode(preset.env)
     steps = 0
     seconds = 0.0
     stop = kw.get("stop")
+    auto = kw.get("workers", 1) == AUTO
+    if auto:
+        kw["workers"] = 1
     while True:
         result = train(preset, target, seeds, resume=out if resume else None, **kw)
         rate = result.steps / max(result.seconds, 1e-3)  # learning, not starting workers
@@ -93,6 +134,13 @@ def _stretches(preset: Any, episodes: int, seeds: int, out: Path, period: float,
         resume = True
         if result.interrupted or target >= episodes:
             return result
+        if auto:
+            auto = False
+            kw["workers"], why = workers_for_the_rest(result, episodes - target, seeds)
+            if kw["workers"] > 1 and on_workers is not None:
+                on_workers(kw["workers"], why)
+            if kw["workers"] > 1:  # the next stretch's rate includes the start-up: size it on
+                rate *= kw["workers"] * EFFICIENCY  # what the workers will learn
         recent = [sum(r[-10:]) / len(r[-10:]) if r else 1.0 for r in result.lengths]
         size = stretch(period, rate, recent, longest, size)
         target = min(episodes, target + size)

@@ -9,7 +9,6 @@ one env per seed (the default), seed ``s`` gives exactly the episodes of a singl
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -18,11 +17,6 @@ from ..config import Preset
 from .batch import EpisodeCallback, check_algo, run_batch
 from .parallel import map_in_workers, train_in_workers
 from .store import RunResult
-
-
-def default_workers(seeds: int) -> int:
-    return max(1, min(seeds, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-                      else os.cpu_count() or 1))
 
 
 def train(preset: Preset, episodes: int, seeds: int = 1, native: bool = False,

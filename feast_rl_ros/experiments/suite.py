@@ -33,6 +33,7 @@ import numpy as np
 from ..config import load_preset
 from . import paper
 from .factorial import exp_td_readings
+from .parallel import kept_workers
 from .plots import learning_curves
 from .runner import train
 from .runs import _RUN_SECONDS, ENVS, FULL, HIGHER_IS_BETTER, QUICK, Scale, block_label, block_tag, run_algo
@@ -344,7 +345,8 @@ def run_experiment(name: str, out: Path, quick: bool = False, workers: int | Non
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     _RUN_SECONDS.clear()
-    body = EXPERIMENTS[name](out, scale)
+    with kept_workers():  # the experiment's runs share their worker processes
+        body = EXPERIMENTS[name](out, scale)
     seconds = time.perf_counter() - t0
     runs = dict(_RUN_SECONDS)
     md = out / f"{name}.md"
