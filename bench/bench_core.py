@@ -22,7 +22,7 @@ import numpy as np
 
 from feast_rl_ros.config import load_preset
 from feast_rl_ros.core.agent import Agent
-from feast_rl_ros.experiments.parallel import kept_workers, startup_seconds
+from feast_rl_ros.experiments.parallel import EFFICIENCY, kept_workers, startup_seconds
 from feast_rl_ros.experiments.runner import train
 
 
@@ -85,6 +85,7 @@ def main() -> None:
         steps_seq += train(preset.with_seed(s), args.episodes, 1).steps
     rate_seq = steps_seq / (time.perf_counter() - t)
     print(f"{seeds} seeds x {args.episodes} episodes, {seeds} single-seed calls: {rate_seq:10,.0f} steps/s")
+    rates: dict[str, float] = {}
     for label, kw in (("one call, batched, 1 process", {"workers": 1}),
                       ("one call, batched, 2 new processes", {"workers": 2}),
                       ("one call, batched, 2 kept processes", {"workers": 2, "kept": True}),
@@ -95,8 +96,12 @@ def main() -> None:
             t = time.perf_counter()
             r = train(preset, args.episodes, seeds, **kw)
             rate = r.steps / (time.perf_counter() - t)
+        rates[label] = rate
         print(f"{seeds} seeds x {args.episodes} episodes, {label}: {rate:10,.0f} steps/s"
               f" = {rate / rate_seq:.2f}x the single-seed calls")
+    eff = rates["one call, batched, 2 kept processes"] / (2 * rates["one call, batched, 1 process"])
+    print(f"efficiency of 2 kept workers (their rate / twice one process's): {eff:.2f}"
+          f" (parallel.EFFICIENCY assumes {EFFICIENCY:.2f})")
     cli_calls(args.episodes, seeds)
     for episodes in (args.episodes, args.long):
         default_against_one(episodes, seeds)
