@@ -38,6 +38,7 @@ setup(
             "env_bridge = feast_rl_ros.nodes.env_bridge:main",
             "clustering = feast_rl_ros.nodes.clustering:main",
             "actor_critic = feast_rl_ros.nodes.actor_critic:main",
+            "composed = feast_rl_ros.nodes.composed:main",  # the three in one process
             "pole_robot = feast_rl_ros.robots.pole_robot:main",  # the test robot of docs/robots.md
         ],
     },

@@ -8,6 +8,10 @@ ratio pipeline / ring says how much the nodes add to the transport.
 
     python bench/bench_pipeline.py [--seconds 8]
 
+The same nodes composed in one process (``feast_rl_ros.nodes.composed``, ``feast-rl pipeline
+--composed``) are measured beside them: the same three hops through the middleware, without the
+process switches.
+
 The nodes run rclpy's SingleThreadedExecutor (the EventsExecutor passes no MessageInfo, which
 the nodes need to know their peers; they refuse it).
 """
@@ -114,9 +118,11 @@ def bench_ring(executor: str, seconds: float, domain: int, log_dir: str) -> floa
     raise RuntimeError(f"ring did not report: {out!r}")
 
 
-def bench_pipeline(executor: str, seconds: float, domain: int, log_dir: str) -> float:
-    """Steps/s of the lock-step pipeline in steady state: observation messages counted by a
-    passive listener over ``seconds`` (after a warm-up of 2 s)."""
+def bench_pipeline(executor: str, seconds: float, domain: int, log_dir: str,
+                   composed: bool = False) -> float:
+    """Steps/s of the lock-step pipeline in steady state: the bridge's step count on
+    /diagnostics over ``seconds`` (after its first 500 steps and one more second); ``composed``:
+    the three nodes in one process."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -127,7 +133,7 @@ def bench_pipeline(executor: str, seconds: float, domain: int, log_dir: str) -> 
     preset = ROOT / "config" / "cart_pole.yaml"
     procs = [subprocess.Popen(node_command(n, preset, {"executor": executor}), env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
-             for n in NODES]
+             for n in (("composed",) if composed else NODES)]
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain, args=[])
     node = rclpy.create_node("bench_listener", context=ctx)
@@ -200,16 +206,21 @@ def main() -> int:
           f" {os.cpu_count()} cores; ring and pipeline alternate {args.rounds}x, medians)")
     dom = base
     for kind in kinds:
-        rings, pipes = [], []
+        rings, pipes, comps = [], [], []
         for _ in range(args.rounds):
             rings.append(bench_ring(kind, args.seconds, dom, log_dir))
             pipes.append(bench_pipeline(kind, args.seconds, dom + 1, log_dir))
-            dom += 2
-        ring, pipe = statistics.median(rings), statistics.median(pipes)
+            comps.append(bench_pipeline(kind, args.seconds, dom + 2, log_dir, composed=True))
+            dom += 3
+        ring, pipe, comp = (statistics.median(x) for x in (rings, pipes, comps))
         ratios = ", ".join(f"{100 * p / r:.0f}%" for p, r in zip(pipes, rings, strict=True))
         print(f"{kind:>15}: bare 3-process ring {ring:,.0f} round trips/s; lock-step pipeline"
               f" {pipe:,.0f} steps/s = {100 * pipe / ring:.0f}% of the ring (rounds: {ratios});"
               f" {100 * pipe / inproc:.1f}% of in-process")
+        ratios = ", ".join(f"{100 * c / r:.0f}%" for c, r in zip(comps, rings, strict=True))
+        print(f"{'':>15}  the same nodes composed in one process: {comp:,.0f} steps/s ="
+              f" {100 * comp / ring:.0f}% of the ring (rounds: {ratios}), {comp / pipe:.2f}x the"
+              " three processes")
     return 0
 
 

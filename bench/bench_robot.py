@@ -23,8 +23,13 @@ step per ``joint_states`` message, the agent in the namespace ``agent``).
   the learning runs on simulated time (the robot's ``/clock``, SPEED x the wall; the nodes
   ``use_sim_time``); ``--evaluate N``: after each run, N greedy episodes of what it learned on
   the same robot, as ``feast-rl evaluate`` plays them (nothing learned, checkpoints kept).
+* ``--repeat N`` measures each rate N times and prints the spread (median, min-max) of p99 and
+  of the late share, and in how many runs p99 stayed under one control period; ``--layout
+  one`` runs the three nodes composed in one process (``feast_rl_ros.nodes.composed``),
+  ``both`` alternates the three processes and the one, run by run.
 
     python bench/bench_robot.py [--rates 50 200 500] [--seconds 20] [--episodes 300] [--runs 3]
+                                [--repeat 1] [--layout three|one|both]
                                 [--hogs 0] [--clock SPEED] [--evaluate N]
                                 [--skip-latency] [--skip-learning]
                                 [--out results/bench_robot.json]
@@ -121,8 +126,10 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def latency_at(rate: float, seconds: float, warmup: float, tmp: Path) -> dict[str, Any]:
-    """One rate: the robot, the three nodes, the bridge's diagnostics over ``seconds``."""
+def latency_at(rate: float, seconds: float, warmup: float, tmp: Path, layout: str = "three"
+               ) -> dict[str, Any]:
+    """One rate: the robot, the three nodes (``layout`` ``one``: composed in one process), the
+    bridge's diagnostics over ``seconds``."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
 
@@ -131,7 +138,7 @@ def latency_at(rate: float, seconds: float, warmup: float, tmp: Path) -> dict[st
     domain = random.randint(1, 232)
     env = env_for(domain, tmp / f"log{rate:g}")
     procs = {"robot": robot(rate, env, tmp / f"robot{rate:g}.log")}
-    for n in NODES:
+    for n in (("composed",) if layout == "one" else NODES):
         procs[n] = subprocess.Popen(
             [sys.executable, "-m", f"feast_rl_ros.nodes.{n}", "--ros-args", "-r", f"__ns:=/{NS}",
              "--params-file", str(PRESET), "-p", "diagnostics_period:=0.5"], env=env, cwd=ROOT,
@@ -180,7 +187,7 @@ def latency_at(rate: float, seconds: float, warmup: float, tmp: Path) -> dict[st
         return float(d.get(k, 0))
 
     steps = num(end, "steps") - num(start, "steps")
-    return {"rate_hz": rate, "seconds": seconds, "steps": steps,
+    return {"rate_hz": rate, "layout": layout, "seconds": seconds, "steps": steps,
             "steps_per_s": steps / seconds,
             "latency_p50_ms": num(end, "latency_p50_ms"), "latency_p99_ms": num(end, "latency_p99_ms"),
             "in_p50_ms": num(end, "latency_in_p50_ms"), "in_p99_ms": num(end, "latency_in_p99_ms"),
@@ -191,6 +198,32 @@ def latency_at(rate: float, seconds: float, warmup: float, tmp: Path) -> dict[st
             "no_fresh": num(end, "no_fresh") - num(start, "no_fresh"),
             "episodes": num(end, "episodes") - num(start, "episodes"),
             "cpu_share": {k: round((cpu1[k] - cpu0[k]) / seconds, 3) for k in cpu0}}
+
+
+def spread(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per rate and layout over the repeated runs: p99 and late share as median [min-max], and
+    the runs whose p99 stayed under one control period."""
+    import statistics
+
+    out = []
+    for key in dict.fromkeys((r["rate_hz"], r["layout"]) for r in rows):
+        runs = [r for r in rows if (r["rate_hz"], r["layout"]) == key]
+        p99 = [r["latency_p99_ms"] for r in runs]
+        late = [r["late_share"] for r in runs]
+        rate = [r["steps_per_s"] for r in runs]
+        under = sum(r["latency_p99_ms"] < r["control_period_ms"] for r in runs)
+        cpu = {k: round(statistics.median(r["cpu_share"][k] for r in runs), 3)
+               for k in runs[0]["cpu_share"]}
+        text = (f"{key[0]:.0f} Hz, {key[1]} process{'es' if key[1] == 'three' else ''}, {len(runs)}"
+                f" runs: p99 {statistics.median(p99):.2f} ms [{min(p99):.2f}-{max(p99):.2f}],"
+                f" late {statistics.median(late):.1%} [{min(late):.1%}-{max(late):.1%}], steps/s"
+                f" {statistics.median(rate):.1f} [{min(rate):.1f}-{max(rate):.1f}]; p99 under one"
+                f" period in {under} of {len(runs)}; CPU (median share of a core) "
+                + ", ".join(f"{k} {v:.0%}" for k, v in cpu.items()))
+        out.append({"rate_hz": key[0], "layout": key[1], "runs": len(runs), "p99_ms": p99,
+                    "late_share": late, "steps_per_s": rate, "under_one_period": under,
+                    "cpu_share_median": cpu, "text": text})
+    return out
 
 
 def bench_preset(tmp: Path, clock: float) -> Path:
@@ -280,6 +313,9 @@ def main() -> int:
                          " the wall, the nodes use_sim_time (0: the wall's time)")
     ap.add_argument("--evaluate", type=int, default=0, metavar="N",
                     help="after each learning run, N greedy episodes on the robot (evaluate)")
+    ap.add_argument("--repeat", type=int, default=1, help="latency runs at each rate (spread)")
+    ap.add_argument("--layout", choices=("three", "one", "both"), default="three",
+                    help="the nodes as three processes, composed in one, or both alternately")
     ap.add_argument("--skip-latency", action="store_true")
     ap.add_argument("--skip-learning", action="store_true")
     ap.add_argument("--out", default=None)
@@ -291,20 +327,26 @@ def main() -> int:
     result: dict[str, Any] = {"load_average": load}
     ok = True
     if not args.skip_latency:
-        rows = [latency_at(r, args.seconds, args.warmup, tmp) for r in args.rates]
+        layouts = ("three", "one") if args.layout == "both" else (args.layout,)
+        rows = [latency_at(r, args.seconds, args.warmup, tmp, lay)
+                for _ in range(args.repeat) for r in args.rates for lay in layouts]
         result["latency"] = rows
         print(f"sensor -> command latency, free-running, one step per sensor message (load"
               f" average {load:.1f} at the start, {len(os.sched_getaffinity(0))} cores):")
-        print(f"{'rate':>7} {'period':>7} {'steps/s':>8} {'p50 ms':>7} {'p99 ms':>7} {'late':>6}"
-              f" {'lost':>6}   sensor->bridge p50/p99   learners' loop p50/p99")
+        print(f"{'rate':>7} {'nodes':>7} {'period':>7} {'steps/s':>8} {'p50 ms':>7} {'p99 ms':>7}"
+              f" {'late':>6} {'lost':>6}   sensor->bridge p50/p99   learners' loop p50/p99")
         for r in rows:
-            print(f"{r['rate_hz']:>5.0f}Hz {r['control_period_ms']:>6.2f} {r['steps_per_s']:>8.1f}"
+            print(f"{r['rate_hz']:>5.0f}Hz {r['layout']:>7} {r['control_period_ms']:>6.2f}"
+                  f" {r['steps_per_s']:>8.1f}"
                   f" {r['latency_p50_ms']:>7.2f} {r['latency_p99_ms']:>7.2f} {r['late_share']:>6.1%}"
                   f" {r['lost']:>6.0f}   {r['in_p50_ms']:>9.2f} / {r['in_p99_ms']:<9.2f}"
                   f" {r['loop_p50_ms']:>9.2f} / {r['loop_p99_ms']:.2f}")
         print("CPU per process (share of one core): " + "; ".join(
-            f"{r['rate_hz']:.0f} Hz " + ", ".join(f"{k} {v:.0%}" for k, v in r["cpu_share"].items())
-            for r in rows))
+            f"{r['rate_hz']:.0f} Hz {r['layout']} " + ", ".join(
+                f"{k} {v:.0%}" for k, v in r["cpu_share"].items()) for r in rows))
+        result["latency_spread"] = spread(rows)
+        for line in result["latency_spread"]:
+            print(line["text"])
     if not args.skip_learning:
         busy = hogs(args.hogs)
         try:

@@ -325,6 +325,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--namespace", default="", type=namespace_arg, help="run the three nodes in"
                     " this namespace (several agents side by side on one domain)")
     pl.add_argument("--force", action="store_true", help="replace a run already in OUT")
+    pl.add_argument("--composed", action="store_true", help="the three nodes in one process on one"
+                    " executor (feast_rl_ros.nodes.composed: the same nodes and topics, for"
+                    " high-rate robots); default: three processes")
     pl.set_defaults(func=cmd_pipeline)
 
     e = sub.add_parser("experiment", help="run one of the paper's experiments (resumable)")

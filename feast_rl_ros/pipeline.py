@@ -15,6 +15,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -130,7 +131,7 @@ class Pipeline:
                  node_params: dict[str, dict[str, Any]] | None = None, log_dir: Path | None = None,
                  log: Callable[[str], None] | None = None, stall_timeout: float = 60.0,
                  namespace: str = "", run_id: int | None = None,
-                 episode_timeout: float | None = None) -> None:
+                 episode_timeout: float | None = None, composed: bool = False) -> None:
         self.params_file = Path(params_file)
         self.episodes = episodes
         self.seed = seed
@@ -155,31 +156,65 @@ class Pipeline:
         self.foreign_episodes = 0
         self._threads: list[threading.Thread] = []
         self.own = OwnNodes(self.namespace)
+        self.composed = composed
+        """The three nodes in one process (:mod:`feast_rl_ros.nodes.composed`), not three."""
+        self._node_file: Path | None = None
 
     def env(self) -> dict[str, str]:
         return node_env(self.domain_id, self.log_dir)
 
+    def _params(self, name: str) -> dict[str, Any]:
+        params = {"seed": self.seed, "run_id": self.run_id, **self.node_params.get(name, {})}
+        if name == "env_bridge":
+            params["max_episodes"] = self.episodes
+        return params
+
     def start(self) -> None:
         env = self.env()
+        if self.composed:
+            self._start("composed", self._composed_command(), env, NODES)
+            return
         for name in NODES:
-            params = {"seed": self.seed, "run_id": self.run_id, **self.node_params.get(name, {})}
-            if name == "env_bridge":
-                params["max_episodes"] = self.episodes
-            cmd = node_command(name, self.params_file, params)
+            cmd = node_command(name, self.params_file, self._params(name))
             if self.namespace:
                 cmd += ["-r", f"__ns:={self.namespace}"]
-            p = subprocess.Popen(cmd, env=env,
-                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                 bufsize=1, start_new_session=True, preexec_fn=die_with_parent)
-            self.procs[name] = p
-            self.own.pids[name] = p.pid
-            t = threading.Thread(target=self._pump, args=(name, p), daemon=True)
-            t.start()
-            self._threads.append(t)
+            self._start(name, cmd, env, (name,))
+
+    def _composed_command(self) -> list[str]:
+        """One process for the three nodes: what only one node has goes into a parameter file of
+        this run under that node's name (a ``-p`` would reach all three)."""
+        import yaml
+
+        fd, path = tempfile.mkstemp(prefix="feast_rl_ros_params_", suffix=".yaml")
+        shared = {"seed": self.seed, "run_id": self.run_id}
+        own = {name: {k: v for k, v in self._params(name).items() if k not in shared}
+               for name in NODES}
+        doc = {f"/**/{name}": {"ros__parameters": v} for name, v in own.items() if v}
+        with os.fdopen(fd, "w") as fh:
+            yaml.safe_dump(doc, fh)
+        self._node_file = Path(path)
+        cmd = node_command("composed", self.params_file, shared)
+        cmd[cmd.index("--params-file") + 2:cmd.index("--params-file") + 2] = [
+            "--params-file", path]
+        if self.namespace:
+            cmd += ["-r", f"__ns:={self.namespace}"]
+        return cmd
+
+    def _start(self, name: str, cmd: list[str], env: dict[str, str], roles: tuple[str, ...]
+               ) -> None:
+        p = subprocess.Popen(cmd, env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                             bufsize=1, start_new_session=True, preexec_fn=die_with_parent)
+        self.procs[name] = p
+        for role in roles:
+            self.own.pids[role] = p.pid
+        t = threading.Thread(target=self._pump, args=(name, p), daemon=True)
+        t.start()
+        self._threads.append(t)
 
     def _pump(self, name: str, p: subprocess.Popen) -> None:
         assert p.stdout is not None
-        width = max(map(len, NODES))
+        width = max(map(len, (*NODES, *self.procs)))
         for line in p.stdout:
             self.log(f"[{name:<{width}}] {line.rstrip()}")
 
@@ -188,6 +223,8 @@ class Pipeline:
         stop_processes(self.procs, grace)
         for t in self._threads:
             t.join(timeout=2.0)
+        if self._node_file is not None:
+            self._node_file.unlink(missing_ok=True)
         return {n: p.returncode for n, p in self.procs.items()}
 
     def run(self, on_episode: Callable[[int, int, float], None] | None = None) -> PipelineRun:
@@ -383,11 +420,13 @@ def run_pipeline_cli(args: Any) -> int:
             bar.write(line, file=sys.stderr)
 
     pipe = Pipeline(preset.path, args.episodes, args.seed, domain, node_params,
-                    log_dir=out / "ros_log", log=log, namespace=args.namespace)
+                    log_dir=out / "ros_log", log=log, namespace=args.namespace,
+                    composed=args.composed)
     source = describe_source(preset)
     ns = f", namespace {pipe.namespace}" if pipe.namespace else ""
     print(f"feast-rl pipeline: {source}; preset {preset.path}, seed {args.seed}, run {pipe.run_id},"
-          f" ROS domain {pipe.domain_id} ({where}){ns}; nodes: {', '.join(NODES)}", file=sys.stderr)
+          f" ROS domain {pipe.domain_id} ({where}){ns}; nodes: {', '.join(NODES)}"
+          + (" in one process" if args.composed else ""), file=sys.stderr)
     code = 0
     terminated: list[int] = []
 
@@ -430,6 +469,7 @@ def run_pipeline_cli(args: Any) -> int:
               " on this domain (another env_bridge?)", file=sys.stderr)
     summary = {"source": source, "preset": str(preset.path), "seed": args.seed, "run_id": pipe.run_id,
                "domain_id": pipe.domain_id, "namespace": pipe.namespace or "/",
+               "composed": bool(args.composed),
                "episodes": len(run.lengths), "steps": run.steps, "seconds": round(run.seconds, 3),
                "exit_code": code, "foreign_episode_reports": pipe.foreign_episodes,
                "mean_length_last_100": (sum(run.lengths[-100:]) / len(run.lengths[-100:]))
@@ -438,7 +478,8 @@ def run_pipeline_cli(args: Any) -> int:
     (out / "run.json").write_text(json.dumps(summary, indent=2) + "\n")
     n = len(run.lengths)
     last = run.lengths[-100:]
-    print(f"{label}: {n} episodes through 3 ROS nodes in {run.seconds:.1f} s"
+    print(f"{label}: {n} episodes through 3 ROS nodes{' in one process' if args.composed else ''}"
+          f" in {run.seconds:.1f} s"
           f" ({run.steps / max(run.seconds, 1e-9):,.0f} steps/s incl. start-up); mean length last"
           f" 100: {sum(last) / max(len(last), 1):.1f}; wrote {out}/episodes.csv, run.json,"
           " learning_curve.png" + (", checkpoints/ (feast-rl evaluate takes them)" if saved else ""))

@@ -14,7 +14,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import rclpy
@@ -65,6 +65,14 @@ def run(factory: Callable[..., Any], args: list[str] | None = None) -> int:
     """A node's main (``factory``: a :class:`~feast_rl_ros.nodes.common.LearnerNode` class):
     init, spin with ``spin_once`` until SIGINT/SIGTERM or the node is finished, save on the way
     out.  Returns the exit code (2 for a settings or checkpoint error)."""
+    return run_nodes((factory,), args)
+
+
+def run_nodes(factories: Sequence[Callable[..., Any]], args: list[str] | None = None) -> int:
+    """:func:`run` for one or more nodes in this process, on one executor (a composition, as a
+    ROS component container holds several nodes): the same nodes, each made as its own process
+    would make it; one stall watch for the executor they share; the first to finish (a fatal
+    error) ends them all.  Returns the largest exit code."""
     args = sys.argv if args is None else args
     faulthandler.enable()  # a crash in a C extension prints every thread's Python stack first
     no_import_from_cwd()
@@ -91,47 +99,59 @@ def run(factory: Callable[..., Any], args: list[str] | None = None) -> int:
 
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, _stop)
-    node = None
+    nodes: list[Any] = []
     executor = None
+    watch = None
     try:
-        try:
-            node = factory(ros_args=args)
-        except (ParamError, ValueError) as exc:  # before any learning: name the files too
-            text = str(exc)
-            if files and not any(f in text for f in files):
-                text += f" (parameter file{'s' if len(files) > 1 else ''}: {', '.join(files)})"
-            return _fatal(text)
-        node.transports = transport.in_use(asked, node.get_logger().info)
-        _remove(profile)  # read when the node's participant was made
+        for factory in factories:
+            try:
+                nodes.append(factory(ros_args=args))
+            except (ParamError, ValueError) as exc:  # before any learning: name the files too
+                text = str(exc)
+                if files and not any(f in text for f in files):
+                    text += f" (parameter file{'s' if len(files) > 1 else ''}: {', '.join(files)})"
+                return _fatal(text)
+        transports = transport.in_use(asked, nodes[0].get_logger().info)
+        _remove(profile)  # read when the first node's participant was made
         profile = None
-        executor = make_executor(node.settings.executor)
-        executor.add_node(node)
+        executor = make_executor(nodes[0].settings.executor)
+        for node in nodes:
+            node.transports = transports
+            executor.add_node(node)
         gc.collect()
         gc.freeze()  # the start-up objects: later collections need not walk them (latency)
-        node.stall = StallWatch(on_hold=node.executor_held, on_end=node.executor_was_held,
-                                starting=lambda: node.counters.steps < 2)
-        node.stall.start()
-        while not stop.is_set() and rclpy.ok() and not node.finished:
+        watch = StallWatch(on_hold=lambda held: [n.executor_held(held) for n in nodes],
+                           on_end=lambda hold: [n.executor_was_held(hold) for n in nodes],
+                           starting=lambda: any(n.counters.steps < 2 for n in nodes))
+        for node in nodes:
+            node.stall = watch
+        watch.start()
+        while not stop.is_set() and rclpy.ok() and not any(n.finished for n in nodes):
             executor.spin_once(timeout_sec=0.1)
-            node.stall.beat()
+            watch.beat()
         # the drain is not watched: it may wait (up to NEUTRAL_CONFIRM s) for the neutral
         # command's acknowledgement, and the robot is stopped first by it
-        node.stall.stop()
+        watch.stop()
         # before saving, handle what has arrived or is due (e.g. the TD error of the last step)
-        node.begin_drain()
+        for node in nodes:
+            node.begin_drain()
         deadline = time.monotonic() + 2.0
         for i in range(1000):
-            if not rclpy.ok() or (not node.busy() and i > 20) or time.monotonic() > deadline:
+            busy = any(n.busy() for n in nodes)
+            if not rclpy.ok() or (not busy and i > 20) or time.monotonic() > deadline:
                 break
-            executor.spin_once(timeout_sec=0.01 if node.busy() else 0.0)
-        if rclpy.ok() and node.configured:  # the final counters (the timer's may be a period old)
-            try:
-                node._publish_diagnostics()
-            except Exception as exc:  # a report must not stop the save below
-                node.get_logger().error(f"final diagnostics not published: {exc}")
+            executor.spin_once(timeout_sec=0.01 if busy else 0.0)
+        if rclpy.ok():  # the final counters (the timer's may be a period old)
+            for node in nodes:
+                if not node.configured:
+                    continue
+                try:
+                    node._publish_diagnostics()
+                except Exception as exc:  # a report must not stop the save below
+                    node.get_logger().error(f"final diagnostics not published: {exc}")
             for _ in range(2):  # a moment for them to go out
                 executor.spin_once(timeout_sec=0.05)
-        return node.exit_code or 0
+        return max(n.exit_code or 0 for n in nodes)
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     except RCLError:
@@ -140,12 +160,12 @@ def run(factory: Callable[..., Any], args: list[str] | None = None) -> int:
         raise
     finally:
         _remove(profile)
-        if node is not None and node.stall is not None:
-            node.stall.stop()  # when the loop above did not get to it (idempotent)
-        if node is not None:
+        if watch is not None:
+            watch.stop()  # when the loop above did not get to it (idempotent)
+        for node in nodes:
             node.finish()
         if executor is not None:
             executor.shutdown()
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -27,9 +27,10 @@ def fake_launch(monkeypatch):
     mods = {
         "launch": {"LaunchDescription": _Rec},
         "launch.actions": {"DeclareLaunchArgument": _Rec},
+        "launch.conditions": {"IfCondition": _Rec, "UnlessCondition": _Rec},
         "launch.substitutions": {"LaunchConfiguration": _Rec, "PathJoinSubstitution": _Rec},
         "launch_ros": {},
-        "launch_ros.actions": {"LifecycleNode": _Rec},
+        "launch_ros.actions": {"LifecycleNode": _Rec, "Node": _Rec},
         "launch_ros.parameter_descriptions": {"ParameterValue": _Rec},
         "launch_ros.substitutions": {"FindPackageShare": _Rec},
     }
@@ -53,6 +54,12 @@ def test_launch_file(launch_file, preset, fake_launch):
     desc = mod.generate_launch_description()
     entities = desc.args[0]
     nodes = [e for e in entities if e.kwargs.get("package") == "feast_rl_ros"]
+    # composed:=true runs the one process in their place, with the same parameters
+    *nodes, composed = nodes
+    assert composed.kwargs["executable"] == "composed" and "name" not in composed.kwargs
+    assert composed.kwargs["parameters"][1] is nodes[0].kwargs["parameters"][1]
+    assert {type(n.kwargs["condition"]).__name__ for n in nodes} == {"_Rec"}
+    assert composed.kwargs["condition"].args[0] is nodes[0].kwargs["condition"].args[0]
     assert [n.kwargs["executable"] for n in nodes] == ["env_bridge", "clustering", "actor_critic"]
     assert all(n.kwargs["name"] == n.kwargs["executable"] for n in nodes)
     default = next(e for e in entities if e.args and e.args[0] == "params_file").kwargs["default_value"]
@@ -64,12 +71,13 @@ def test_launch_file(launch_file, preset, fake_launch):
     arg = next(e for e in entities if e.args and e.args[0] == "run_id")
     assert 1 <= int(arg.kwargs["default_value"]) < 10**9
     args = {e.args[0]: e.kwargs for e in entities if e.args and isinstance(e.args[0], str)}
-    assert {"params_file", "seed", "namespace", "run_id", "use_sim_time"} <= set(args)
+    assert {"params_file", "seed", "namespace", "run_id", "use_sim_time", "composed"} <= set(args)
+    assert args["composed"]["default_value"] == "false"
     assert args["namespace"]["default_value"] == ("agent" if launch_file == "robot" else "")
     assert all("use_sim_time" in n.kwargs["parameters"][1] for n in nodes)
 
 
 def test_every_executable_is_installed():
     text = (ROOT / "setup.py").read_text()
-    for name in ("env_bridge", "clustering", "actor_critic"):
+    for name in ("env_bridge", "clustering", "actor_critic", "composed"):
         assert f"{name} = feast_rl_ros.nodes.{name}:main" in text

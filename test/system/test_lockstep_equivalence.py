@@ -61,3 +61,21 @@ def test_seed_and_set_win_over_a_wildcard_section_that_comes_first(tmp_path):
     ros = _pipeline(tmp_path, str(f), 10, 3, "--set", "clustering.eta=2e-3")
     ref = train(load_preset("cart_pole", {"clustering": {"eta": 2e-3}}).with_seed(3), 10, 1).lengths[0]
     assert ros == ref
+
+
+def test_the_nodes_composed_in_one_process_equal_train(tmp_path):
+    """``feast-rl pipeline --composed``: the same three nodes on one executor in one process
+    (feast_rl_ros.nodes.composed) give exactly train's episodes; a parameter of one node
+    (``--set clustering.eta``, the bridge's ``max_episodes``) reaches that node only."""
+    ros = _pipeline(tmp_path, "cart_pole", 30, 5, "--composed", "--set", "clustering.eta=2e-3")
+    ref = train(load_preset("cart_pole", {"clustering": {"eta": 2e-3}}).with_seed(5), 30,
+                1).lengths[0]
+    assert ros == ref
+    import json
+
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["composed"] is True
+
+
+def test_two_layer_acrobot_composed_equal_train(tmp_path):
+    ros = _pipeline(tmp_path, "acrobot", 3, 2, "--composed")
+    assert ros == train(load_preset("acrobot").with_seed(2), 3, 1).lengths[0]
