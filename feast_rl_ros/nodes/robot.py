@@ -38,11 +38,14 @@ from ..settings.nodes import BridgeSettings, yaml_value
 from . import protocol as P
 from .common import LOOP_QOS
 from .robot_graph import SENSOR_DEPTH, SIGNAL_DEPTH, Wiring
+from .robot_idle import IdleWatch
 from .robot_reset import Resets
 from .robot_signals import RobotSignals
 
 LATENCY_WINDOW = 5000
 END_WAIT = 0.05
+IDLE_WARN_S = 5.0
+"""No step for this long (or ten action_timeouts, if longer) is said: a WARN and /diagnostics."""
 """Seconds a robot that does not publish its final state is given, after its end signal, for
 the other signals sent with it (a reward on another topic) before the episode is closed."""
 NEUTRAL_CONFIRM = 3.5
@@ -122,6 +125,7 @@ class RobotSource(RobotSignals):
         self._lost_states = 0  # states of the first observation topic lost since the last end
         self.signal_subs: list[Any] = []  # reward, terminal and end: drained before each step
         self.obs_subscribed = False
+        self.idle = IdleWatch(max(IDLE_WARN_S, 10 * s.action_timeout))  # no step for long: said
         self.cmd_pub = node.create_publisher(self.action_adapter.msg_type(), s.action_topic, LOOP_QOS)
         self.resets = Resets(node, s, self.graph, self._now)
         # the graph: every 0.5 s until every configured topic is resolved, then every 10 s (a
@@ -235,6 +239,7 @@ class RobotSource(RobotSignals):
     # -- inputs (the reward and end signals: :class:`RobotSignals`) ----------------------------
     def _on_obs(self, key: str, msg: Any, first: bool, info: Any = None) -> None:
         self._count_lost(key, info)
+        self.idle.state()
         if self.node.draining:
             return
         try:
@@ -283,10 +288,15 @@ class RobotSource(RobotSignals):
 
     def _step(self) -> None:
         n = self.node
-        if n.draining or not n.active or self.wired() is not None or n._limit_reached():
+        if n.draining or not n.active or n._limit_reached():
+            return
+        wait = self.wired()
+        if wait is not None:
+            self.idle.waiting(wait)
             return
         if not n._ready():
             n._check_startup()
+            self.idle.waiting(n._waiting_for())
             return
         if self.resets.first:  # as an env is reset before its first episode (the robot may be
             self.resets.first = False  # waiting for a reset already)
@@ -300,9 +310,13 @@ class RobotSource(RobotSignals):
         if not n.started or n.prev_ended:
             if self.resets.blocking(self.last_obs_time, self.obs_sent_here):
                 n.counters.add("reset_wait")  # before the reset was done (or settled): no start
+                self.idle.waiting("waiting for the robot's reset to be done (and settled)")
                 return
             if self.end_obs is not None and self.end_obs(x) is not None:
-                return  # still outside the bounds that ended the last episode: not a start
+                # still outside the bounds that ended the last episode: not a start
+                self.idle.waiting("the robot's state is still outside the bounds that ended the"
+                                  " last episode (end_observation): no new episode")
+                return
             n.started = True
             n.step_t, n.ep_return, n.prev_ended = 0, 0.0, False
             self._send(x, 0.0, False, False)
@@ -371,6 +385,7 @@ class RobotSource(RobotSignals):
         while len(self.step_stamps) > 64:
             self.step_stamps.pop(next(iter(self.step_stamps)))
         self.last_x = x
+        self.idle.stepped()
         if not (term or trunc) and self.unanswered_since is None:
             self.unanswered_since = time.monotonic()
         n._publish_step(x.tolist(), r, term, trunc)
@@ -433,6 +448,17 @@ class RobotSource(RobotSignals):
         if self.stop_if_stale("watchdog"):
             self.node.warn(f"no action for {self.s.action_timeout:g} s: sent the neutral command"
                            " (is actor_critic running?)", period=10.0, kind="watchdog")
+        idle = self._idle_text()
+        if idle is not None:
+            self.node.warn(idle, period=10.0, kind="no step")
+
+    def _idle_text(self) -> str | None:
+        """How long and why no step was taken, once that is long (None: stepping, or idle by
+        design: deactivated, max_episodes done, shutting down)."""
+        n = self.node
+        if not n.active or n._limit_reached() or n.draining:
+            return None
+        return self.idle.text()
 
     def stop_if_stale(self, why: str) -> bool:
         """The watchdog's rule: the last command is a learned one older than ``action_timeout``,
@@ -472,10 +498,14 @@ class RobotSource(RobotSignals):
             return max(level, 1), next(iter(self.graph.problems.values()))[0]
         if stop is not None:
             return max(level, 1), stop
+        extra["idle_s"] = round(self.idle.idle_s(), 1)
         limit = max(5.0, 10 * self.s.action_timeout)
         if waiting > limit:
             return 2, (f"the learners have not answered for {waiting:.0f} s (steps go out, no action"
                        " comes back): the robot is stopped; is actor_critic running?")
+        idle = self._idle_text()
+        if idle is not None:
+            return max(level, 1), idle
         if waiting > self.s.action_timeout:
             return max(level, 1), f"no action for {waiting:.1f} s: robot stopped"
         return level, msg

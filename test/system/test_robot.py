@@ -108,10 +108,11 @@ def run_pipeline(tmp_path: Path, params: Path, episodes: int, domain: int, *robo
     for t in (spinner, actor):
         if t is not None:
             t.start()
+    error: PipelineError | None = None
     try:
         run = pipe.run()
-    except PipelineError as exc:  # what the nodes said (a crash's stack among it) with the reason
-        raise PipelineError(f"{exc}; their last lines:\n" + "\n".join(lines[-40:])) from None
+    except PipelineError as exc:
+        error = exc
     finally:
         if actor is not None:
             actor.join()
@@ -119,6 +120,10 @@ def run_pipeline(tmp_path: Path, params: Path, episodes: int, domain: int, *robo
         if spinner is not None:
             spinner.join()
         text = robot.stop()
+    if error is not None:  # what the nodes, the robot and the test's own thread saw
+        raise PipelineError(f"{error}; their last lines:\n" + "\n".join(lines[-40:])
+                            + f"\nduring the run: {failed!r}\nthe robot's last lines:\n"
+                            + "\n".join(text.splitlines()[-12:])) from None
     if failed:
         raise failed[0]
     assert run.exit_codes == {"env_bridge": 0, "clustering": 0, "actor_critic": 0}, lines
