@@ -19,16 +19,18 @@ def _console_scripts() -> dict[str, str]:
 
 
 def test_every_command_of_the_docs_is_installed_and_resolves():
-    """feast-rl, the three nodes and the docs' test robot (docs/robots.md's first example on a
-    colcon build: ``ros2 run feast_rl_ros pole_robot``) are console scripts of functions that
-    exist."""
+    """feast-rl, the three nodes, the three composed in one process and the docs' test robot
+    (docs/robots.md's first example on a colcon build: ``ros2 run feast_rl_ros pole_robot``) are
+    console scripts of functions that exist."""
     scripts = _console_scripts()
-    assert set(scripts) == {"feast-rl", "env_bridge", "clustering", "actor_critic", "pole_robot"}
+    assert set(scripts) == {"feast-rl", "env_bridge", "clustering", "actor_critic", "composed",
+                            "pole_robot"}
     for name, target in scripts.items():
         module, func = target.split(":")
         assert callable(getattr(importlib.import_module(module), func)), name
     assert "ros2 run feast_rl_ros pole_robot" in (ROOT / "docs" / "robots.md").read_text()
     assert "ros2 run feast_rl_ros feast-rl" in (ROOT / "README.md").read_text()
+    assert "ros2 run feast_rl_ros composed" in (ROOT / "README.md").read_text()
 
 
 def test_every_ros_package_the_code_imports_is_a_dependency_in_package_xml():
