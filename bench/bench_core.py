@@ -9,7 +9,8 @@
   call; native vector env) vs the same 10 seeds as 10 single-seed calls in one process;
 * ``feast-rl train`` as a user runs it: 10 single-seed invocations against one for 10 seeds, and
   the default ``--workers`` against ``--workers 1`` on a short and on a long run (``--long``
-  episodes), with the start-up of the spawned workers and their efficiency measured.
+  episodes; there also ``--workers 2``), with the start-up of spawned workers and the
+  efficiency of two (the figures the default is chosen on) measured.
 """
 
 from __future__ import annotations
@@ -99,12 +100,9 @@ def main() -> None:
         rates[label] = rate
         print(f"{seeds} seeds x {args.episodes} episodes, {label}: {rate:10,.0f} steps/s"
               f" = {rate / rate_seq:.2f}x the single-seed calls")
-    eff = rates["one call, batched, 2 kept processes"] / (2 * rates["one call, batched, 1 process"])
-    print(f"efficiency of 2 kept workers (their rate / twice one process's): {eff:.2f}"
-          f" (parallel.EFFICIENCY assumes {EFFICIENCY:.2f})")
     cli_calls(args.episodes, seeds)
     for episodes in (args.episodes, args.long):
-        default_against_one(episodes, seeds)
+        default_against_one(episodes, seeds, with_two=episodes == args.long)
 
 
 def cli_calls(episodes: int, seeds: int) -> None:
@@ -130,7 +128,7 @@ def cli_calls(episodes: int, seeds: int) -> None:
           f" {seeds}`: {t_batch:.1f} s; ratio {t_single / t_batch:.2f}x")
 
 
-def default_against_one(episodes: int, seeds: int) -> None:
+def default_against_one(episodes: int, seeds: int, with_two: bool = False) -> None:
     """``feast-rl train --seeds 10`` with the default ``--workers`` against ``--workers 1`` (the
     default must never be slower), and, where the default spawned workers, what they cost to
     start (the figure the default is chosen on) and what share of the cores they learned with."""
@@ -141,8 +139,11 @@ def default_against_one(episodes: int, seeds: int) -> None:
     exe = [sys.executable, "-m", "feast_rl_ros.cli", "train", "--preset", "cart_pole",
            "--episodes", str(episodes), "--seeds", str(seeds)]
     times, said = {}, ""
+    runs = [("--workers 1", ["--workers", "1"]), ("default", [])]
+    if with_two:
+        runs.append(("--workers 2", ["--workers", "2"]))
     with tempfile.TemporaryDirectory() as tmp:
-        for label, extra in (("--workers 1", ["--workers", "1"]), ("default", [])):
+        for label, extra in runs:
             t = time.perf_counter()
             done = subprocess.run([*exe, *extra, "--out", f"{tmp}/{len(times)}"], check=True,
                                   capture_output=True, text=True)
@@ -152,8 +153,13 @@ def default_against_one(episodes: int, seeds: int) -> None:
     print(f"{seeds} seeds x {episodes} episodes, `feast-rl train`: default --workers"
           f" {times['default']:.1f} s, --workers 1 {times['--workers 1']:.1f} s; ratio"
           f" {times['--workers 1'] / times['default']:.2f}x")
+    startup = startup_seconds()
     print(f"  default chose: {said.strip() or 'one process'}; a worker's start-up now"
-          f" {startup_seconds():.2f} s (median of the last measured)")
+          f" {startup:.2f} s (median of the last measured)")
+    if with_two:  # --workers 2 took startup + T1 / (2 * efficiency)
+        eff = times["--workers 1"] / (2 * max(times["--workers 2"] - startup, 1e-3))
+        print(f"  --workers 2: {times['--workers 2']:.1f} s; the efficiency of two workers"
+              f" {eff:.2f} (parallel.EFFICIENCY assumes {EFFICIENCY:.2f})")
 
 
 if __name__ == "__main__":

@@ -33,9 +33,13 @@ WORKER_BYTES = 250 * 1024**2
 STARTUP_S = 3.0
 """A worker's start-up (a new interpreter, the imports, its env and its compiled kernels loaded
 from numba's cache) until one has been measured on this machine: 2-3 s measured on 2 cores."""
-EFFICIENCY = 0.75
-"""The share of ``n`` cores that ``n`` workers turn into learning (their batches are smaller
-than one process's, and the parent gathers their episodes): measured by ``bench/bench_core.py``."""
+EFFICIENCY = 0.5
+"""The share of ``n`` cores that ``n`` workers turn into learning (their batches are smaller than
+one process's, and the parent takes every episode they report).  Measured on this 2-core machine
+for 10 CartPole seeds x 1000 episodes: 0.58-0.65 with workers already running (``train`` in a
+script), 0.48 through ``feast-rl train`` (``bench/bench_core.py``, which prints it).  So here two
+workers learn about as fast as one process and the default stays with one; with more cores
+``n`` workers pay once the work is long enough."""
 KEPT_STARTUPS = 5
 """The start-ups remembered (in the user's cache), of which the median is used."""
 

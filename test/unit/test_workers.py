@@ -9,9 +9,12 @@ import pytest
 from feast_rl_ros.experiments import parallel, periodic
 
 
-def test_workers_pay_only_for_work_longer_than_their_start_up():
+def test_workers_pay_only_for_work_longer_than_their_start_up(monkeypatch):
     # n workers: start-up + work / (n * EFFICIENCY); one process: the work, no start-up
-    eff = parallel.EFFICIENCY
+    assert parallel.workers_that_pay(1e9, 2, 1.0) == 1  # two at this machine's 0.5: one core's
+    assert parallel.workers_that_pay(1e9, 4, 1.0) == 4
+    eff = 0.75
+    monkeypatch.setattr(parallel, "EFFICIENCY", eff)
     assert parallel.workers_that_pay(1.0, 2, 3.0) == 1
     assert parallel.workers_that_pay(100.0, 2, 3.0) == 2
     assert parallel.workers_that_pay(100.0, 1, 0.0) == 1
@@ -63,6 +66,7 @@ def test_work_that_pays_goes_to_workers_with_the_same_episodes(tmp_path, monkeyp
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     monkeypatch.setattr(periodic, "startup_seconds", lambda: 0.0)  # as if workers were free
     monkeypatch.setattr(periodic, "worker_limit", lambda: (2, "two cores"))
+    monkeypatch.setattr(parallel, "EFFICIENCY", 0.9)  # a machine where two workers pay
     told = []
     p = load_preset("cart_pole")
     r = periodic.train_and_save(p, 110, 3, tmp_path / "run", 1e-4, False, None,
