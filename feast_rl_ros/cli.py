@@ -326,8 +326,8 @@ def build_parser() -> argparse.ArgumentParser:
                     " this namespace (several agents side by side on one domain)")
     pl.add_argument("--force", action="store_true", help="replace a run already in OUT")
     pl.add_argument("--composed", action="store_true", help="the three nodes in one process on one"
-                    " executor (feast_rl_ros.nodes.composed: the same nodes and topics, for"
-                    " high-rate robots); default: three processes")
+                    " executor (feast_rl_ros.nodes.composed: the same nodes and topics; less CPU"
+                    " and latency up to ~200 Hz, a lower ceiling above); default: three processes")
     pl.set_defaults(func=cmd_pipeline)
 
     e = sub.add_parser("experiment", help="run one of the paper's experiments (resumable)")
