@@ -73,15 +73,20 @@ def _startup_file() -> str:
     return os.path.join(base, "feast_rl_ros", "worker_startup.json")
 
 
+def _kept_startups() -> list[float]:
+    """The start-ups kept in the cache file (none if it is missing or broken: only a cache)."""
+    try:
+        with open(_startup_file()) as fh:
+            return [float(x) for x in json.load(fh)["seconds"] if 0 < float(x) < 3600]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+
+
 def startup_seconds() -> float:
     """A worker's start-up on this machine: the median of the last :data:`KEPT_STARTUPS`
     measured (kept in ``$XDG_CACHE_HOME/feast_rl_ros/worker_startup.json``), else
     :data:`STARTUP_S`."""
-    try:
-        with open(_startup_file()) as fh:
-            seen = [float(x) for x in json.load(fh)["seconds"] if 0 < float(x) < 3600]
-    except (OSError, ValueError, KeyError, TypeError):
-        seen = []
+    seen = _kept_startups()
     return statistics.median(seen) if seen else STARTUP_S
 
 
@@ -89,12 +94,7 @@ def note_startup(seconds: float) -> None:
     """Remember one measured start-up of fresh workers (a cache: a failure to write it only
     means the next run decides on the older figures)."""
     path = _startup_file()
-    try:
-        with open(path) as fh:
-            seen = [float(x) for x in json.load(fh)["seconds"]]
-    except (OSError, ValueError, KeyError, TypeError):
-        seen = []
-    seen = [*seen, round(float(seconds), 3)][-KEPT_STARTUPS:]
+    seen = [*_kept_startups(), round(float(seconds), 3)][-KEPT_STARTUPS:]
     try:
         os.makedirs(os.path.dirname(path), exist_ok=True)
         tmp = f"{path}.{os.getpid()}"

@@ -67,16 +67,19 @@ def auto_workers(seeds: int, algo: str) -> int:
     return min(seeds, worker_limit()[0]) if algo == "ppo" else 1
 
 
-def workers_for_the_rest(first: RunResult, episodes_left: int, seeds: int,
-                         startup_s: float | None = None) -> tuple[int, str]:
-    """The workers for the rest of a run whose first stretch ran in this process as ``first``,
-    and why: its learning speed (steps per second, all seeds) and recent episode lengths give
-    the seconds the rest would take here (episodes only as long as the last ten, so an
-    underestimate while the agents learn), against a worker's start-up."""
-    rate = first.steps / max(first.seconds, 1e-3)
-    recent = [sum(r[-10:]) / len(r[-10:]) if r else 1.0 for r in first.lengths]
+def recent_lengths(result: RunResult) -> list[float]:
+    """Each seed's mean length over its last ten episodes (1 before any)."""
+    return [sum(r[-10:]) / len(r[-10:]) if r else 1.0 for r in result.lengths]
+
+
+def workers_for_the_rest(rate: float, recent: list[float], episodes_left: int, seeds: int
+                         ) -> tuple[int, str]:
+    """The workers for the rest of a run whose first stretch ran in this process at ``rate``
+    steps per second (all seeds) with ``recent`` episode lengths, and why: the seconds the rest
+    would take here (episodes only as long as the recent ones, so an underestimate while the
+    agents learn) against a worker's start-up."""
     one_process = episodes_left * sum(recent) / max(rate, 1e-3)
-    startup = startup_seconds() if startup_s is None else startup_s
+    startup = startup_seconds()
     limit = min(seeds, worker_limit()[0])
     n = workers_that_pay(one_process, limit, startup)
     return n, (f"the remaining {episodes_left} episodes per seed take ~{one_process:.0f} s in one"
@@ -134,13 +137,14 @@ def _stretches(preset: Any, episodes: int, seeds: int, out: Path, period: float,
         resume = True
         if result.interrupted or target >= episodes:
             return result
+        recent = recent_lengths(result)
         if auto:
             auto = False
-            kw["workers"], why = workers_for_the_rest(result, episodes - target, seeds)
-            if kw["workers"] > 1 and on_workers is not None:
-                on_workers(kw["workers"], why)
-            if kw["workers"] > 1:  # the next stretch's rate includes the start-up: size it on
-                rate *= kw["workers"] * EFFICIENCY  # what the workers will learn
-        recent = [sum(r[-10:]) / len(r[-10:]) if r else 1.0 for r in result.lengths]
+            kw["workers"], why = workers_for_the_rest(rate, recent, episodes - target, seeds)
+            if kw["workers"] > 1:
+                if on_workers is not None:
+                    on_workers(kw["workers"], why)
+                # the next stretch's rate includes the start-up: size it on what they will learn
+                rate *= kw["workers"] * EFFICIENCY
         size = stretch(period, rate, recent, longest, size)
         target = min(episodes, target + size)
