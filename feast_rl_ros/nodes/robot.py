@@ -45,7 +45,8 @@ from .robot_signals import RobotSignals
 LATENCY_WINDOW = 5000
 END_WAIT = 0.05
 IDLE_WARN_S = 5.0
-"""No step for this long (or ten action_timeouts, if longer) is said: a WARN and /diagnostics."""
+"""No step (or no action for the steps sent) for this long, or ten action_timeouts if longer, is
+said: a WARN and /diagnostics."""
 """Seconds a robot that does not publish its final state is given, after its end signal, for
 the other signals sent with it (a reward on another topic) before the episode is closed."""
 NEUTRAL_CONFIRM = 3.5
@@ -125,7 +126,7 @@ class RobotSource(RobotSignals):
         self._lost_states = 0  # states of the first observation topic lost since the last end
         self.signal_subs: list[Any] = []  # reward, terminal and end: drained before each step
         self.obs_subscribed = False
-        self.idle = IdleWatch(max(IDLE_WARN_S, 10 * s.action_timeout))  # no step for long: said
+        self.idle = IdleWatch()  # no step for long: said (after too_long_s())
         self.cmd_pub = node.create_publisher(self.action_adapter.msg_type(), s.action_topic, LOOP_QOS)
         self.resets = Resets(node, s, self.graph, self._now)
         # the graph: every 0.5 s until every configured topic is resolved, then every 10 s (a
@@ -452,13 +453,17 @@ class RobotSource(RobotSignals):
         if idle is not None:
             self.node.warn(idle, period=10.0, kind="no step")
 
+    def too_long_s(self) -> float:
+        """How long the loop may wait before it is said: no step, or no action for the steps."""
+        return max(IDLE_WARN_S, 10 * self.s.action_timeout)
+
     def _idle_text(self) -> str | None:
         """How long and why no step was taken, once that is long (None: stepping, or idle by
         design: deactivated, max_episodes done, shutting down)."""
         n = self.node
         if not n.active or n._limit_reached() or n.draining:
             return None
-        return self.idle.text()
+        return self.idle.text(self.too_long_s())
 
     def stop_if_stale(self, why: str) -> bool:
         """The watchdog's rule: the last command is a learned one older than ``action_timeout``,
@@ -499,8 +504,7 @@ class RobotSource(RobotSignals):
         if stop is not None:
             return max(level, 1), stop
         extra["idle_s"] = round(self.idle.idle_s(), 1)
-        limit = max(5.0, 10 * self.s.action_timeout)
-        if waiting > limit:
+        if waiting > self.too_long_s():
             return 2, (f"the learners have not answered for {waiting:.0f} s (steps go out, no action"
                        " comes back): the robot is stopped; is actor_critic running?")
         idle = self._idle_text()
