@@ -80,9 +80,13 @@ def node_env(domain_id: int, log_dir: Path | None = None, localhost: bool = Fals
     return env
 
 
-def node_command(name: str, params_file: Path, params: dict[str, Any]) -> list[str]:
-    cmd = [sys.executable, "-m", f"feast_rl_ros.nodes.{name}", "--ros-args",
-           "--params-file", str(params_file)]
+def node_command(name: str, params_file: Path, params: dict[str, Any],
+                 more_files: tuple[Path, ...] = ()) -> list[str]:
+    """``python -m feast_rl_ros.nodes.<name>`` with ``params_file`` (then ``more_files``, each
+    winning over the ones before) and ``params`` as ``-p`` (winning over every file)."""
+    cmd = [sys.executable, "-m", f"feast_rl_ros.nodes.{name}", "--ros-args"]
+    for f in (params_file, *more_files):
+        cmd += ["--params-file", str(f)]
     for k, v in params.items():
         cmd += ["-p", f"{k}:={_ros_value(v)}"]
     return cmd
@@ -193,9 +197,7 @@ class Pipeline:
         with os.fdopen(fd, "w") as fh:
             yaml.safe_dump(doc, fh)
         self._node_file = Path(path)
-        cmd = node_command("composed", self.params_file, shared)
-        cmd[cmd.index("--params-file") + 2:cmd.index("--params-file") + 2] = [
-            "--params-file", path]
+        cmd = node_command("composed", self.params_file, shared, (self._node_file,))
         if self.namespace:
             cmd += ["-r", f"__ns:={self.namespace}"]
         return cmd
