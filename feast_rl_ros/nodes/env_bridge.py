@@ -156,6 +156,11 @@ class EnvBridge(LearnerNode):
             f" {s.timing}" + (f", resuming at episode {self.episode}" if self._resumed else ""))
 
     # -- peers -----------------------------------------------------------------------------------
+    def settings_changed(self, attrs: set[str]) -> None:
+        """A live change is read where it is used; the robot's watchdog also retimes itself."""
+        if self.robot is not None:
+            self.robot.settings_changed()
+
     def _peer_callback(self, peer: str) -> Any:
         def on_info(text: str, instance: bytes) -> None:
             self._on_peer_info(peer, text, instance)

@@ -40,33 +40,30 @@ from .common import LOOP_QOS
 from .robot_graph import SENSOR_DEPTH, SIGNAL_DEPTH, Wiring
 from .robot_idle import IdleWatch
 from .robot_reset import Resets
+from .robot_safety import RobotSafety
 from .robot_signals import RobotSignals
 
 LATENCY_WINDOW = 5000
-END_WAIT = 0.05
-IDLE_WARN_S = 5.0
-"""No step (or no action for the steps sent) for this long, or ten action_timeouts if longer, is
-said: a WARN and /diagnostics."""
-"""Seconds a robot that does not publish its final state is given, after its end signal, for
-the other signals sent with it (a reward on another topic) before the episode is closed."""
-NEUTRAL_CONFIRM = 3.5
-"""Seconds to wait on shutdown for the neutral command to be acknowledged by every reliable
-subscriber (Fast DDS acknowledges on its heartbeat, every 3 s by default)."""
 PIPELINE_TOPICS = ("observation", "reward", "episode", "env_info", "action", "spikes", "td_error",
                    "first_layer_spikes", "clustering_info", "actor_critic_info", "clustering_state",
                    "markers")
 """The three nodes' own topics (relative: in the nodes' namespace)."""
 
 
-class RobotSource(RobotSignals):
+class RobotSource(RobotSafety, RobotSignals):
     """The robot side of ``env_bridge``: observations, reward, ends, resets and commands."""
+
+    @property
+    def s(self) -> BridgeSettings:
+        """The bridge's settings now: an accepted ``ros2 param set`` (``action_timeout``,
+        ``max_episodes``) replaces ``node.settings``, and applies from the next check on."""
+        return self.node.settings
 
     def __init__(self, node: Any, s: BridgeSettings) -> None:
         import msg_adapters as ma
         from msg_adapters.ends import ObservationLimits, RewardCondition, StepInbox
 
         self.node = node
-        self.s = s
         node.counters.declare("no_fresh", "neutral", "lost_signals", "reset_retries", "reset_wait",
                               "ends_merged")
         self._check_names()
@@ -120,9 +117,9 @@ class RobotSource(RobotSignals):
         self._last_first = 0.0
         self._n_intervals = 0
         self.graph = Wiring(node, s.topic_timeout)
-        self._seq: dict[tuple[str, bytes], int] = {}  # (topic, publisher) -> last sequence number
+        # (topic, publisher) -> (sequence number, source ns) of its last message
+        self._seq: dict[tuple[str, bytes], tuple[int, int]] = {}
         self._sent_gaps: deque[int] = deque(maxlen=33)  # ns between consecutive states (sent)
-        self._last_sent: tuple[int, int] = (0, 0)       # (sequence number, source ns) of the last
         self._lost_states = 0  # states of the first observation topic lost since the last end
         self.signal_subs: list[Any] = []  # reward, terminal and end: drained before each step
         self.obs_subscribed = False
@@ -133,7 +130,7 @@ class RobotSource(RobotSignals):
         # graph query costs the executor milliseconds: at 200 Hz it would show in the latency)
         self._graph_timer = node.create_timer(0.5, self._check_graph, clock=node.steady)
         self._graph_slow = False
-        node.create_timer(min(0.05, s.action_timeout / 4), self._watchdog)
+        self._watchdog_timer = node.create_timer(self._watchdog_period(), self._watchdog)
         if s.rate_hz > 0:
             node.create_timer(1.0 / s.rate_hz, self._step)
         if self.neutral_msg is None:
@@ -253,8 +250,6 @@ class RobotSource(RobotSignals):
         self.last_obs_time = self._now()  # the node's clock, as the resets'
         self.obs_stamp_ns = self._sent_ns(info)
         self.obs_sent_here = self.resets.heard(key, info)
-        if first:
-            self._note_period(info)
         if self.closing is not None:
             self._close(self.obs_stamp_ns - 1)  # this state was sent after the end: the next start
         if not self.node.started or self.node.prev_ended:
@@ -414,105 +409,6 @@ class RobotSource(RobotSignals):
             self.latency_loop_ms.append((now - stamps[1]) / 1e6)
             if self.period > 0:
                 self.late_flags.append((now - stamps[1]) / 1e9 > self.period)
-
-    # -- safety ---------------------------------------------------------------------------------
-    def _now(self) -> float:
-        """Seconds on the node's clock (sim time with use_sim_time)."""
-        return self.node.get_clock().now().nanoseconds * 1e-9
-
-    def neutral(self, why: str, confirm: bool = False) -> None:
-        """Publish the neutral command (if there is one); with ``confirm`` wait (bounded) until
-        every subscriber has acknowledged it (reliable QoS), as on shutdown."""
-        if self.neutral_msg is None:
-            return
-        self.cmd_pub.publish(self.neutral_msg)
-        self.last_command = (self._now(), True)
-        self.node.counters.add("neutral")
-        if confirm:
-            from rclpy.duration import Duration
-
-            if not self.cmd_pub.wait_for_all_acked(Duration(seconds=NEUTRAL_CONFIRM)):
-                self.node.get_logger().warning(f"the neutral command ({why}) was not acknowledged"
-                                               f" by every subscriber within {NEUTRAL_CONFIRM:g} s")
-
-    def _watchdog(self) -> None:
-        """The last command is older than ``action_timeout`` and not the neutral one: stop the
-        robot (once per stale command); a robot end not closed yet, or a reset not done, goes on."""
-        if self.node.draining:
-            return
-        if self.closing is not None and time.monotonic() - self.closing > END_WAIT:
-            self._close(None)
-        self.resets.retry()
-        ran, self._watchdog_ran = self._watchdog_ran, time.monotonic()
-        if not self.last_command[1]:  # the robot moves: how long the node left it unwatched
-            self.executor_gap_s = max(self.executor_gap_s, self._watchdog_ran - ran)
-        if self.stop_if_stale("watchdog"):
-            self.node.warn(f"no action for {self.s.action_timeout:g} s: sent the neutral command"
-                           " (is actor_critic running?)", period=10.0, kind="watchdog")
-        idle = self._idle_text()
-        if idle is not None:
-            self.node.warn(idle, period=10.0, kind="no step")
-
-    def too_long_s(self) -> float:
-        """How long the loop may wait before it is said: no step, or no action for the steps."""
-        return max(IDLE_WARN_S, 10 * self.s.action_timeout)
-
-    def _idle_text(self) -> str | None:
-        """How long and why no step was taken, once that is long (None: stepping, or idle by
-        design: deactivated, max_episodes done, shutting down)."""
-        n = self.node
-        if not n.active or n._limit_reached() or n.draining:
-            return None
-        return self.idle.text(self.too_long_s())
-
-    def stop_if_stale(self, why: str) -> bool:
-        """The watchdog's rule: the last command is a learned one older than ``action_timeout``,
-        so send the neutral command (True).  Also called from the stall watch's thread while the
-        executor is held (:mod:`.stall`), so a held executor never leaves the robot moving."""
-        when, neutral = self.last_command
-        age = self._now() - when
-        if neutral or age <= self.s.action_timeout:
-            return False
-        self.watchdog_late_s = max(self.watchdog_late_s, age - self.s.action_timeout)
-        self.watchdog_fired = True
-        self.neutral(why)
-        return True
-
-    def unanswered(self) -> float:
-        """Seconds since a step went out that no action has answered (0: all answered)."""
-        return time.monotonic() - self.unanswered_since if self.unanswered_since else 0.0
-
-    def status(self, level: int, msg: str, extra: dict[str, Any]) -> tuple[int, str]:
-        for name, window in (("latency", self.latency_ms), ("latency_in", self.latency_in_ms),
-                             ("latency_loop", self.latency_loop_ms)):
-            lat = np.asarray(window) if window else np.zeros(1)
-            extra[f"{name}_p50_ms"] = float(np.percentile(lat, 50))
-            extra[f"{name}_p99_ms"] = float(np.percentile(lat, 99))
-        waiting = self.unanswered()
-        extra.update(late_share=float(np.mean(self.late_flags)) if self.late_flags else 0.0,
-                     control_period_ms=self.period * 1e3, watchdog=self.watchdog_fired,
-                     watchdog_late_s=round(self.watchdog_late_s, 3),
-                     executor_gap_s=round(self.executor_gap_s, 3),
-                     unanswered_s=round(waiting, 2), final_state=self.s.final_state)
-        for key, (text, _) in self.graph.problems.items():
-            extra[f"problem: {key}"] = text
-        stop = self.wired()
-        if stop is not None and self.graph.stopping() is not None:
-            return 2, stop
-        if self.graph.problems:
-            return max(level, 1), next(iter(self.graph.problems.values()))[0]
-        if stop is not None:
-            return max(level, 1), stop
-        extra["idle_s"] = round(self.idle.idle_s(), 1)
-        if waiting > self.too_long_s():
-            return 2, (f"the learners have not answered for {waiting:.0f} s (steps go out, no action"
-                       " comes back): the robot is stopped; is actor_critic running?")
-        idle = self._idle_text()
-        if idle is not None:
-            return max(level, 1), idle
-        if waiting > self.s.action_timeout:
-            return max(level, 1), f"no action for {waiting:.1f} s: robot stopped"
-        return level, msg
 
 
 def build_actions(s: BridgeSettings) -> tuple[Any, Any]:

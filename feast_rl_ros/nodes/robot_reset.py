@@ -40,11 +40,15 @@ from .robot_graph import Wiring
 class Resets:
     """The reset side of a :class:`~feast_rl_ros.nodes.robot.RobotSource`."""
 
+    @property
+    def s(self) -> BridgeSettings:
+        """The bridge's settings now (a live ``ros2 param set`` replaces ``node.settings``)."""
+        return self.node.settings
+
     def __init__(self, node: Any, s: BridgeSettings, graph: Wiring, now: Callable[[], float]
                  ) -> None:
         self.node = node
         self.now = now  # seconds on the node's clock (simulated with use_sim_time)
-        self.s = s
         self.graph = graph
         self.resetting_until = 0.0     # node clock: no episode starts before this
         self.pending = False           # a reset is out and not done (answered or delivered)

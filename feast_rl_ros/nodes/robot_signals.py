@@ -17,7 +17,7 @@ from .robot_graph import SIGNAL_DEPTH
 class RobotSignals:
     """The signal inputs of :class:`~feast_rl_ros.nodes.robot.RobotSource` (a part of it: its
     state is the source's, made in its ``__init__``: ``inbox``, ``_seq``, ``_sent_gaps``,
-    ``_last_sent``, ``_lost_states``, ``signal_subs``, ``closing``)."""
+    ``_lost_states``, ``signal_subs``, ``closing``)."""
 
     node: Any
     s: Any
@@ -27,9 +27,8 @@ class RobotSignals:
     reward_adapter: Any
     end_reward: Any
     signal_subs: list[Any]
-    _seq: dict[tuple[str, bytes], int]
+    _seq: dict[tuple[str, bytes], tuple[int, int]]
     _sent_gaps: deque[int]
-    _last_sent: tuple[int, int]
     _lost_states: int
     order: list[str]
 
@@ -91,29 +90,25 @@ class RobotSignals:
         """Messages of topic ``key`` this node never got (overwritten in its queue while it was
         busy, or lost on a best-effort topic): gaps in the publisher's sequence numbers, counted
         ``lost`` for the observation topics, ``lost_signals`` for the reward and end ones (with
-        those the inbox had no room for, :meth:`_keep`)."""
+        those the inbox had no room for, :meth:`_keep`).  Consecutive states of the first
+        observation topic also give the robot's state period as it sent them (their source
+        times): half of it tells one episode's ends from two episodes' in :meth:`_take`."""
         seq = info.get("publication_sequence_number") if info else None
         if not seq:
             return  # the middleware does not number its messages
         gid = (info.get("publisher_gid") or {}).get("data", b"")
+        sent = int(info.get("source_timestamp") or 0)
         last = self._seq.get((key, gid))
-        if last is not None and seq > last + 1:
-            self.node.counters.add(counter, seq - last - 1)
-            if key == self.order[0]:
-                self._lost_states += seq - last - 1  # bounds the episodes merged (_take)
-        self._seq[(key, gid)] = seq
-
-    def _note_period(self, info: Any) -> None:
-        """The robot's state period as it sent them (source times of consecutive sequence
-        numbers): half of it tells one episode's ends from two episodes' in :meth:`_take`."""
-        seq = info.get("publication_sequence_number") if info else None
-        sent = info.get("source_timestamp") if info else None
-        if not (seq and sent):
+        self._seq[(key, gid)] = (seq, sent)
+        if last is None:
             return
-        last_seq, last_sent = self._last_sent
-        if seq == last_seq + 1 and sent > last_sent:
-            self._sent_gaps.append(int(sent) - last_sent)
-        self._last_sent = (int(seq), int(sent))
+        last_seq, last_sent = last
+        if seq > last_seq + 1:
+            self.node.counters.add(counter, seq - last_seq - 1)
+            if key == self.order[0]:
+                self._lost_states += seq - last_seq - 1  # bounds the episodes merged (_take)
+        elif key == self.order[0] and seq == last_seq + 1 and sent > last_sent:
+            self._sent_gaps.append(sent - last_sent)
 
     def _take(self, until_ns: int) -> tuple[float, tuple[bool, str] | None]:
         """The inbox's rewards and end up to ``until_ns``; ends of robot episodes none of whose
@@ -121,11 +116,11 @@ class RobotSignals:
         counted ``ends_merged`` (at most the first observation topic's states lost since the
         last end) and said (throttled), as the package's episodes then are fewer than the
         robot's."""
-        apart = int(np.median(self._sent_gaps)) // 2 if len(self._sent_gaps) >= 3 else None
+        apart = None  # judged only for an end (the step's own end resets _lost_states)
+        if len(self._sent_gaps) >= 3 and self.inbox.has_end(until_ns):
+            apart = int(np.median(self._sent_gaps)) // 2
         before = self.inbox.merged
         r, end = self.inbox.take(until_ns, apart, self._lost_states)
-        if end is not None:
-            self._lost_states = 0
         if self.inbox.merged > before:
             self.node.counters.add("ends_merged", self.inbox.merged - before)
             self.node.warn(f"{self.inbox.merged - before} episode(s) of the robot ended with none"

@@ -68,8 +68,9 @@ class Counters:
 
 
 class Node:
-    def __init__(self) -> None:
+    def __init__(self, settings: BridgeSettings) -> None:
         self.counters = Counters()
+        self.settings = settings
 
     def get_parameter(self, name: str) -> object:
         assert name == "use_sim_time"
@@ -82,9 +83,9 @@ def clock():
 
 
 def resets(clock, timeout: float = 1.0, settle: float = 0.0) -> Resets:
-    r = Resets(Node(), BridgeSettings(source="topics", reset_service="/reset_robot",
-                                      reset_timeout=timeout, reset_settle=settle), Graph(),
-               lambda: clock["t"])
+    s = BridgeSettings(source="topics", reset_service="/reset_robot", reset_timeout=timeout,
+                       reset_settle=settle)
+    r = Resets(Node(s), s, Graph(), lambda: clock["t"])
     r.client, r._request = Client(), object
     return r
 
@@ -170,7 +171,8 @@ def test_a_call_given_up_answers_late_and_the_newest_call_decides(clock):
 def test_a_robot_that_resets_itself_keeps_no_offsets_and_is_never_blocked(clock):
     """No reset topic or service: the robot resets itself, so a state is never judged by when
     it was sent (nothing is kept per observation) and no episode waits."""
-    r = Resets(Node(), BridgeSettings(source="topics"), Graph(), lambda: clock["t"])
+    s = BridgeSettings(source="topics")
+    r = Resets(Node(s), s, Graph(), lambda: clock["t"])
     now = time.time_ns()
     assert r.heard("/joint_states", info(now - S, now)) is None
     assert r.offsets == {}
