@@ -19,7 +19,16 @@ from std_msgs.msg import String
 from feast_rl_ros.core.checkpoint import actor_critic_state, clustering_state, save_arrays
 from feast_rl_ros.nodes import protocol as P
 from feast_rl_ros.nodes.actor_critic import ActorCriticNode
-from test.ros.test_bad_input import Watch, _ac_peer, _bridge, _clustering_peer, _layers, act, check_case
+from test.ros.test_bad_input import (
+    Watch,
+    _ac_peer,
+    _ac_state,
+    _bridge,
+    _clustering_peer,
+    _layers,
+    act,
+    check_case,
+)
 from test.ros.test_nodes import (
     RUN,
     F,
@@ -75,6 +84,38 @@ def test_a_stray_first_step_mid_run_does_not_restart_the_learners(ros):
     assert "restarts" in node.counters.extra and node.counters.extra["restarts"] == 0
     peer.pub("observation", obs_msg((0, 3), [0.3, 0.0, 0.0, 0.0]))
     ros.wait(lambda: len(spikes) == 4 and spikes[-1][:2] == [0, 3], what="the run goes on")
+
+
+def test_one_step_with_two_contents_is_a_conflict_and_the_first_stays(ros):
+    """The own bridge's step sent again with another content (an observation to clustering, a
+    reward to actor_critic): counted ``conflicts``, one WARN per kind, on /diagnostics; never
+    settled by arrival order: the first content stays, nothing is learned from the second, and
+    the run goes on."""
+    node, peer, watch = _clustering_peer(ros, "lock_step")
+    spikes = peer.got["spikes"]
+    peer.pub("observation", obs_msg((0, 0), [0.1, 0.0, 0.0, 0.0]))
+    ros.wait(lambda: len(spikes) == 1, what="spike (0, 0)")
+    check_case(ros, node, watch,
+               lambda: peer.pub("observation", obs_msg((0, 0), [0.9, 0.5, 0.0, 0.0])),
+               "conflicts", "observation (0, 0) came again with another content", _layers(node))
+    assert node.last_data is not None and tuple(node.last_data)[:1] == (0.1,)
+    peer.pub("td_error", F(P.TD_ERROR, [0, 0, 0.0]))
+    peer.pub("observation", obs_msg((0, 1), [0.2, 0.0, 0.0, 0.0]))
+    ros.wait(lambda: len(spikes) >= 2 and spikes[-1][:2] == [0, 1], what="the run goes on")
+
+    node, peer, watch = _ac_peer(ros, "lock_step")
+    state = _ac_state(node)
+    peer.pub("reward", reward_msg((0, 0), 0.0))
+    peer.pub("spikes", I(P.SPIKES, [0, 0, 3]))
+    ros.wait(lambda: peer.got["action"], what="the action of step (0, 0)")
+    peer.pub("reward", reward_msg((0, 1), 1.0))
+    check_case(ros, node, watch, lambda: peer.pub("reward", reward_msg((0, 1), 50.0)),
+               "conflicts", "reward (0, 1) came again with another content", state)
+    peer.pub("spikes", I(P.SPIKES, [0, 1, 4]))
+    ros.wait(lambda: len(peer.got["action"]) >= 2 and len(peer.got["td_error"]) >= 1,
+             what="the action and TD error of step (0, 1)")
+    delta = peer.got["td_error"][-1][-1]  # [episode, step, delta]: r + gamma V' - V, eq. 9
+    assert abs(delta - 1.0) < 1.0, f"TD error {delta}: the second reward (50) was learned"
 
 
 def stranger(ros, topics):

@@ -75,7 +75,7 @@ def test_a_paused_learner_in_lock_step_is_an_error_then_heals_within_2_s(ros, tm
             healed = next(t for t, _, _, s in reports.since(back) if s > held) - back
             print(f"{learner} paused: in step again {healed:.2f} s after SIGCONT")
             assert healed <= 2.0, f"{learner}: in step again only {healed:.2f} s after SIGCONT"
-            ros.wait(lambda back=back: any("stalled" not in m and s > held
+            ros.wait(lambda back=back, held=held: any("stalled" not in m and s > held
                                            for _, _, m, s in reports.since(back)), 5,
                      what="the stall ERROR cleared")
         ros.wait(lambda: sum("the loop runs again" in s for s in said) >= 2, 10,
