@@ -16,6 +16,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
+from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray, Int64MultiArray, MultiArrayDimension, String
 
 from feast_rl_ros.config import load_preset
@@ -215,6 +216,15 @@ def test_the_stall_detector_watches_its_own_bridge_only(ros, tmp_path):
     run_id = 515151
     state: dict = {"second": None}
     progress = Diag(ros)
+    bridges: list[tuple[float, int, str]] = []  # every bridge's reports: (time, pid, steps)
+
+    def on_diag(msg) -> None:
+        for st in msg.status:
+            if st.hardware_id == "/env_bridge":
+                v = {kv.key: kv.value for kv in st.values}
+                bridges.append((time.monotonic(), int(v["pid"]), v["steps"]))
+
+    ros.node("bridges_watch").create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
 
     def during() -> None:
         if state["second"] is None and progress.get("/env_bridge", "episodes") >= 1:
@@ -226,6 +236,7 @@ def test_the_stall_detector_watches_its_own_bridge_only(ros, tmp_path):
             state["own"] = pipe_holder["pipe"].procs["env_bridge"].pid
             state["own_proc"] = pipe_holder["pipe"].procs["env_bridge"]
             state["own_proc"].send_signal(signal.SIGSTOP)
+            state["stop_t"] = time.monotonic()
 
     pipe_holder: dict = {}
     lines: list[str] = []
@@ -249,3 +260,10 @@ def test_the_stall_detector_watches_its_own_bridge_only(ros, tmp_path):
             state["second"].send_signal(signal.SIGINT)
             state["second"].wait(20)
     assert "own" in state and time.monotonic() - t0 < 60
+    # not vacuous: while the own bridge stood, the second one's reports came, with a step count
+    # other than the own bridge's last (a detector taking every /env_bridge report as progress
+    # would have been reset by them)
+    own_steps = [s for t, pid, s in bridges if pid == state["own"] and t < state["stop_t"] + 1]
+    theirs = [s for t, pid, s in bridges if pid == state["second"].pid and t > state["stop_t"]]
+    assert own_steps and theirs and any(s != own_steps[-1] for s in theirs), (own_steps[-3:],
+                                                                              theirs[:5])
