@@ -24,7 +24,7 @@ from feast_rl_ros.experiments.runner import train
 from feast_rl_ros.nodes import protocol as P
 from feast_rl_ros.nodes.common import EPISODE_QOS, LATCHED_QOS, LOOP_QOS, floats, ints, layout
 from feast_rl_ros.pipeline import Pipeline, PipelineError, die_with_parent, node_command
-from test.rosutil import ROOT, SENDERS_NAMED, Diag, ros_env
+from test.rosutil import ROOT, SENDERS_NAMED, Diag, needs_named_senders, ros_env
 
 pytestmark = pytest.mark.ros
 PRESET = ROOT / "config" / "cart_pole.yaml"
@@ -115,6 +115,7 @@ def run_with(ros, tmp_path, episodes: int, seed: int, during, run_id: int | None
     return run, lines, pipe
 
 
+@needs_named_senders  # Jazzy's rclpy does not say who sent a message (docs/ros.md)
 def test_a_stranger_with_the_run_id_changes_nothing(ros, tmp_path):
     """Stray (0, 0) observations, garbage for the next steps, rewards inside reward_limit, TD
     errors and actions just ahead of the real ones, forged episode reports and a label holding a
