@@ -24,10 +24,12 @@ def test_live_parameter_change_and_diagnostics(ros, tmp_path):
     try:
         me = ros.node("tester")
         status: dict[str, dict[str, str]] = {}
+        said: dict[str, str] = {}  # the newest status message of each node
 
         def on_diag(msg):
             for st in msg.status:
                 status[st.hardware_id] = {kv.key: kv.value for kv in st.values}
+                said[st.hardware_id] = st.message
 
         me.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
         ros.wait(lambda: all(float(status.get(f"/{n}", {}).get("steps", 0)) > 50
@@ -91,6 +93,16 @@ def test_live_parameter_change_and_diagnostics(ros, tmp_path):
         ros.wait(lambda: num("env_bridge", "steps") > steps + 100, 20, what="steps after the set back")
         assert num("actor_critic", "skipped") == skipped, "still skipping after the set back"
         assert num("actor_critic", "rejected") == rejected
+
+        # value_limit governs the next report at once: below the weights' size, the learner is
+        # said to diverge; set back, it is not
+        assert all(x.successful for x in set_("actor_critic", value_limit=1e-12))
+        ros.wait(lambda: "the learner diverges" in said.get("/actor_critic", "")
+                 and "value_limit 1e-12" in said["/actor_critic"], 10,
+                 what="the divergence report under value_limit 1e-12")
+        assert all(x.successful for x in set_("actor_critic", value_limit=1e9))
+        ros.wait(lambda: "diverges" not in said.get("/actor_critic", "diverges"), 10,
+                 what="no divergence report after the set back")
     finally:
         codes = stop(procs)
     assert codes == [0, 0, 0], [p.read_text()[-2000:] for p in sorted(tmp_path.glob("*.log"))]
