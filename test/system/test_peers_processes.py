@@ -37,7 +37,7 @@ class Stranger:
 
     def __init__(self, ros, run: int | None = None) -> None:
         self.ros = ros.other()
-        node = self.ros.node("stranger")
+        self.node = node = self.ros.node("stranger")
         self.run = run  # read earlier (env_info is latched): it attacks from the first step
         self.key = (0, 0)
         self.sent = 0
@@ -83,14 +83,15 @@ class Stranger:
 
 
 def run_with(ros, tmp_path, episodes: int, seed: int, during, run_id: int | None = None,
-             lines: list[str] | None = None):
-    """A lock-step pipeline run (namespace-less) while ``during()`` is called from the test's
-    spinning thread; returns (run, log lines, pipeline); ``lines``: the list to log into."""
+             lines: list[str] | None = None, timing: str = "lock_step"):
+    """A pipeline run (namespace-less; lock-step unless ``timing`` says otherwise) while
+    ``during()`` is called from the test's spinning thread; returns (run, log lines, pipeline);
+    ``lines``: the list to log into."""
     lines = [] if lines is None else lines
     pipe = Pipeline(PRESET, episodes, seed, ros.ctx.get_domain_id(), log_dir=tmp_path / "log",
                     log=lines.append, stall_timeout=60, run_id=run_id,
                     # reports during the run: a node's last one, sent as it exits, may be lost
-                    node_params={n: {"diagnostics_period": 0.2}
+                    node_params={n: {"diagnostics_period": 0.2, "timing": timing}
                                  for n in ("env_bridge", "clustering", "actor_critic")})
     done = threading.Event()
     failed: list[BaseException] = []
@@ -134,6 +135,42 @@ def test_a_stranger_with_the_run_id_changes_nothing(ros, tmp_path):
         assert diag.get(node, "rejected") == 0 and diag.get(node, "conflicts") == 0
     assert diag.get("/clustering", "restarts") == 0 and diag.get("/actor_critic", "restarts") == 0
     print("reports", diag.count, "seconds", round(run.seconds, 1), "sent", evil.sent)
+    assert pipe.foreign_episodes > 0
+    assert not [x for x in lines if "[FATAL]" in x.split("]", 1)[-1][:12] or "forged line" in x]
+
+
+@needs_named_senders
+def test_a_stranger_in_free_running_mode_and_a_forged_env_info_change_nothing(ros, tmp_path):
+    """Free-running, the same attack plus a forged ``env_info`` of the run (other actions and
+    dimensions) mid-run: the loop messages are refused ``foreign`` by every node; the learners
+    keep taking the bridge's steps (they used to stay at (0, 0) while the bridge stepped on
+    stale actions); the forged set-up message, a second process claiming the bridge's role, is
+    never followed (no restart, nothing rejected: its other dimensions are never read)."""
+    diag = Diag(ros)
+    evil = Stranger(ros, run=434343)
+    forged = evil.node.create_publisher(String, "env_info", LATCHED_QOS)
+    state = {"forged": 0}
+
+    def attack() -> None:
+        evil.attack()
+        if state["forged"] < 3 and diag.get("/env_bridge", "steps") > 50:
+            doc = {"run": 434343, "env_id": "CartPole-v1", "obs_dim": 2, "n_actions": [7],
+                   "obs_low": None, "obs_high": None, "obs_names": None, "timing": "free_running"}
+            forged.publish(String(data=json.dumps(doc)))
+            state["forged"] += 1
+
+    run, lines, pipe = run_with(ros, tmp_path, 40, 5, attack, run_id=434343,
+                                timing="free_running")
+    assert evil.sent > 20 and state["forged"] == 3, (evil.sent, state)
+    assert len(run.lengths) == 40
+    steps = diag.get("/env_bridge", "steps")
+    for node in ("/env_bridge", "/clustering", "/actor_critic"):
+        assert diag.get(node, "foreign") > 0, (node, diag.last.get(node))
+        assert diag.get(node, "rejected") == 0, node
+    print("conflicts", {n: diag.get(n, "conflicts") for n in ("/clustering", "/actor_critic")})
+    for node in ("/clustering", "/actor_critic"):  # in step with the bridge, not at (0, 0)
+        assert diag.get(node, "steps") > 0.8 * steps, (node, diag.get(node, "steps"), steps)
+        assert diag.get(node, "restarts") == 0, node
     assert pipe.foreign_episodes > 0
     assert not [x for x in lines if "[FATAL]" in x.split("]", 1)[-1][:12] or "forged line" in x]
 
