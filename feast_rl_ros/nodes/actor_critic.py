@@ -100,6 +100,7 @@ class ActorCriticNode(LearnerNode):
             raise P.ForeignRun(f"env_info of run {info.run}; this node follows run {self.run_id}")
         if self.stage is not None:
             if info.n_actions != self.n_actions:
+                self.refuse_rival("env_bridge", instance, "env_info")
                 raise P.ProtocolError(f"env_info with actions {info.n_actions}; this actor-critic"
                                       f" has {self.n_actions}: restart it to follow", "another env")
             self.offer_peer("env_bridge", instance, json.loads(text))
@@ -115,6 +116,7 @@ class ActorCriticNode(LearnerNode):
             raise P.ForeignRun(f"clustering_info of run {run}; this node follows run {self.run_id}")
         if self.stage is not None:
             if hidden != self.n_hidden:
+                self.refuse_rival("clustering", instance, "clustering_info")
                 raise P.ProtocolError(f"clustering_info with {hidden} hidden neurons; this"
                                       f" actor-critic has {self.n_hidden}: restart it to follow",
                                       "another layer")

@@ -116,6 +116,7 @@ class ClusteringNode(LearnerNode):
             raise P.ForeignRun(f"env_info of run {info.run}; this node follows run {self.run_id}")
         if self.stage is not None:
             if info.obs_dim != self.stage.obs_dim:
+                self.refuse_rival("env_bridge", instance, "env_info")
                 raise P.ProtocolError(f"env_info of an environment with {info.obs_dim}-dimensional"
                                       f" observations; the layers take {self.stage.obs_dim}:"
                                       " restart clustering to follow it", "another environment")

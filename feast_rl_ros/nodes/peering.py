@@ -21,6 +21,7 @@ from std_msgs.msg import String
 
 from . import peers
 from .peers import INFO_TOPIC, Offer, Peer, instance_of, instance_of_gid, label_of, named, show
+from .protocol import ForeignRun
 from .qos import INFO_SUB_QOS, LOOP_QOS
 
 
@@ -69,6 +70,17 @@ class Peering:
                     instance = peers.instance_of_doc(json.loads(msg.data))
             callback(msg.data, instance)
         return self.create_subscription(String, INFO_TOPIC[role], on_info, INFO_SUB_QOS)
+
+    def refuse_rival(self, role: str, instance: bytes, what: str) -> None:
+        """A set-up message ``what`` of ``role`` that does not fit this node, from another process
+        than the bound one while that one still runs: refused ``foreign`` (ForeignRun), never
+        judged as a restart to follow (a stranger copying the run id must not make a learner
+        ask to be restarted).  From the bound process, or after it went: nothing (the caller
+        judges it)."""
+        if self.peers.rival(role, instance, time.monotonic(), self._on_graph(role)):
+            bound = self.peers.bound[role]
+            raise ForeignRun(f"{what} from {show(instance)}, which is not this run's {role}"
+                             f" ({bound.describe()}, still running)")
 
     def offer_peer(self, role: str, instance: bytes, doc: dict[str, Any]) -> Offer:
         """Bind ``role`` to the process of a set-up message ``doc`` (see :class:`Peers`): the first

@@ -127,6 +127,12 @@ class Peers:
         return not named(peer.instance) or now - peer.last_seen > self.timeout or \
             not on_graph(peer.instance)
 
+    def rival(self, role: str, instance: bytes, now: float, on_graph: OnGraph) -> bool:
+        """A set-up message of ``role`` from another process than the bound one while that one
+        is still there: whatever it says is not this run's (its content is never judged)."""
+        old = self.bound.get(role)
+        return old is not None and instance != old.instance and not self._gone(old, now, on_graph)
+
     def offer(self, role: str, instance: bytes, label: str, now: float, on_graph: OnGraph) -> Offer:
         """A set-up message of ``role`` from ``instance``."""
         new = Peer(instance, label, now, now)

@@ -50,6 +50,19 @@ def test_a_second_live_process_is_a_conflict_and_is_never_followed():
     assert p.conflicts() == [] and p.instance("env_bridge") == A
 
 
+def test_a_set_up_message_of_another_process_is_a_rival_only_while_the_bound_one_runs():
+    """Its content is then not judged (a stranger's forged env_info must not make a learner ask
+    to be restarted); from the bound process, or once that one has gone, it is."""
+    p = Peers(timeout=5.0)
+    assert not p.rival("env_bridge", B, 0.0, graph(A, B))     # nobody bound yet
+    p.offer("env_bridge", A, "A", 0.0, graph(A))
+    assert not p.rival("env_bridge", A, 1.0, graph(A, B))     # the bound one itself
+    assert p.rival("env_bridge", B, 1.0, graph(A, B))         # A still runs
+    assert not p.rival("env_bridge", B, 1.0, graph(B))        # A left the graph: a restart
+    assert not p.rival("env_bridge", B, 6.0, graph(A, B))     # A silent for the timeout
+    assert p.instance("env_bridge") == A                       # asking changes nothing
+
+
 def test_a_restarted_process_replaces_one_gone_from_the_graph_at_once():
     p = Peers(timeout=5.0)
     p.offer("clustering", A, "A", 0.0, graph(A))
