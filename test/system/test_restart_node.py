@@ -1,5 +1,6 @@
-"""Kill and restart the clustering node in the middle of a lock-step run: it resumes from its
-checkpoint, the bridge's re-send recovers the steps lost meanwhile, and learning goes on."""
+"""Kill and restart a node in the middle of a lock-step run: clustering resumes from its
+checkpoint, the bridge's re-send recovers the steps lost meanwhile, and learning goes on; a
+restarted env_bridge of the run is followed by its new instance."""
 
 from __future__ import annotations
 
@@ -52,6 +53,36 @@ def test_restarted_clustering_node_resumes(ros, tmp_path):
             raise AssertionError(f"{exc}; status {status}") from None
         ros.wait(lambda: "restored" in (tmp_path / "clustering2.log").read_text(), 10,
                  what="the restarted clustering's 'restored' line")
+    finally:
+        codes = stop(procs)
+    assert codes == [0, 0, 0], [p.read_text()[-1500:] for p in sorted(tmp_path.glob("*.log"))]
+
+
+def test_a_restarted_bridge_is_followed_by_its_instance_and_counted(ros, tmp_path):
+    """env_bridge stopped and started again with the run's id in the middle of a lock-step
+    run: both learners know the new process by its instance and fresh env_info (not by a
+    step (0, 0)), count it ``restarts`` once, and take its stream: it steps on at once."""
+    env = ros_env(tmp_path, ros.ctx.get_domain_id())
+    preset = ROOT / "config" / "cart_pole.yaml"
+    common = {"diagnostics_period": 0.2, "run_id": 616161}
+    procs = [node_proc(n, env, preset, common, tmp_path / f"{n}.log")
+             for n in ("env_bridge", "clustering", "actor_critic")]
+    status = Diag(ros).last
+
+    def value(node: str, key: str) -> float:
+        return float(status.get(node, {}).get(key, 0))
+
+    try:
+        ros.wait(lambda: value("/env_bridge", "steps") > 300, 60, what="300 steps")
+        assert stop([procs[0]]) == [0]
+        procs[0] = node_proc("env_bridge", env, preset, common, tmp_path / "env_bridge2.log")
+        status.pop("/env_bridge", None)
+        ros.wait(lambda: status.get("/env_bridge", {}).get("pid") == str(procs[0].pid)
+                 and value("/env_bridge", "steps") > 300, 60,
+                 what="300 steps of the restarted bridge")
+        for n in ("/clustering", "/actor_critic"):
+            ros.wait(lambda n=n: value(n, "restarts") == 1, 10, what=f"{n} counting the restart")
+            assert value(n, "rejected") == 0 and value(n, "foreign") == 0, status.get(n)
     finally:
         codes = stop(procs)
     assert codes == [0, 0, 0], [p.read_text()[-1500:] for p in sorted(tmp_path.glob("*.log"))]
