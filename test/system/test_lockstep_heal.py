@@ -14,7 +14,9 @@ pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Log
+from std_msgs.msg import Float64MultiArray
 
+from feast_rl_ros.nodes.common import LOOP_QOS
 from test.rosutil import ROOT, node_proc, ros_env, stop
 
 pytestmark = pytest.mark.ros
@@ -44,10 +46,29 @@ class BridgeReports:
         return [r for r in self.got if r[0] >= t]
 
 
+class Steps:
+    """The bridge's observations as it sent them: (source time in s, (episode, step)); the
+    bridge's own send times, so a test process starved of CPU does not lengthen what it
+    measures."""
+
+    def __init__(self, ros) -> None:
+        self.sent: list[tuple[float, tuple[int, int]]] = []
+        ros.node("step_watch").create_subscription(Float64MultiArray, "observation", self._on,
+                                                   LOOP_QOS)
+
+    def _on(self, m, info) -> None:
+        self.sent.append((info["source_timestamp"] * 1e-9, (int(m.data[1]), int(m.data[2]))))
+
+    def first_after(self, key: tuple[int, int], wall: float) -> float | None:
+        """When the bridge first sent a step beyond ``key`` after ``wall`` (None: not yet)."""
+        return next((t for t, k in self.sent if t > wall and k > key), None)
+
+
 def test_a_paused_learner_in_lock_step_is_an_error_then_heals_within_2_s(ros, tmp_path):
     env = ros_env(tmp_path, ros.ctx.get_domain_id())
     preset = ROOT / "config" / "cart_pole.yaml"
     reports = BridgeReports(ros)
+    sent = Steps(ros)
     said: list[str] = []
     ros.node("log_watch").create_subscription(
         Log, "/rosout", lambda m: said.append(f"{m.name}: {m.msg}") if m.name == "env_bridge"
@@ -67,13 +88,16 @@ def test_a_paused_learner_in_lock_step_is_an_error_then_heals_within_2_s(ros, tm
             held = reports.steps()
             ros.wait(lambda paused=paused: time.monotonic() - paused > 2.0, 5)
             assert reports.steps() == held, "the bridge stepped without the paused learner"
+            waited = max(k for _, k in sent.sent)  # the step re-sent while the learner stood
             procs[learner].send_signal(signal.SIGCONT)
-            back = time.monotonic()
+            back, back_wall = time.monotonic(), time.time()
             ros.wait(lambda held=held, back=back: any(s > held for _, _, _, s in
                                                       reports.since(back)), 10,
                      what=f"steps again once {learner} is back")
-            healed = next(t for t, _, _, s in reports.since(back) if s > held) - back
-            print(f"{learner} paused: in step again {healed:.2f} s after SIGCONT")
+            ros.wait(lambda w=waited, b=back_wall: sent.first_after(w, b) is not None, 10,
+                     what="the bridge's next step")
+            healed = sent.first_after(waited, back_wall) - back_wall
+            print(f"{learner} paused: the bridge sent its next step {healed:.2f} s after SIGCONT")
             assert healed <= 2.0, f"{learner}: in step again only {healed:.2f} s after SIGCONT"
             ros.wait(lambda back=back, held=held: any("stalled" not in m and s > held
                                            for _, _, m, s in reports.since(back)), 5,
