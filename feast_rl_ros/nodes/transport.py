@@ -33,12 +33,18 @@ LOOPBACK_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
         <transport_id>feast_rl_ros_loopback</transport_id>
         <type>UDPv4</type>
         <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+        <maxInitialPeersRange>32</maxInitialPeersRange>
       </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="feast_rl_ros_loopback" is_default_profile="true">
       <rtps>
         <userTransports><transport_id>feast_rl_ros_loopback</transport_id></userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin>
+          <initialPeersList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </initialPeersList>
+        </builtin>
       </rtps>
     </participant>
   </profiles>
@@ -47,7 +53,7 @@ LOOPBACK_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 """UDPv4 on the loopback only: what LOCALHOST means, without shared memory."""
 
 
-LOCALHOST_PLAN: str | None = None
+LOCALHOST_PLAN: str | None = "loopback"
 """Under LOCALHOST: None, shared memory as rmw_fastrtps sets it.  ``"loopback"`` (the profile
 above) removed every hold in ``pause_stress.py`` and passed the suite, but in a 20-round loop of
 the paused-learner test one round's learner never drove the robot within 60 s, cause unknown;
