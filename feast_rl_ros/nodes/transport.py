@@ -53,11 +53,14 @@ LOOPBACK_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 """UDPv4 on the loopback only: what LOCALHOST means, without shared memory."""
 
 
-LOCALHOST_PLAN: str | None = "loopback"
+LOCALHOST_PLAN: str | None = None
 """Under LOCALHOST: None, shared memory as rmw_fastrtps sets it.  ``"loopback"`` (the profile
-above) removed every hold in ``pause_stress.py`` and passed the suite, but in a 20-round loop of
-the paused-learner test one round's learner never drove the robot within 60 s, cause unknown;
-until that is understood, LOCALHOST keeps the middleware's own transports."""
+above) removed every hold (``pause_stress.py --pauses 40`` under LOCALHOST: 0) and passed the
+paused-learner test 20 of 20 beside two hogs, but nodes on it and processes on rmw_fastrtps's
+own LOCALHOST transports sometimes do not find each other at start: without the initial peers
+one round in 20 of that test (a learner that never drove the robot), with them one of two
+rounds of all robot tests (the bridge waited 30 s for ``clustering_info``).  Until discovery
+between the two is understood, LOCALHOST keeps the middleware's own transports."""
 
 
 def plan(environ: MutableMapping[str, str]) -> str | None:
