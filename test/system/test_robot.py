@@ -336,6 +336,15 @@ def _node(n: str, tmp_path: Path, env: dict, params: Path, log: str, *extra: str
         start_new_session=True, preexec_fn=die_with_parent)
 
 
+def end_run(procs: dict[str, subprocess.Popen], robot: Robot) -> str:
+    """The nodes (continued first, should a test have left one stopped) and the robot stopped;
+    returns the robot's output (``Robot.value(text, "LAST_NEUTRAL")``: its last command)."""
+    for p in procs.values():
+        p.send_signal(signal.SIGCONT)
+    stop(list(procs.values()))
+    return robot.stop()
+
+
 def test_a_paused_learner_heals_and_the_robot_never_moves_on_a_stale_command(ros, tmp_path):
     """The shipped free-running robot example: a learner paused for 10 s (a GC pause, a swap
     storm) stops the robot within action_timeout of its last command and drives it again within
@@ -420,10 +429,7 @@ def test_a_paused_learner_heals_and_the_robot_never_moves_on_a_stale_command(ros
         assert procs["env_bridge"].wait(20) == 0
         ros.wait(lambda: CommandWatch.zero(watch.got[-1]), 10, what="the neutral command on SIGTERM")
     finally:
-        for p in procs.values():
-            p.send_signal(signal.SIGCONT)
-        stop(list(procs.values()))
-        text = robot.stop()
+        text = end_run(procs, robot)
     assert Robot.value(text, "LAST_NEUTRAL") == 1, "the robot's last command was not the neutral one"
 
 

@@ -15,8 +15,8 @@ pytest.importorskip("rclpy")
 
 from rclpy.qos import ReliabilityPolicy
 
-from test.rosutil import Diag, ros_env, stop
-from test.system.test_robot import NS, CommandWatch, Robot, _node, variant
+from test.rosutil import Diag, ros_env
+from test.system.test_robot import NS, CommandWatch, Robot, _node, end_run, variant
 
 pytestmark = pytest.mark.ros
 
@@ -53,7 +53,4 @@ def test_a_best_effort_robot_s_lost_signals_are_counted(ros, tmp_path):
         print("lost_signals", diag.get(bridge, "lost_signals"), "lost", diag.get(bridge, "lost"),
               "ends_merged", diag.get(bridge, "ends_merged"))
     finally:
-        for p in procs.values():
-            p.send_signal(signal.SIGCONT)
-        stop(list(procs.values()))
-        robot.stop()
+        end_run(procs, robot)

@@ -16,8 +16,8 @@ pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray
 
-from test.rosutil import ros_env, stop
-from test.system.test_robot import NS, CommandWatch, Robot, _node, variant
+from test.rosutil import ros_env
+from test.system.test_robot import NS, CommandWatch, Robot, _node, end_run, variant
 
 pytestmark = pytest.mark.ros
 
@@ -61,7 +61,4 @@ def test_a_learner_that_stops_answering_short_episodes_is_said_and_never_drives(
         ros.wait(lambda: watch.learned(n) > 10, 30, what="learned commands once it is back")
         ros.wait(lambda: any(lv == 0 for _, lv, _ in since(back)), 10, what="the status OK again")
     finally:
-        for p in procs.values():
-            p.send_signal(signal.SIGCONT)
-        stop(list(procs.values()))
-        robot.stop()
+        end_run(procs, robot)

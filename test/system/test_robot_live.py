@@ -15,8 +15,8 @@ from rcl_interfaces.msg import Log
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 
-from test.rosutil import ros_env, stop
-from test.system.test_robot import NS, CommandWatch, Robot, _node, variant
+from test.rosutil import ros_env
+from test.system.test_robot import NS, CommandWatch, Robot, _node, end_run, variant
 
 pytestmark = pytest.mark.ros
 
@@ -62,8 +62,5 @@ def test_a_live_action_timeout_governs_the_robots_watchdog_at_once(ros, tmp_path
         assert fired(), f"no watchdog WARN naming the new action_timeout in five pauses: {said}"
         assert not any("no action for 30 s" in s for s in said), said
     finally:
-        for p in procs.values():
-            p.send_signal(signal.SIGCONT)
-        stop(list(procs.values()))
-        text = robot.stop()
+        text = end_run(procs, robot)
     assert Robot.value(text, "LAST_NEUTRAL") == 1, "the robot's last command was not the neutral one"
