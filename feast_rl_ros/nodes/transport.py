@@ -8,10 +8,12 @@ memory, 0 over UDP; docs/ros.md, "What held the bridge").  So a node asks for UD
 
 * by default ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``;
 * under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` rmw_fastrtps puts shared memory back
-  whatever that variable or a profiles file says; the same meaning without shared memory is a
-  Fast DDS profile of one UDPv4 transport bound to 127.0.0.1 (:data:`LOOPBACK_PROFILE`, with
-  the range variable taken out of this process's environment), not used for now
-  (:data:`LOCALHOST_PLAN`): LOCALHOST keeps shared memory, said in one INFO line.
+  whatever that variable or a profiles file says, so the node gets what rmw_fastrtps builds for
+  LOCALHOST (no multicast; discovery by unicast to 127.0.0.1 over 32 participant ports, and to
+  ``ROS_STATIC_PEERS``) as a Fast DDS profile of UDPv4 alone (:func:`localhost_profile`), with
+  the range set to ``SYSTEM_DEFAULT`` so that rmw_fastrtps leaves the profile as it is.  Such a
+  node and any other LOCALHOST process (``ros2 topic echo``, a robot driver) find each other
+  the same way, and talk over UDP.
 
 The user's own choice stands: ``FASTDDS_BUILTIN_TRANSPORTS`` given (``DEFAULT`` brings shared
 memory back), a profiles file (``FASTDDS_DEFAULT_PROFILES_FILE``), another middleware.
@@ -22,27 +24,29 @@ from __future__ import annotations
 import os
 import tempfile
 from collections.abc import Callable, MutableMapping
+from importlib import metadata
+from xml.sax.saxutils import escape
 
 SHM_PREFIXES = ("/dev/shm/fastdds_", "/dev/shm/fastrtps_")  # Fast DDS 3 (Kilted), 2.x (Jazzy)
 PROFILE_VARS = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
-LOOPBACK_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+LOCALHOST_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <dds xmlns="http://www.eprosima.com">
   <profiles>
     <transport_descriptors>
       <transport_descriptor>
-        <transport_id>feast_rl_ros_loopback</transport_id>
+        <transport_id>feast_rl_ros_udp</transport_id>
         <type>UDPv4</type>
-        <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
         <maxInitialPeersRange>32</maxInitialPeersRange>
       </transport_descriptor>
     </transport_descriptors>
-    <participant profile_name="feast_rl_ros_loopback" is_default_profile="true">
+    <participant profile_name="feast_rl_ros_localhost" is_default_profile="true">
       <rtps>
-        <userTransports><transport_id>feast_rl_ros_loopback</transport_id></userTransports>
+        <userTransports><transport_id>feast_rl_ros_udp</transport_id></userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
         <builtin>
+          <metatrafficUnicastLocatorList><locator><udpv4/></locator></metatrafficUnicastLocatorList>
           <initialPeersList>
-            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+{peers}
           </initialPeersList>
         </builtin>
       </rtps>
@@ -50,17 +54,37 @@ LOOPBACK_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
   </profiles>
 </dds>
 """
-"""UDPv4 on the loopback only: what LOCALHOST means, without shared memory."""
+"""What rmw_fastrtps sets for LOCALHOST (no multicast: a unicast metatraffic locator given;
+127.0.0.1 and the static peers as initial peers, every participant port up to 32), with UDPv4
+as the one transport instead of shared memory and UDPv4."""
+
+LOCALHOST_PLAN: str | None = "loopback"
+"""Under LOCALHOST: ``"loopback"``, the profile above; None would keep shared memory as
+rmw_fastrtps sets it (``bench/tools/pause_stress.py`` under LOCALHOST: holds of the bridge's
+``publish()`` up to 2.7 s with shared memory, 0 in 40 pauses without)."""
 
 
-LOCALHOST_PLAN: str | None = None
-"""Under LOCALHOST: None, shared memory as rmw_fastrtps sets it.  ``"loopback"`` (the profile
-above) removed every hold (``pause_stress.py --pauses 40`` under LOCALHOST: 0) and passed the
-paused-learner test 20 of 20 beside two hogs, but nodes on it and processes on rmw_fastrtps's
-own LOCALHOST transports sometimes do not find each other at start: without the initial peers
-one round in 20 of that test (a learner that never drove the robot), with them one of two
-rounds of all robot tests (the bridge waited 30 s for ``clustering_info``).  Until discovery
-between the two is understood, LOCALHOST keeps the middleware's own transports."""
+def localhost_profile(static_peers: str = "") -> str:
+    """:data:`LOCALHOST_PROFILE` with 127.0.0.1 and each address of ``ROS_STATIC_PEERS``
+    (``;``-separated, as rmw reads it) as initial peers."""
+    peers = ["127.0.0.1", *(p.strip() for p in static_peers.split(";") if p.strip())]
+    return LOCALHOST_PROFILE.replace("{peers}", "\n".join(
+        f"            <locator><udpv4><address>{escape(p)}</address></udpv4></locator>"
+        for p in dict.fromkeys(peers)))
+
+
+def profile_variable(environ: MutableMapping[str, str]) -> str:
+    """The variable naming a profiles file: Fast DDS 3 (Kilted on) reads the first of
+    :data:`PROFILE_VARS` and warns about the second, Fast DDS 2 (Jazzy and older) reads only the
+    second.  Told by ``ROS_DISTRO`` (a ROS install) or by the Jazzy wheels installed."""
+    distro = environ.get("ROS_DISTRO", "").lower()
+    if not distro:
+        try:
+            metadata.version("ros-jazzy-rclpy")
+            distro = "jazzy"
+        except metadata.PackageNotFoundError:
+            pass
+    return PROFILE_VARS[1] if distro in ("humble", "iron", "jazzy") else PROFILE_VARS[0]
 
 
 def plan(environ: MutableMapping[str, str]) -> str | None:
@@ -85,10 +109,10 @@ def prepare(environ: MutableMapping[str, str] = os.environ) -> tuple[str | None,
     if kind == "loopback":
         fd, path = tempfile.mkstemp(prefix="feast_rl_ros_dds_", suffix=".xml")
         with os.fdopen(fd, "w") as f:
-            f.write(LOOPBACK_PROFILE)
-        environ["FASTDDS_DEFAULT_PROFILES_FILE"] = path
-        del environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]
-        return "UDPv4 on 127.0.0.1", path
+            f.write(localhost_profile(environ.get("ROS_STATIC_PEERS", "")))
+        environ[profile_variable(environ)] = path
+        environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
+        return "UDPv4, LOCALHOST discovery", path
     return None, None
 
 

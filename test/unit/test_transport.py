@@ -21,20 +21,31 @@ def test_udp_unless_the_user_chose():
     assert transport.plan({"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}) is None
 
 
-def test_prepare_sets_the_environment_and_writes_the_loopback_profile(monkeypatch):
-    monkeypatch.setattr(transport, "LOCALHOST_PLAN", "loopback")
-    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+def test_prepare_sets_the_environment_and_writes_the_localhost_profile():
+    assert transport.LOCALHOST_PLAN == "loopback"
+    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_STATIC_PEERS": "10.0.0.7; <x>;"}
     asked, path = transport.prepare(env)
     try:
-        assert asked == "UDPv4 on 127.0.0.1" and "ROS_AUTOMATIC_DISCOVERY_RANGE" not in env
-        assert env["FASTDDS_DEFAULT_PROFILES_FILE"] == path
-        assert "<address>127.0.0.1</address>" in Path(path).read_text()
+        assert asked == "UDPv4, LOCALHOST discovery"
+        assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT"
+        assert env[transport.profile_variable(env)] == path
+        text = Path(path).read_text()
+        assert "<type>SHM</type>" not in text and "<type>UDPv4</type>" in text
+        peers = [line.strip() for line in text.splitlines() if "<address>" in line]
+        assert peers == [f"<locator><udpv4><address>{a}</address></udpv4></locator>"
+                         for a in ("127.0.0.1", "10.0.0.7", "&lt;x&gt;")]
     finally:
         os.unlink(path)
     env = {}
     assert transport.prepare(env) == ("UDPv4", None) and env == {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
     env = {"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"}
     assert transport.prepare(env) == (None, None) and env == {"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"}
+
+
+def test_the_profiles_variable_follows_the_fast_dds_version():
+    assert transport.profile_variable({"ROS_DISTRO": "jazzy"}) == "FASTRTPS_DEFAULT_PROFILES_FILE"
+    assert transport.profile_variable({"ROS_DISTRO": "kilted"}) == "FASTDDS_DEFAULT_PROFILES_FILE"
+    assert transport.profile_variable({"ROS_DISTRO": "rolling"}) == "FASTDDS_DEFAULT_PROFILES_FILE"
 
 
 def test_shared_memory_is_read_from_the_maps(tmp_path):
@@ -46,10 +57,9 @@ def test_shared_memory_is_read_from_the_maps(tmp_path):
     assert transport.shared_memory_in_use(str(tmp_path / "none")) is None
 
 
-def test_a_process_with_the_loopback_profile_maps_no_shared_memory(tmp_path):
-    """A real middleware: with the loopback profile under LOCALHOST, no shared memory."""
+def test_a_process_with_the_localhost_profile_maps_no_shared_memory(tmp_path):
+    """A real middleware: with the LOCALHOST profile, no shared memory."""
     code = ("import os, rclpy; from feast_rl_ros.nodes import transport;"
-            " transport.LOCALHOST_PLAN = 'loopback';"
             " asked, path = transport.prepare(os.environ); rclpy.init();"
             " n = rclpy.create_node('t'); os.unlink(path);"
             " print(transport.in_use(asked, print)); n.destroy_node(); rclpy.shutdown()")
@@ -60,7 +70,8 @@ def test_a_process_with_the_loopback_profile_maps_no_shared_memory(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.strip().splitlines()[-1] == "UDP (no shared memory): asked for UDPv4 on 127.0.0.1"
+    assert out.stdout.strip().splitlines()[-1] == \
+        "UDP (no shared memory): asked for UDPv4, LOCALHOST discovery"
 
 
 def test_a_process_asking_for_udp_maps_no_shared_memory(tmp_path):
