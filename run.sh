@@ -93,8 +93,10 @@ case "$cmd" in
     ensure_postgres
     "$VENV/bin/ruff" check .
     # two workers, each test file whole on one (--dist loadfile); each worker its own ROS domain
-    # ids (test/rosutil.py); FEAST_TEST_WORKERS=0 runs the suite in this one process
-    "$VENV/bin/python" -m pytest -q -n "${FEAST_TEST_WORKERS:-2}" --dist loadfile test "$@"
+    # ids (test/rosutil.py); FEAST_TEST_WORKERS=0 runs the suite in this one process; the 15
+    # slowest tests are listed at the end (the suite should stay well under 10 minutes)
+    "$VENV/bin/python" -m pytest -q -n "${FEAST_TEST_WORKERS:-2}" --dist loadfile --durations=15 \
+      test "$@"
     if [ "${FEAST_SKIP_JAZZY:-0}" != 1 ]; then
       ensure_jazzy
       echo "run.sh: the ROS tests again on Jazzy (rclpy 7.1.6, $JAZZY_VENV)" >&2
