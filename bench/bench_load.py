@@ -91,13 +91,9 @@ import contextlib
 import json
 import math
 import os
-import queue
-import random
-import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -106,10 +102,22 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-NODES = ("env_bridge", "clustering", "actor_critic")
-MAX_LATE = 5  # sensor ticks: a tick later than this many periods is skipped, not sent in a burst
-COUNTERS = ("steps", "episodes", "dropped", "late", "stale", "rejected", "duplicate", "resent",
-            "lost", "td_missed", "ends_not_learned", "reset_wait")  # the last four: one node's own
+from bench.load.accounting import (  # noqa: E402  (the repository on the path first)
+    COUNTERS,
+    NODES,
+    accounted,
+    analyse,
+    cpu_s,
+    domain_id,
+    is_number,
+    number,
+    ros_env,
+    rss_mib,
+    stop_procs,
+)
+from bench.load.report import print_report  # noqa: E402
+from bench.load.sensor import SensorLink, sensor_main  # noqa: E402
+
 MAX_PACED = 5  # opening / closing messages sent at most
 
 PARAMS = """\
@@ -139,293 +147,6 @@ actor_critic:
     gamma: 0.9
     epsilon_decay_episodes: 30.0
 """
-
-
-# -- the fake sensor (a process of its own) ------------------------------------------------------
-def sensor_main(rate: float, seconds: float, warmup: float) -> int:
-    """Once env_bridge subscribes (prints READY), obey commands on stdin: ``open`` / ``close``
-    publish one message (prints OPENED n / CLOSED n), ``go`` streams at ``rate`` Hz for
-    ``seconds`` s (prints START, MARK at ``warmup`` s, SENT each second, STREAMED), ``exit`` (or
-    the end of stdin) ends (prints DONE with the counts)."""
-    import rclpy
-    from rclpy.qos import qos_profile_sensor_data
-    from rclpy.signals import SignalHandlerOptions
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64
-
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, lambda *_: stop.set())
-    cmds: queue.Queue[str] = queue.Queue()
-
-    def read_commands() -> None:
-        for line in sys.stdin:
-            cmds.put(line.strip())
-        cmds.put("exit")
-
-    threading.Thread(target=read_commands, daemon=True).start()
-    node = rclpy.create_node("fake_sensor")
-    js_pub = node.create_publisher(JointState, "joint_states", qos_profile_sensor_data)
-    rew_pub = node.create_publisher(Float64, "robot_reward", qos_profile_sensor_data)
-    from std_msgs.msg import Empty
-
-    node.create_subscription(Empty, "reset", lambda _: None, 10)  # a stream: resets at once
-    msg = JointState(name=["j0", "j1"], position=[0.0, 0.0])
-    rew = Float64()
-    clock = node.get_clock()
-    sent = {"opening": 0, "stream": 0, "closing": 0}
-    stream: dict[str, Any] = {}
-
-    def publish(ph: float) -> None:  # one tick at phase ``ph`` s
-        x0 = 0.5 + 0.5 * math.sin(2 * math.pi * 0.5 * ph)
-        msg.position = [x0, 0.5 + 0.5 * math.cos(2 * math.pi * 0.13 * ph)]
-        msg.header.stamp = clock.now().to_msg()
-        rew.data = 1.0 if x0 > 0.9 else 0.0
-        rew_pub.publish(rew)  # the reward first: env_bridge adds it to the step it is in
-        js_pub.publish(msg)
-
-    def run_stream() -> None:
-        period = 1.0 / rate
-        k = n = missed = 0
-        t0 = time.monotonic()
-        mark, end, next_report = t0 + warmup, t0 + seconds, t0 + 1.0
-        print(f"START {t0:.6f}", flush=True)
-        marked = False
-        while not stop.is_set():
-            now = time.monotonic()
-            if now >= end:
-                break
-            if not marked and now >= mark:
-                print(f"MARK {now:.6f} {n}", flush=True)
-                marked = True
-            if now >= next_report:
-                print(f"SENT {now:.6f} {n}", flush=True)
-                next_report += 1.0
-            due = int((now - t0) * rate)  # the latest tick that is due
-            if due < k:
-                time.sleep(min(t0 + k * period - now, 0.005))
-                continue
-            if due - k > MAX_LATE:
-                missed += due - k - MAX_LATE
-                k = due - MAX_LATE
-            publish(k * period)
-            n += 1
-            k += 1
-        t1 = time.monotonic()
-        if not marked:
-            print(f"MARK {t1:.6f} {n}", flush=True)
-        sent["stream"] = n
-        stream.update(t0=t0, t1=t1, sent=n, missed_ticks=missed, interrupted=stop.is_set(),
-                      last_phase=k * period)
-        print("STREAMED " + json.dumps(stream), flush=True)
-
-    try:
-        deadline = time.monotonic() + 120
-        while js_pub.get_subscription_count() == 0 or rew_pub.get_subscription_count() == 0:
-            if stop.is_set() or time.monotonic() > deadline:
-                print("DONE " + json.dumps({"error": "env_bridge did not subscribe"}), flush=True)
-                return 1
-            time.sleep(0.01)
-        print("READY", flush=True)
-        while not stop.is_set():
-            try:
-                cmd = cmds.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            if cmd == "open":
-                publish(0.0)
-                sent["opening"] += 1
-                print(f"OPENED {sent['opening']}", flush=True)
-            elif cmd == "close":
-                publish(stream.get("last_phase", 0.0))
-                sent["closing"] += 1
-                print(f"CLOSED {sent['closing']}", flush=True)
-            elif cmd == "go" and not stream:
-                run_stream()
-            elif cmd == "exit":
-                break
-        print("DONE " + json.dumps({**stream, "sent_by_phase": sent, "sent_total": sum(sent.values()),
-                                    "interrupted": stop.is_set()}), flush=True)
-        return 0
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-
-
-class SensorLink:
-    """The sensor process: commands to its stdin, its stdout lines collected by a thread."""
-
-    def __init__(self, proc: subprocess.Popen) -> None:
-        self.proc = proc
-        self.lines: list[str] = []
-        self.reader = threading.Thread(target=lambda: self.lines.extend(iter(proc.stdout.readline, "")),
-                                       daemon=True)
-        self.reader.start()
-
-    def send(self, cmd: str) -> None:
-        with contextlib.suppress(BrokenPipeError, OSError, ValueError):
-            self.proc.stdin.write(cmd + "\n")
-            self.proc.stdin.flush()
-
-    def line(self, prefix: str) -> str | None:
-        """The latest line starting with ``prefix``."""
-        for line in reversed(self.lines):
-            if line.startswith(prefix):
-                return line
-        return None
-
-    def json(self, prefix: str) -> dict[str, Any]:
-        line = self.line(prefix + " ")
-        return json.loads(line[len(prefix) + 1:]) if line else {}
-
-
-# -- helpers ---------------------------------------------------------------------------------------
-def domain_id() -> int:
-    """A ROS domain id in 1..232 (Fast DDS exits above 232), random per run."""
-    return random.Random(os.getpid() ^ time.time_ns()).randint(1, 232)
-
-
-def ros_env(log_dir: Path, domain: int) -> dict[str, str]:
-    from feast_rl_ros.pipeline import node_env
-
-    return node_env(domain, log_dir / "ros_log", localhost=True)
-
-
-def rss_mib(pid: int) -> float | None:
-    try:
-        with open(f"/proc/{pid}/status") as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
-    except (OSError, ValueError):
-        return None
-    return None
-
-
-def cpu_s(pid: int) -> float | None:
-    """utime + stime of process ``pid`` in seconds (/proc/<pid>/stat)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            rest = f.read().rsplit(")", 1)[1].split()
-        return (int(rest[11]) + int(rest[12])) / os.sysconf("SC_CLK_TCK")
-    except (OSError, ValueError, IndexError):
-        return None
-
-
-def stop_procs(procs: dict[str, subprocess.Popen], grace: float = 10.0) -> dict[str, int]:
-    from feast_rl_ros.pipeline import stop_processes
-
-    return stop_processes(procs, grace)
-
-
-def slope_per_min(samples: list[tuple[float, float]]) -> float:
-    """Least-squares slope of (seconds, MiB) samples, in MiB per minute."""
-    if len(samples) < 2:
-        return 0.0
-    n = len(samples)
-    mt = sum(t for t, _ in samples) / n
-    mv = sum(v for _, v in samples) / n
-    var = sum((t - mt) ** 2 for t, _ in samples)
-    if var == 0:
-        return 0.0
-    return 60.0 * sum((t - mt) * (v - mv) for t, v in samples) / var
-
-
-def _mean(xs: list[float]) -> float | None:
-    return sum(xs) / len(xs) if xs else None
-
-
-def _tail(path: Path, n: int = 15) -> list[str]:
-    try:
-        return path.read_text(errors="replace").splitlines()[-n:]
-    except OSError:
-        return []
-
-
-def _num(values: dict[str, str], key: str) -> float:
-    try:
-        return float(values.get(key, 0))
-    except ValueError:
-        return math.nan
-
-
-def _count(values: dict[str, str], key: str) -> float | int:
-    """``_num``, as an int when it is one (counters)."""
-    v = _num(values, key)
-    return int(v) if v.is_integer() else v
-
-
-def _isnum(v: str) -> bool:
-    try:
-        float(v)
-    except ValueError:
-        return False
-    return True
-
-
-def _accounted(values: dict[str, str]) -> float:
-    """The sensor messages env_bridge's counters account for: stepped on (a timer's steps without
-    a new message are ``dropped``), lost, rejected, or sent before a reset was done
-    (``reset_wait``: not an episode's start)."""
-    return (_num(values, "steps") - _num(values, "dropped") + _num(values, "lost")
-            + _num(values, "rejected") + _num(values, "reset_wait"))
-
-
-# -- the steps a node took, read off its output ----------------------------------------------------
-def step_stream(keys: list[tuple[int, int]], per_episode: int, env_steps: int) -> dict[str, Any]:
-    """The steps one node took (the keys of its spikes or TD errors, in the order it sent them)
-    against env_bridge's steps 0 .. ``env_steps`` - 1, in episodes of ``per_episode`` steps:
-
-    * ``skipped``: env_bridge's steps it never took = ``before_first`` + ``within_episodes`` +
-      ``across_episode_ends`` + ``after_last``;
-    * ``dropped_by_rule``: what the nodes' sequencer counts for them: the gap inside an episode,
-      across an episode end the new episode's steps before the one taken + 1, nothing before the
-      first step (and nothing after the last); ``undercount`` = ``skipped - dropped_by_rule``;
-    * ``ends_taken``: episode ends among the steps taken; ``ends_jumped``: the ends passed over
-      between two steps taken (``ends_not_learned`` for actor_critic);
-    * ``out_of_order``: a key not after the one before (not counted otherwise).
-    """
-    end_t = per_episode - 1
-    out: dict[str, Any] = {"steps": len(keys), "first": None, "last": None, "out_of_order": 0,
-                           "before_first": 0, "within_episodes": 0, "across_episode_ends": 0,
-                           "after_last": 0, "skipped": 0, "dropped_by_rule": 0, "undercount": 0,
-                           "ends_taken": 0, "ends_jumped": 0}
-    if not keys:
-        out["skipped"] = out["after_last"] = env_steps
-        return out
-
-    def g(k: tuple[int, int]) -> int:
-        return k[0] * per_episode + k[1]
-
-    prev: tuple[int, int] | None = None
-    for k in keys:
-        if prev is not None and g(k) <= g(prev):
-            out["out_of_order"] += 1
-            continue
-        out["ends_taken"] += k[1] == end_t
-        if prev is not None:
-            gap = g(k) - g(prev) - 1
-            ended = prev[1] == end_t
-            exp = (prev[0] + 1, 0) if ended else (prev[0], prev[1] + 1)
-            if k[0] == exp[0]:
-                out["within_episodes"] += gap
-                out["dropped_by_rule"] += k[1] - exp[1]
-            else:
-                out["across_episode_ends"] += gap
-                out["dropped_by_rule"] += k[1] + 1
-            if k[0] > prev[0]:
-                out["ends_jumped"] += k[0] - prev[0] - int(ended)
-        prev = k
-    out["first"], out["last"] = list(keys[0]), list(prev)
-    out["before_first"] = g(keys[0])
-    out["after_last"] = max(0, env_steps - 1 - g(prev))
-    out["skipped"] = (out["before_first"] + out["within_episodes"] + out["across_episode_ends"]
-                      + out["after_last"])
-    out["undercount"] = out["skipped"] - out["dropped_by_rule"]
-    # the episodes a node counts: from that of its first step to that of its last
-    out["episodes_spanned"] = prev[0] + int(prev[1] == end_t) - keys[0][0]
-    return out
 
 
 # -- the listener in this process -------------------------------------------------------------------
@@ -484,7 +205,7 @@ class Listener:
                 self.bad_levels[name].append(repr(raw))
             values = {kv.key: kv.value for kv in st.values}
             self.diag[name].append((now, level, st.message, values))
-            if name == "env_bridge" and self._last_td is not None and _isnum(values.get("steps", "")):
+            if name == "env_bridge" and self._last_td is not None and is_number(values.get("steps", "")):
                 # env_bridge's steps are consecutive from (0, 0): its newest is step ``steps - 1``
                 self.lag.append((now, int(float(values["steps"])) - 1 - self._g(*self._last_td)))
 
@@ -639,11 +360,11 @@ def run_load(args: argparse.Namespace, log_dir: Path, domain: int) -> dict[str, 
             n_open += 1
             t = time.monotonic()
             if spin_until(lambda t=t: listener.td_keys and (v := report_after("env_bridge", t)) is not None
-                          and _num(v, "steps") >= 1, pace):
+                          and number(v, "steps") >= 1, pace):
                 break
         t = time.monotonic() + 0.1  # a status made after every opening message arrived
         spin_until(lambda: report_after("env_bridge", t) is not None, pace)
-        seen = int(_accounted(listener.latest("env_bridge")[3]))
+        seen = int(accounted(listener.latest("env_bridge")[3]))
         phases["opening"] = {"messages": n_open, "env_bridge_accounted": seen,
                              "unobserved_before_first": n_open - seen,
                              "seconds": round(time.monotonic() - t0, 2)}
@@ -686,7 +407,7 @@ def run_load(args: argparse.Namespace, log_dir: Path, domain: int) -> dict[str, 
         # 4. closing: once env_bridge stands still, single messages until it accounted for all
         if not timer:
             t0 = time.monotonic()
-            still_ok = spin_until(lambda: still("env_bridge", stream_end, _accounted), 20)
+            still_ok = spin_until(lambda: still("env_bridge", stream_end, accounted), 20)
             head = phases["opening"]["unobserved_before_first"]
             n_close = 0
             reached = False
@@ -696,7 +417,7 @@ def run_load(args: argparse.Namespace, log_dir: Path, domain: int) -> dict[str, 
                 t = time.monotonic()
                 target = n_open + streamed["sent"] + n_close - head
                 reached = spin_until(lambda t=t, target=target: (v := report_after("env_bridge", t))
-                                     is not None and _accounted(v) >= target, pace)
+                                     is not None and accounted(v) >= target, pace)
             phases["closing"] = {"env_bridge_still_after_stream": still_ok, "messages": n_close,
                                  "all_accounted": reached, "seconds": round(time.monotonic() - t0, 2)}
 
@@ -708,11 +429,11 @@ def run_load(args: argparse.Namespace, log_dir: Path, domain: int) -> dict[str, 
         else:
             def drained() -> bool:
                 lat = {n: listener.latest(n) for n in NODES}
-                if not all(still(n, t0, lambda v: tuple(_num(v, k) for k in COUNTERS)) for n in NODES):
+                if not all(still(n, t0, lambda v: tuple(number(v, k) for k in COUNTERS)) for n in NODES):
                     return False
-                last = _num(lat["env_bridge"][3], "steps") - 1
-                return (len(listener.spikes) == _num(lat["clustering"][3], "steps")
-                        and listener.td["received"] == _num(lat["actor_critic"][3], "steps")
+                last = number(lat["env_bridge"][3], "steps") - 1
+                return (len(listener.spikes) == number(lat["clustering"][3], "steps")
+                        and listener.td["received"] == number(lat["actor_critic"][3], "steps")
                         and bool(listener.spikes) and listener._g(*listener.spikes[-1]) == last
                         and bool(listener.td_keys) and listener._g(*listener.td_keys[-1]) == last)
 
@@ -746,321 +467,6 @@ def run_load(args: argparse.Namespace, log_dir: Path, domain: int) -> dict[str, 
         listener.close()
     lines = link.lines if link is not None else []
     return analyse(result, listener, rss, cpu, procs, codes, died, lines, logs, args)
-
-
-# -- analysis --------------------------------------------------------------------------------------
-def _sensor_summary(lines: list[str]) -> tuple[dict[str, Any], float, float]:
-    """The sensor's counts and rates, and the window (monotonic start, end)."""
-    done: dict[str, Any] = {}
-    streamed: dict[str, Any] = {}
-    mark: tuple[float, int] | None = None
-    for line in lines:
-        if line.startswith("DONE "):
-            done = json.loads(line[5:])
-        elif line.startswith("STREAMED "):
-            streamed = json.loads(line[9:])
-        elif line.startswith("MARK "):
-            _, t, n = line.split()
-            mark = (float(t), int(n))
-    s: dict[str, Any] = {}
-    if "error" in done:
-        s["error"] = done["error"]
-    if "sent_total" in done:
-        s["sent_total"] = done["sent_total"]
-        s["sent_by_phase"] = done["sent_by_phase"]
-    if not streamed:
-        return s, math.nan, math.nan
-    t0, t1 = streamed["t0"], streamed["t1"]
-    mark = mark or (t0, 0)
-    win = max(t1 - mark[0], 1e-9)
-    s.update({"stream_sent": streamed["sent"], "stream_s": round(t1 - t0, 3),
-              "rate_hz_stream": round(streamed["sent"] / max(t1 - t0, 1e-9), 1),
-              "sent_window": streamed["sent"] - mark[1], "window_s": round(win, 3),
-              "rate_hz_window": round((streamed["sent"] - mark[1]) / win, 1),
-              "missed_ticks": streamed["missed_ticks"], "interrupted": streamed["interrupted"]})
-    return s, mark[0], t1
-
-
-def _node_info(n: str, listener: Listener, rss: list[tuple[float, float]], cpu: list[tuple[float, float]],
-               w0: float, w1: float, edge: float) -> dict[str, Any]:
-    rec = listener.diag[n]
-    final = rec[-1][3] if rec else {}
-    inwin = [r for r in rec if w0 <= r[0] <= w1]
-    info: dict[str, Any] = {
-        "diagnostics_received": len(rec), "levels": listener.levels[n],
-        "invalid_levels": listener.bad_levels[n],
-        # the counters, and any the node adds (``extra``: restarts, ...)
-        "final": {**{k: _count(final, k) for k in COUNTERS},
-                  **{k: _count(final, k) for k in final if k not in COUNTERS and _isnum(final[k])}}
-        if final else {},
-        "final_message": rec[-1][2] if rec else None}
-    if len(inwin) >= 2:
-        (ta, _, _, va), (tb, _, _, vb) = inwin[0], inwin[-1]
-        info["window"] = {k: _count(vb, k) - _count(va, k) for k in COUNTERS}
-        info["steps_per_duration"] = round(info["window"]["steps"] / (tb - ta), 1)
-        sps = [_num(r[3], "steps_per_s") for r in inwin[1:]]
-        info["steps_per_s_reported"] = {"mean": round(_mean(sps), 1), "min": min(sps), "max": max(sps)}
-    samples = [(t - w0, v) for t, v in rss if w0 <= t <= w1]
-    first = [v for t, v in samples if t <= edge]
-    last = [v for t, v in samples if t >= (w1 - w0) - edge]
-    if first and last:
-        info["rss_mib"] = {"at_start": round(rss[0][1], 2), "first": round(_mean(first), 2),
-                           "last": round(_mean(last), 2), "at_end": round(rss[-1][1], 2),
-                           "growth": round(_mean(last) - _mean(first), 2),
-                           "slope_per_min": round(slope_per_min(samples), 3),
-                           "max": round(max(v for _, v in samples), 2),
-                           "samples": [[round(t, 1), round(v, 2)] for t, v in samples]}
-    c = [(t, v) for t, v in cpu if w0 <= t <= w1]
-    if len(c) >= 2:
-        info["cpu_percent_window"] = round(100 * (c[-1][1] - c[0][1]) / (c[-1][0] - c[0][0]), 1)
-    return info
-
-
-def analyse(result: dict[str, Any], listener: Listener, rss: dict[str, list[tuple[float, float]]],
-            cpu: dict[str, list[tuple[float, float]]], procs: dict[str, subprocess.Popen],
-            codes: dict[str, int], died: dict[str, float], sensor_lines: list[str],
-            logs: dict[str, Path], args: argparse.Namespace) -> dict[str, Any]:
-    timer = args.bridge_rate > 0
-    sensor, w0, w1 = _sensor_summary(sensor_lines)
-    if "error" in sensor:
-        result["errors"].append(f"sensor: {sensor['error']}")
-    result["sensor"] = sensor
-    edge = min(10.0, args.duration / 3)  # the "first 10 s" and "last 10 s" of the window
-
-    nodes: dict[str, Any] = {}
-    for n in NODES:
-        info = {"alive_until_stop": n not in died, "exit_code": codes.get(n),
-                **_node_info(n, listener, rss[n], cpu[n], w0, w1, edge)}
-        if n in died or codes.get(n) not in (0, None):
-            info["log_tail"] = _tail(logs[n])
-        nodes[n] = info
-    result["nodes"] = nodes
-    for n in ("sensor", "bench"):
-        c = [(t, v) for t, v in cpu[n] if w0 <= t <= w1]
-        if len(c) >= 2:
-            result["config"][f"{n}_cpu_percent_window"] = round(100 * (c[-1][1] - c[0][1])
-                                                                / (c[-1][0] - c[0][0]), 1)
-
-    # accounting over the whole run (final counters, after the drain)
-    fin = {n: nodes[n]["final"] for n in NODES}
-    td = dict(listener.td)
-    acc: dict[str, Any] = {}
-    per_episode = args.episode_steps + 1
-    if sensor.get("sent_total") is not None and all(fin.values()):
-        eb = fin["env_bridge"]
-        sent, eb_steps = sensor["sent_total"], int(eb["steps"])
-        head = result["phases"].get("opening", {}).get("unobserved_before_first", 0)
-        e: dict[str, Any] = {"sent": sent, "steps": eb["steps"], "lost": eb["lost"],
-                             "rejected": eb["rejected"], "dropped": eb["dropped"],
-                             "reset_wait": eb.get("reset_wait", 0),
-                             "unobserved_before_first": head}
-        if timer:
-            e["identity"] = "steps - dropped + lost + rejected + reset_wait <= sent"
-            e["superseded_between_ticks"] = sent - head - _accounted(
-                {k: str(v) for k, v in eb.items()})
-            e["holds"] = e["superseded_between_ticks"] >= 0
-            e["exact"] = None
-        else:
-            e["identity"] = ("steps + lost + rejected + reset_wait + unobserved_before_first =="
-                             " sent")
-            e["residual"] = sent - eb["steps"] - eb["lost"] - eb["rejected"] - e["reset_wait"] - head
-            e["exact"] = e["residual"] == 0
-            e["steps_plus_lost_equals_sent"] = eb["steps"] + eb["lost"] == sent
-        acc["env_bridge"] = e
-        for n, keys, received in (("clustering", listener.spikes, len(listener.spikes)),
-                                  ("actor_critic", listener.td_keys, td["received"])):
-            f, s = fin[n], step_stream(keys, per_episode, eb_steps)
-            d: dict[str, Any] = {
-                "steps_in": eb_steps, "steps": f["steps"], "dropped": f["dropped"],
-                "steps_plus_dropped": f["steps"] + f["dropped"],
-                "unaccounted": eb_steps - f["steps"] - f["dropped"],
-                "received_by_bench": received,
-                "stream_complete": received == len(keys) == f["steps"] and s["out_of_order"] == 0,
-                "stream": s,
-                "dropped_as_documented": f["dropped"] == s["dropped_by_rule"],
-            }
-            d["identity_exact"] = d["unaccounted"] == 0  # steps + dropped == steps in
-            d["unaccounted_is_undercount"] = d["unaccounted"] == s["undercount"]
-            d["episodes"] = f["episodes"]
-            d["ends_taken"] = s["ends_taken"]
-            d["ends_jumped"] = s["ends_jumped"]
-            if n == "actor_critic":
-                d["ends_not_learned"] = f["ends_not_learned"]
-                d["episodes_accounted"] = (f["episodes"] == s["ends_taken"] + f["ends_not_learned"]
-                                           and f["ends_not_learned"] == s["ends_jumped"])
-            else:
-                # clustering gives up on a clustered step's TD error (td_missed) when a newer one
-                # is applied first.  At least every clustered step without a TD error but an
-                # episode's last (a new episode overtakes that one: counted late) ends so; also
-                # those whose TD error it did not get (its reader queue of 50 overflowed), which
-                # the bench cannot see: a lower bound.  Below it: steps given up on uncounted
-                learned = set(listener.td_keys)
-                d["td_missed"] = f["td_missed"]
-                d["td_missed_lower_bound"] = sum(1 for k in keys if k not in learned
-                                                 and k[1] != per_episode - 1)
-                d["awaiting_td"] = int(f.get("awaiting_td", 0))  # still waiting when stopped
-                d["td_missed_uncounted"] = max(0, d["td_missed_lower_bound"] - f["td_missed"]
-                                               - d["awaiting_td"])
-                # the bound needs every TD error actor_critic sent (the bench's reader can fall
-                # behind on a busy machine: then it is not checked)
-                d["td_stream_complete"] = len(listener.td_keys) == fin["actor_critic"]["steps"]
-                if not d["td_stream_complete"]:
-                    result["warnings"].append("the bench missed TD errors: td_missed not checked")
-                elif d["td_missed_uncounted"]:
-                    result["errors"].append(
-                        f"clustering gave up on at least {d['td_missed_uncounted']} TD errors without"
-                        " counting them in td_missed")
-                d["episodes_accounted"] = f["episodes"] == s["ends_taken"] + s["ends_jumped"]
-            acc[n] = d
-        ep = {n: fin[n]["episodes"] for n in NODES}
-        acc["episodes"] = {
-            **ep,
-            "env_bridge_minus_clustering": ep["env_bridge"] - ep["clustering"],
-            "env_bridge_minus_actor_critic": ep["env_bridge"] - ep["actor_critic"],
-            "clustering_minus_actor_critic": ep["clustering"] - ep["actor_critic"],
-            # a node counts the episodes from that of its first step to that of its last
-            "expected_env_bridge_minus_clustering":
-                ep["env_bridge"] - acc["clustering"]["stream"].get("episodes_spanned", 0),
-            "expected_env_bridge_minus_actor_critic":
-                ep["env_bridge"] - acc["actor_critic"]["stream"].get("episodes_spanned", 0)}
-    result["accounting"] = acc
-    for k in ("min", "max"):
-        td[k] = None if not math.isfinite(td[k]) else round(td[k], 6)
-    td["first_key"] = list(listener.td_keys[0]) if listener.td_keys else None
-    td["last_key"] = list(listener.td_keys[-1]) if listener.td_keys else None
-    result["td"] = td
-    lag = [(t - w0, v) for t, v in listener.lag if w0 <= t <= w1]
-    lf = [v for t, v in lag if t <= edge]
-    ll = [v for t, v in lag if t >= (w1 - w0) - edge]
-    srt = sorted(v for _, v in lag)
-    result["lag_steps"] = {"first": _mean(lf), "last": _mean(ll),
-                           "median": srt[len(srt) // 2] if srt else None,
-                           "p95": srt[int(0.95 * (len(srt) - 1))] if srt else None,
-                           "max": srt[-1] if srt else None}
-
-    growth_ok = all("rss_mib" in nodes[n] and nodes[n]["rss_mib"]["growth"] < args.max_rss_growth
-                    and nodes[n]["rss_mib"]["slope_per_min"] < args.max_rss_slope for n in NODES)
-    checks: dict[str, bool] = {
-        "memory_flat": growth_ok,
-        "td_finite": td["nonfinite"] == 0 and td["undecodable"] == 0,
-        "td_received": td["received"] > 0,
-        "nodes_alive": not died and all(codes.get(n) == 0 for n in NODES),
-        "no_errors": not result["errors"],
-        "diagnostics_level_valid": all(nodes[n]["diagnostics_received"] > 0
-                                       and not nodes[n]["invalid_levels"] for n in NODES),
-        "td_zero_at_episode_start": td["new_episode_nonzero"] == 0,
-    }
-    if not timer:
-        cl, ac = acc.get("clustering", {}), acc.get("actor_critic", {})
-        checks.update({
-            "env_bridge_exact": acc.get("env_bridge", {}).get("exact") is True,
-            "streams_complete": bool(cl.get("stream_complete")) and bool(ac.get("stream_complete")),
-            "clustering_dropped_as_documented": bool(cl.get("dropped_as_documented"))
-            and bool(cl.get("unaccounted_is_undercount")),
-            "actor_critic_dropped_as_documented": bool(ac.get("dropped_as_documented"))
-            and bool(ac.get("unaccounted_is_undercount")),
-            "episode_ends_accounted": bool(cl.get("episodes_accounted"))
-            and bool(ac.get("episodes_accounted")),
-        })
-    result["checks"] = checks
-    result["ok"] = all(checks.values())
-    return result
-
-
-# -- report ----------------------------------------------------------------------------------------
-def _f(v: Any, spec: str = ",.0f") -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "-"
-    return format(v, spec)
-
-
-def print_report(r: dict[str, Any]) -> None:
-    c, s, ph = r["config"], r["sensor"], r["phases"]
-    print(f"free-running load: {c['cores']} cores, load average {c['load_average_start']} ->"
-          f" {c.get('load_average_end')}; env_bridge rate_hz {c['bridge_rate_hz']}"
-          f" ({'one step per message' if not c['bridge_rate_hz'] else 'timer'}), episodes of"
-          f" {c['max_episode_steps'] + 1} steps; {c.get('seconds')} s in all, CPU of the sensor"
-          f" {_f(c.get('sensor_cpu_percent_window'), '.0f')} %, of this bench"
-          f" {_f(c.get('bench_cpu_percent_window'), '.0f')} %")
-    if "sent_window" in s:
-        print(f"fake sensor: {s['sent_window']:,} joint_states + reward sent in the {s['window_s']:.1f} s"
-              f" window = {s['rate_hz_window']:,.1f} Hz (target {c['rate_hz']:g}; missed ticks"
-              f" {s['missed_ticks']}); {s.get('sent_total', 0):,} in all ({s.get('sent_by_phase')},"
-              f" the stream incl. {c['warmup_s']:g} s warm-up)")
-    op, cl, dr = ph.get("opening", {}), ph.get("closing", {}), ph.get("drain", {})
-    print(f"phases: ready after {ph.get('ready_s')} s; opening {op.get('messages')} message(s),"
-          f" {op.get('unobserved_before_first')} unobserved, {op.get('seconds')} s; closing"
-          f" {cl.get('messages')} message(s), all accounted {cl.get('all_accounted')}, {cl.get('seconds')} s;"
-          f" drain settled {dr.get('settled')}, {dr.get('seconds')} s")
-    print(f"{'node':<13}{'steps/s':>8}{'(min)':>6}{'st/dur':>7}{'steps':>8}{'dropped':>8}{'lost':>7}"
-          f"{'late':>7}{'td_mis':>7}{'ends_nl':>8}  {'RSS start':>9}{'first10':>8}{'last10':>7}{'end':>7}"
-          f"{'growth':>7}{'MiB/min':>8}{'cpu%':>6} exit")
-    for n in NODES:
-        i = r["nodes"][n]
-        w, m = i.get("window", {}), i.get("rss_mib", {})
-        sps = i.get("steps_per_s_reported", {})
-        print(f"{n:<13}{_f(sps.get('mean')):>8}{_f(sps.get('min')):>6}{_f(i.get('steps_per_duration')):>7}"
-              f"{_f(w.get('steps')):>8}{_f(w.get('dropped')):>8}{_f(w.get('lost')):>7}{_f(w.get('late')):>7}"
-              f"{_f(w.get('td_missed')):>7}{_f(w.get('ends_not_learned')):>8}  "
-              f"{_f(m.get('at_start'), '.1f'):>9}{_f(m.get('first'), '.1f'):>8}{_f(m.get('last'), '.1f'):>7}"
-              f"{_f(m.get('at_end'), '.1f'):>7}{_f(m.get('growth'), '+.2f'):>7}"
-              f"{_f(m.get('slope_per_min'), '+.2f'):>8}{_f(i.get('cpu_percent_window'), '.0f'):>6}"
-              f" {i['exit_code']}" + ("" if i["alive_until_stop"] else "  DIED"))
-    print("  (steps/s: the nodes' own steps_per_s over the window; st/dur and the counters: the"
-          " window's deltas; RSS in MiB: first sample, first/last 10 s means, last sample)")
-    a = r["accounting"]
-    if a:
-        e = a["env_bridge"]
-        if "residual" in e:
-            print(f"env_bridge:   sent {e['sent']:,} = steps {e['steps']:,.0f} + lost {e['lost']:,.0f}"
-                  f" + rejected {e['rejected']:,.0f} + unobserved before its first"
-                  f" {e['unobserved_before_first']}"
-                  f" + residual {e['residual']:,.0f}: " + ("exact" if e["exact"] else "NOT EXACT"))
-        else:
-            print(f"env_bridge:   sent {e['sent']:,}; steps - dropped + lost + rejected ="
-                  f" {e['sent'] - e['superseded_between_ticks'] - e['unobserved_before_first']:,.0f}"
-                  f" ({e['superseded_between_ticks']:,.0f} superseded between timer ticks)")
-        for n in ("clustering", "actor_critic"):
-            d, st = a[n], a[n]["stream"]
-            print(f"{n + ':':<13} steps {d['steps']:,.0f} + dropped {d['dropped']:,.0f} ="
-                  f" {d['steps_plus_dropped']:,.0f} of {d['steps_in']:,} env steps (unaccounted"
-                  f" {d['unaccounted']:,.0f}"
-                  + (", exact" if d["identity_exact"] else "") + f"); read off its"
-                  f" {'spikes' if n == 'clustering' else 'TD errors'} ({d['received_by_bench']:,} received):"
-                  f" skipped {st['skipped']:,} = {st['before_first']} before its first +"
-                  f" {st['within_episodes']:,} inside episodes + {st['across_episode_ends']:,} across"
-                  f" episode ends + {st['after_last']} after its last; by its rule {st['dropped_by_rule']:,}"
-                  f" (undercount {st['undercount']:,}): dropped as documented {d['dropped_as_documented']}")
-        ac, cl, ep = a["actor_critic"], a["clustering"], a["episodes"]
-        print(f"episodes: env_bridge {ep['env_bridge']:.0f}, clustering {ep['clustering']:.0f}"
-              f" ({cl['ends_taken']} ends clustered + {cl['ends_jumped']} jumped over), actor_critic"
-              f" {ep['actor_critic']:.0f} ({ac['ends_taken']} ends learned + {ac['ends_not_learned']:.0f}"
-              f" not learned; {ac['ends_jumped']} jumped over in the TD stream); env_bridge minus"
-              f" clustering {ep['env_bridge_minus_clustering']:.0f} (expected"
-              f" {ep['expected_env_bridge_minus_clustering']:.0f}), minus actor_critic"
-              f" {ep['env_bridge_minus_actor_critic']:.0f} (expected"
-              f" {ep['expected_env_bridge_minus_actor_critic']:.0f}); clustering td_missed"
-              f" {cl['td_missed']:,.0f} (at least {cl['td_missed_lower_bound']:,}: its clustered steps"
-              " without a TD error, episode ends aside)")
-    td = r["td"]
-    print(f"TD errors: {td['received']:,} received (actor_critic steps"
-          f" {_f(r['nodes']['actor_critic'].get('final', {}).get('steps'))}), {td['finite']:,} finite,"
-          f" {td['nonfinite']} non-finite, range [{td['min']}, {td['max']}]; {td['new_episodes']}"
-          f" episode starts, {td['new_episode_nonzero']} with a nonzero TD")
-    lv = {n: r["nodes"][n]["levels"] for n in NODES}
-    print(f"diagnostics levels (level: statuses): {lv}")
-    lag = r["lag_steps"]
-    print(f"lag env_bridge step - newest TD step (at each env_bridge status): first-10-s mean"
-          f" {_f(lag['first'], '.1f')}, last-10-s mean {_f(lag['last'], '.1f')}, median"
-          f" {_f(lag['median'])}, p95 {_f(lag['p95'])}, max {_f(lag['max'])} steps")
-    for err in r["errors"]:
-        print(f"error: {err}")
-    for w in r.get("warnings", []):
-        print(f"warning: {w}")
-    bad = [k for k, v in r["checks"].items() if not v]
-    print("verdict: " + ("OK" if r["ok"] else "FAIL (" + ", ".join(bad) + ")")
-          + f"  [flat: growth < {c['max_rss_growth_mib']:g} MiB and slope <"
-            f" {c['max_rss_slope_mib_per_min']:g} MiB/min]")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -1106,3 +512,4 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
