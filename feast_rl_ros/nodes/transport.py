@@ -73,10 +73,9 @@ def localhost_profile(static_peers: str = "") -> str:
         for p in dict.fromkeys(peers)))
 
 
-def profile_variable(environ: MutableMapping[str, str]) -> str:
-    """The variable naming a profiles file: Fast DDS 3 (Kilted on) reads the first of
-    :data:`PROFILE_VARS` and warns about the second, Fast DDS 2 (Jazzy and older) reads only the
-    second.  Told by ``ROS_DISTRO`` (a ROS install) or by the Jazzy wheels installed."""
+def older_fast_dds(environ: MutableMapping[str, str]) -> bool:
+    """Whether this ROS has Fast DDS 2 (Jazzy and older), told by ``ROS_DISTRO`` (a ROS install)
+    or by the Jazzy wheels installed."""
     distro = environ.get("ROS_DISTRO", "").lower()
     if not distro:
         try:
@@ -84,7 +83,21 @@ def profile_variable(environ: MutableMapping[str, str]) -> str:
             distro = "jazzy"
         except metadata.PackageNotFoundError:
             pass
-    return PROFILE_VARS[1] if distro in ("humble", "iron", "jazzy") else PROFILE_VARS[0]
+    return distro in ("humble", "iron", "jazzy")
+
+
+def profile_variable(environ: MutableMapping[str, str]) -> str:
+    """The variable naming a profiles file: Fast DDS 3 (Kilted on) reads the first of
+    :data:`PROFILE_VARS` and warns about the second, Fast DDS 2 reads only the second."""
+    return PROFILE_VARS[1] if older_fast_dds(environ) else PROFILE_VARS[0]
+
+
+def localhost(environ: MutableMapping[str, str]) -> bool:
+    """Whether discovery is kept to this machine: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, or
+    on Jazzy the deprecated ``ROS_LOCALHOST_ONLY=1``, which rcl there honours over the range
+    (Kilted's rcl no longer reads it)."""
+    return environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").upper() == "LOCALHOST" or (
+        environ.get("ROS_LOCALHOST_ONLY") == "1" and older_fast_dds(environ))
 
 
 def plan(environ: MutableMapping[str, str]) -> str | None:
@@ -94,7 +107,7 @@ def plan(environ: MutableMapping[str, str]) -> str | None:
         return None
     if any(environ.get(var) for var in PROFILE_VARS):
         return None
-    if environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").upper() == "LOCALHOST":
+    if localhost(environ):
         return LOCALHOST_PLAN
     return "udp"
 
@@ -112,6 +125,7 @@ def prepare(environ: MutableMapping[str, str] = os.environ) -> tuple[str | None,
             f.write(localhost_profile(environ.get("ROS_STATIC_PEERS", "")))
         environ[profile_variable(environ)] = path
         environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
+        environ.pop("ROS_LOCALHOST_ONLY", None)  # on Jazzy it would win over the range
         return "UDPv4, LOCALHOST discovery", path
     return None, None
 

@@ -48,6 +48,15 @@ def test_the_profiles_variable_follows_the_fast_dds_version():
     assert transport.profile_variable({"ROS_DISTRO": "rolling"}) == "FASTDDS_DEFAULT_PROFILES_FILE"
 
 
+def test_the_deprecated_localhost_only_counts_where_rcl_still_reads_it():
+    old = {"ROS_LOCALHOST_ONLY": "1", "ROS_DISTRO": "jazzy"}
+    assert transport.plan(old) == "loopback"
+    assert transport.plan({"ROS_LOCALHOST_ONLY": "1", "ROS_DISTRO": "kilted"}) == "udp"
+    _, path = transport.prepare(old)
+    os.unlink(path)
+    assert "ROS_LOCALHOST_ONLY" not in old and old["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT"
+
+
 def test_shared_memory_is_read_from_the_maps(tmp_path):
     maps = tmp_path / "maps"
     for name, shm in (("/dev/shm/fastdds_port7000", True), ("/dev/shm/fastrtps_port7000", True),
