@@ -24,7 +24,9 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import Log
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray, Int64MultiArray
 
+from feast_rl_ros.nodes.common import LOOP_QOS
 from feast_rl_ros.pipeline import Pipeline, PipelineError, die_with_parent
 from test.rosutil import ROOT, Diag, node_proc, ros_env, stop
 
@@ -278,6 +280,30 @@ class CommandWatch:
         return sum(not self.zero(m) for m in self.got[since:])
 
 
+class InStep:
+    """The bridge's observations and actor_critic's actions as (the time their publisher sent
+    them, (episode, step)): when the learner first answered a step that the bridge sent after a
+    given moment, on the publishers' own clocks (a loaded test process takes them late)."""
+
+    def __init__(self, ros) -> None:
+        self.obs: list[tuple[float, tuple[int, int]]] = []
+        self.acts: list[tuple[float, tuple[int, int]]] = []
+        node = ros.node("in_step_watch")
+        node.create_subscription(Float64MultiArray, f"/{NS}/observation",
+                                 lambda m, info: self._on(self.obs, m, info), LOOP_QOS)
+        node.create_subscription(Int64MultiArray, f"/{NS}/action",
+                                 lambda m, info: self._on(self.acts, m, info), LOOP_QOS)
+
+    @staticmethod
+    def _on(into: list, m, info) -> None:
+        into.append((info["source_timestamp"] * 1e-9, (int(m.data[1]), int(m.data[2]))))
+
+    def answered_after(self, wall: float) -> float | None:
+        """When actor_critic sent the action of a step the bridge sent after ``wall``."""
+        fresh = {k for t, k in self.obs if t > wall}
+        return next((t for t, k in self.acts if t > wall and k in fresh), None)
+
+
 def _nodes(tmp_path: Path, domain: int, params: Path) -> dict[str, subprocess.Popen]:
     env = ros_env(tmp_path, domain)
     procs = {}
@@ -357,6 +383,7 @@ def test_a_paused_learner_heals_and_the_robot_never_moves_on_a_stale_command(ros
         "action_timeout"]
     robot = Robot(tmp_path, domain)
     watch = CommandWatch(ros)
+    in_step = InStep(ros)
     diag = Diag(ros)
     env = ros_env(tmp_path, domain)
     run_id = ("-p", "run_id:=4242")  # a restarted bridge goes on with the run of the learners
@@ -409,15 +436,18 @@ def test_a_paused_learner_heals_and_the_robot_never_moves_on_a_stale_command(ros
             assert moved == [], f"moved on while the learner was paused: {moved} s after SIGSTOP"
             assert diag.get(f"/{NS}/env_bridge", "episodes") > episodes  # the robot went on
             procs[learner].send_signal(signal.SIGCONT)
-            back = time.monotonic()
+            back, back_wall = time.monotonic(), time.time()
             n = len(watch.got)
             ros.wait(lambda n=n: watch.learned(n) > 10, 30,
                      what=f"commands again once {learner} is back")
+            ros.wait(lambda b=back_wall: in_step.answered_after(b) is not None, 10,
+                     what=f"an action for a fresh step once {learner} is back")
+            healed = in_step.answered_after(back_wall) - back_wall
             first = next(i for i in range(n, len(watch.got)) if not CommandWatch.zero(watch.got[i]))
-            healed = watch.at[first] - back
-            print(f"{learner} paused {pause:g} s: learned commands again {healed:.2f} s after"
-                  " SIGCONT")
-            assert healed <= 2.0, f"healed after {healed:.2f} s"
+            print(f"{learner} paused {pause:g} s: in step again {healed:.2f} s after SIGCONT"
+                  f" (an action for a step sent after it), learned commands seen here"
+                  f" {watch.at[first] - back:.2f} s after it")
+            assert healed <= 2.0, f"in step again only {healed:.2f} s after SIGCONT"
         for node in ("clustering", "actor_critic"):
             assert diag.get(f"/{NS}/{node}", "rejected") == 0, diag.last.get(f"/{NS}/{node}")
         assert stop([procs["env_bridge"]]) == [0]  # SIGINT: a neutral command on the way out
