@@ -16,12 +16,16 @@ memory, 0 over UDP; docs/ros.md, "What held the bridge").  So a node asks for UD
   the same way, and talk over UDP.
 
 The user's own choice stands: ``FASTDDS_BUILTIN_TRANSPORTS`` given (``DEFAULT`` brings shared
-memory back), a profiles file (``FASTDDS_DEFAULT_PROFILES_FILE``), another middleware.
+memory back), a profiles file (``FASTDDS_DEFAULT_PROFILES_FILE``, or
+``DEFAULT_FASTDDS_PROFILES.xml`` in the working directory), another middleware.  A static peer
+with no IPv4 address leaves LOCALHOST to rmw_fastrtps, which refuses it with its own message.
 """
 
 from __future__ import annotations
 
+import ipaddress
 import os
+import socket
 import tempfile
 from collections.abc import Callable, MutableMapping
 from importlib import metadata
@@ -64,10 +68,29 @@ rmw_fastrtps sets it (``bench/tools/pause_stress.py`` under LOCALHOST: holds of 
 ``publish()`` up to 2.7 s with shared memory, 0 in 40 pauses without)."""
 
 
-def localhost_profile(static_peers: str = "") -> str:
+def ipv4(peer: str) -> str | None:
+    """A static peer as rmw_fastrtps takes it: an IPv4 address, or the first IPv4 address its
+    name resolves to; None when there is none (rmw_fastrtps then refuses to start the node)."""
+    try:
+        return str(ipaddress.IPv4Address(peer))
+    except ValueError:
+        pass
+    try:
+        return socket.getaddrinfo(peer, None, socket.AF_INET)[0][4][0]
+    except (OSError, UnicodeError, IndexError):
+        return None
+
+
+def localhost_profile(static_peers: str = "") -> str | None:
     """:data:`LOCALHOST_PROFILE` with 127.0.0.1 and each address of ``ROS_STATIC_PEERS``
-    (``;``-separated, as rmw reads it) as initial peers."""
-    peers = ["127.0.0.1", *(p.strip() for p in static_peers.split(";") if p.strip())]
+    (``;``-separated, as rmw reads it) as initial peers; None if a peer has no IPv4 address (a
+    profile Fast DDS cannot read would leave the node on its defaults: multicast, the network)."""
+    peers = ["127.0.0.1"]
+    for peer in (p.strip() for p in static_peers.split(";") if p.strip()):
+        address = ipv4(peer)
+        if address is None:
+            return None
+        peers.append(address)
     return LOCALHOST_PROFILE.replace("{peers}", "\n".join(
         f"            <locator><udpv4><address>{escape(p)}</address></udpv4></locator>"
         for p in dict.fromkeys(peers)))
@@ -88,16 +111,36 @@ def older_fast_dds(environ: MutableMapping[str, str]) -> bool:
 
 def profile_variable(environ: MutableMapping[str, str]) -> str:
     """The variable naming a profiles file: Fast DDS 3 (Kilted on) reads the first of
-    :data:`PROFILE_VARS` and warns about the second, Fast DDS 2 reads only the second."""
+    :data:`PROFILE_VARS`, Fast DDS 2 only the second (Kilted's rmw_fastrtps warns that it is
+    deprecated)."""
     return PROFILE_VARS[1] if older_fast_dds(environ) else PROFILE_VARS[0]
 
 
+RANGES = ("OFF", "LOCALHOST", "SUBNET", "SYSTEM_DEFAULT")
+"""The values of ``ROS_AUTOMATIC_DISCOVERY_RANGE`` rcl knows; any other (set) value is LOCALHOST."""
+DEFAULT_PROFILE_FILES = ("DEFAULT_FASTDDS_PROFILES.xml", "DEFAULT_FASTRTPS_PROFILES.xml")
+"""Profiles Fast DDS reads from the working directory (3, 2) unless ``SKIP_DEFAULT_XML_FILE=1``."""
+
+
+def localhost_only(environ: MutableMapping[str, str]) -> bool:
+    """The deprecated ``ROS_LOCALHOST_ONLY`` (a value starting with 1), which Jazzy's rcl honours
+    over the range and its static peers; Kilted's rcl no longer reads it."""
+    return environ.get("ROS_LOCALHOST_ONLY", "").startswith("1") and older_fast_dds(environ)
+
+
 def localhost(environ: MutableMapping[str, str]) -> bool:
-    """Whether discovery is kept to this machine: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, or
-    on Jazzy the deprecated ``ROS_LOCALHOST_ONLY=1``, which rcl there honours over the range
-    (Kilted's rcl no longer reads it)."""
-    return environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").upper() == "LOCALHOST" or (
-        environ.get("ROS_LOCALHOST_ONLY") == "1" and older_fast_dds(environ))
+    """Whether rcl keeps discovery to this machine: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+    (or a value rcl does not know, which it takes as LOCALHOST), or :func:`localhost_only`."""
+    value = environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "")
+    return value == "LOCALHOST" or (value != "" and value not in RANGES) or localhost_only(environ)
+
+
+def user_profile(environ: MutableMapping[str, str], cwd: str = ".") -> bool:
+    """Whether the user gave Fast DDS a profiles file: by variable, or in the working directory."""
+    if any(environ.get(var) for var in PROFILE_VARS):
+        return True
+    return environ.get("SKIP_DEFAULT_XML_FILE") != "1" and any(
+        os.path.exists(os.path.join(cwd, name)) for name in DEFAULT_PROFILE_FILES)
 
 
 def plan(environ: MutableMapping[str, str]) -> str | None:
@@ -105,7 +148,7 @@ def plan(environ: MutableMapping[str, str]) -> str | None:
     rmw = environ.get("RMW_IMPLEMENTATION", "") or "rmw_fastrtps_cpp"
     if not rmw.startswith("rmw_fastrtps") or environ.get("FASTDDS_BUILTIN_TRANSPORTS"):
         return None
-    if any(environ.get(var) for var in PROFILE_VARS):
+    if user_profile(environ):
         return None
     if localhost(environ):
         return LOCALHOST_PLAN
@@ -120,9 +163,13 @@ def prepare(environ: MutableMapping[str, str] = os.environ) -> tuple[str | None,
         environ["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
         return "UDPv4", None
     if kind == "loopback":
+        profile = localhost_profile("" if localhost_only(environ)  # rcl drops the peers then
+                                    else environ.get("ROS_STATIC_PEERS", ""))
+        if profile is None:
+            return None, None  # rmw_fastrtps says which peer it cannot resolve
         fd, path = tempfile.mkstemp(prefix="feast_rl_ros_dds_", suffix=".xml")
         with os.fdopen(fd, "w") as f:
-            f.write(localhost_profile(environ.get("ROS_STATIC_PEERS", "")))
+            f.write(profile)
         environ[profile_variable(environ)] = path
         environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
         environ.pop("ROS_LOCALHOST_ONLY", None)  # on Jazzy it would win over the range

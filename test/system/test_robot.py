@@ -435,8 +435,8 @@ def test_a_paused_learner_heals_and_the_robot_never_moves_on_a_stale_command(ros
                      and watch.sent[i] > paused_wall + timeout + 0.5]
             assert moved == [], f"moved on while the learner was paused: {moved} s after SIGSTOP"
             assert diag.get(f"/{NS}/env_bridge", "episodes") > episodes  # the robot went on
-            procs[learner].send_signal(signal.SIGCONT)
-            back, back_wall = time.monotonic(), time.time()
+            back, back_wall = time.monotonic(), time.time()  # before: a late reading would
+            procs[learner].send_signal(signal.SIGCONT)      # shorten what is measured
             n = len(watch.got)
             ros.wait(lambda n=n: watch.learned(n) > 10, 30,
                      what=f"commands again once {learner} is back")

@@ -3,6 +3,7 @@ same under LOCALHOST by a loopback profile, and what is in use read from the pro
 from __future__ import annotations
 
 import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -21,9 +22,10 @@ def test_udp_unless_the_user_chose():
     assert transport.plan({"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}) is None
 
 
-def test_prepare_sets_the_environment_and_writes_the_localhost_profile():
+def test_prepare_sets_the_environment_and_writes_the_localhost_profile(monkeypatch):
+    monkeypatch.setattr(transport.socket, "getaddrinfo", _resolve)
     assert transport.LOCALHOST_PLAN == "loopback"
-    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_STATIC_PEERS": "10.0.0.7; <x>;"}
+    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_STATIC_PEERS": "10.0.0.7; localhost;"}
     asked, path = transport.prepare(env)
     try:
         assert asked == "UDPv4, LOCALHOST discovery"
@@ -33,7 +35,7 @@ def test_prepare_sets_the_environment_and_writes_the_localhost_profile():
         assert "<type>SHM</type>" not in text and "<type>UDPv4</type>" in text
         peers = [line.strip() for line in text.splitlines() if "<address>" in line]
         assert peers == [f"<locator><udpv4><address>{a}</address></udpv4></locator>"
-                         for a in ("127.0.0.1", "10.0.0.7", "&lt;x&gt;")]
+                         for a in ("127.0.0.1", "10.0.0.7")]  # localhost: 127.0.0.1
     finally:
         os.unlink(path)
     env = {}
@@ -48,11 +50,39 @@ def test_the_profiles_variable_follows_the_fast_dds_version():
     assert transport.profile_variable({"ROS_DISTRO": "rolling"}) == "FASTDDS_DEFAULT_PROFILES_FILE"
 
 
+def test_rcl_s_reading_of_the_range_and_the_user_s_files(tmp_path, monkeypatch):
+    assert transport.plan({"ROS_AUTOMATIC_DISCOVERY_RANGE": "localhost"}) == "loopback"  # unknown
+    assert transport.plan({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}) == "udp"
+    assert transport.plan({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT"}) == "udp"
+    assert transport.plan({"ROS_AUTOMATIC_DISCOVERY_RANGE": ""}) == "udp"
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "DEFAULT_FASTDDS_PROFILES.xml").write_text("<dds/>")
+    assert transport.plan({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}) is None
+    assert transport.plan({"SKIP_DEFAULT_XML_FILE": "1"}) == "udp"
+
+
+def _resolve(name, port, family):  # no name service in a unit test
+    if name == "localhost":
+        return [(family, 2, 17, "", ("127.0.0.1", 0))]
+    raise socket.gaierror(-2, "Name or service not known")
+
+
+def test_a_static_peer_without_an_ipv4_address_leaves_localhost_to_rmw(monkeypatch):
+    monkeypatch.setattr(transport.socket, "getaddrinfo", _resolve)
+    assert transport.ipv4("10.0.0.7") == "10.0.0.7" and transport.ipv4("localhost") == "127.0.0.1"
+    assert transport.ipv4("::1") is None and transport.ipv4("no-such-host.invalid") is None
+    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_STATIC_PEERS": "10.0.0.7;::1"}
+    assert transport.prepare(env) == (None, None)
+    assert env == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_STATIC_PEERS": "10.0.0.7;::1"}
+
+
 def test_the_deprecated_localhost_only_counts_where_rcl_still_reads_it():
     old = {"ROS_LOCALHOST_ONLY": "1", "ROS_DISTRO": "jazzy"}
     assert transport.plan(old) == "loopback"
     assert transport.plan({"ROS_LOCALHOST_ONLY": "1", "ROS_DISTRO": "kilted"}) == "udp"
+    old["ROS_STATIC_PEERS"] = "10.0.0.7"  # dropped by Jazzy's rcl under ROS_LOCALHOST_ONLY
     _, path = transport.prepare(old)
+    assert "10.0.0.7" not in Path(path).read_text()
     os.unlink(path)
     assert "ROS_LOCALHOST_ONLY" not in old and old["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT"
 
