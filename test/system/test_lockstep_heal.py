@@ -89,8 +89,8 @@ def test_a_paused_learner_in_lock_step_is_an_error_then_heals_within_2_s(ros, tm
             ros.wait(lambda paused=paused: time.monotonic() - paused > 2.0, 5)
             assert reports.steps() == held, "the bridge stepped without the paused learner"
             waited = max(k for _, k in sent.sent)  # the step re-sent while the learner stood
+            back, back_wall = time.monotonic(), time.time()  # read first: conservative
             procs[learner].send_signal(signal.SIGCONT)
-            back, back_wall = time.monotonic(), time.time()
             ros.wait(lambda held=held, back=back: any(s > held for _, _, _, s in
                                                       reports.since(back)), 10,
                      what=f"steps again once {learner} is back")
