@@ -29,7 +29,6 @@ import socket
 import tempfile
 from collections.abc import Callable, MutableMapping
 from importlib import metadata
-from xml.sax.saxutils import escape
 
 SHM_PREFIXES = ("/dev/shm/fastdds_", "/dev/shm/fastrtps_")  # Fast DDS 3 (Kilted), 2.x (Jazzy)
 PROFILE_VARS = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
@@ -62,12 +61,6 @@ LOCALHOST_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 127.0.0.1 and the static peers as initial peers, every participant port up to 32), with UDPv4
 as the one transport instead of shared memory and UDPv4."""
 
-LOCALHOST_PLAN: str | None = "loopback"
-"""Under LOCALHOST: ``"loopback"``, the profile above; None would keep shared memory as
-rmw_fastrtps sets it (``bench/tools/pause_stress.py`` under LOCALHOST: holds of the bridge's
-``publish()`` up to 2.7 s with shared memory, 0 in 40 pauses without)."""
-
-
 def ipv4(peer: str) -> str | None:
     """A static peer as rmw_fastrtps takes it: an IPv4 address, or the first IPv4 address its
     name resolves to; None when there is none (rmw_fastrtps then refuses to start the node)."""
@@ -92,7 +85,7 @@ def localhost_profile(static_peers: str = "") -> str | None:
             return None
         peers.append(address)
     return LOCALHOST_PROFILE.replace("{peers}", "\n".join(
-        f"            <locator><udpv4><address>{escape(p)}</address></udpv4></locator>"
+        f"            <locator><udpv4><address>{p}</address></udpv4></locator>"
         for p in dict.fromkeys(peers)))
 
 
@@ -144,14 +137,16 @@ def user_profile(environ: MutableMapping[str, str], cwd: str = ".") -> bool:
 
 
 def plan(environ: MutableMapping[str, str]) -> str | None:
-    """What to ask for: ``"udp"``, ``"loopback"`` (LOCALHOST) or None (the user chose)."""
+    """What to ask for: ``"udp"``, ``"localhost"`` (:data:`LOCALHOST_PROFILE`; shared memory
+    under LOCALHOST held the bridge's ``publish()`` up to 2.7 s, ``bench/tools/pause_stress.py``)
+    or None (the user chose)."""
     rmw = environ.get("RMW_IMPLEMENTATION", "") or "rmw_fastrtps_cpp"
     if not rmw.startswith("rmw_fastrtps") or environ.get("FASTDDS_BUILTIN_TRANSPORTS"):
         return None
     if user_profile(environ):
         return None
     if localhost(environ):
-        return LOCALHOST_PLAN
+        return "localhost"
     return "udp"
 
 
@@ -162,7 +157,7 @@ def prepare(environ: MutableMapping[str, str] = os.environ) -> tuple[str | None,
     if kind == "udp":
         environ["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
         return "UDPv4", None
-    if kind == "loopback":
+    if kind == "localhost":
         profile = localhost_profile("" if localhost_only(environ)  # rcl drops the peers then
                                     else environ.get("ROS_STATIC_PEERS", ""))
         if profile is None:

@@ -1,5 +1,6 @@
 """The Fast DDS transports a node asks for (nodes/transport.py): UDP unless the user chose, the
-same under LOCALHOST by a loopback profile, and what is in use read from the process itself."""
+same under LOCALHOST by a profile of rmw_fastrtps's LOCALHOST discovery on UDPv4, and what is in
+use read from the process itself."""
 from __future__ import annotations
 
 import os
@@ -14,7 +15,7 @@ from feast_rl_ros.nodes import transport
 def test_udp_unless_the_user_chose():
     assert transport.plan({}) == "udp"
     assert transport.plan({"RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}) == "udp"
-    assert transport.plan({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}) == transport.LOCALHOST_PLAN
+    assert transport.plan({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}) == "localhost"
     assert transport.plan({"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"}) is None
     assert transport.plan({"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/dds.xml",
                            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}) is None
@@ -24,7 +25,6 @@ def test_udp_unless_the_user_chose():
 
 def test_prepare_sets_the_environment_and_writes_the_localhost_profile(monkeypatch):
     monkeypatch.setattr(transport.socket, "getaddrinfo", _resolve)
-    assert transport.LOCALHOST_PLAN == "loopback"
     env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_STATIC_PEERS": "10.0.0.7; localhost;"}
     asked, path = transport.prepare(env)
     try:
@@ -51,7 +51,7 @@ def test_the_profiles_variable_follows_the_fast_dds_version():
 
 
 def test_rcl_s_reading_of_the_range_and_the_user_s_files(tmp_path, monkeypatch):
-    assert transport.plan({"ROS_AUTOMATIC_DISCOVERY_RANGE": "localhost"}) == "loopback"  # unknown
+    assert transport.plan({"ROS_AUTOMATIC_DISCOVERY_RANGE": "localhost"}) == "localhost"  # unknown
     assert transport.plan({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}) == "udp"
     assert transport.plan({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT"}) == "udp"
     assert transport.plan({"ROS_AUTOMATIC_DISCOVERY_RANGE": ""}) == "udp"
@@ -78,7 +78,7 @@ def test_a_static_peer_without_an_ipv4_address_leaves_localhost_to_rmw(monkeypat
 
 def test_the_deprecated_localhost_only_counts_where_rcl_still_reads_it():
     old = {"ROS_LOCALHOST_ONLY": "1", "ROS_DISTRO": "jazzy"}
-    assert transport.plan(old) == "loopback"
+    assert transport.plan(old) == "localhost"
     assert transport.plan({"ROS_LOCALHOST_ONLY": "1", "ROS_DISTRO": "kilted"}) == "udp"
     old["ROS_STATIC_PEERS"] = "10.0.0.7"  # dropped by Jazzy's rcl under ROS_LOCALHOST_ONLY
     _, path = transport.prepare(old)
